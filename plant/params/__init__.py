@@ -1,0 +1,129 @@
+"""Vessel parameter sets with provenance (in the spirit of PyBaMM's parameter sets).
+
+One TOML file per vessel, e.g. `plant/params/klitsa.toml`. Every leaf parameter is an inline table
+
+    Ld = { value = 241.4e-6, unit = "H", source = "thesis Table 26" }
+
+(`unit` optional, `source` mandatory: a thesis table/equation, a datasheet, or "assumption: why").
+Tables may carry arrays as values. Plain scalars/arrays without provenance are rejected, naming the
+file and the key, so no number enters the model without a source.
+
+    >>> p = load("klitsa")
+    >>> p.drive.Ld                  # the value
+    >>> p.source("drive.Ld")        # where it comes from
+"""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+PARAM_DIR = Path(__file__).resolve().parent
+
+
+class ParameterError(ValueError):
+    """A parameter file is malformed; the message names the file and the key."""
+
+
+class Section:
+    """Attribute access to one section's values; `.sources` / `.units` hold provenance."""
+
+    def __init__(self, name: str, values: dict[str, Any], sources: dict[str, str], units: dict[str, str]):
+        object.__setattr__(self, "_name", name)
+        object.__setattr__(self, "_values", values)
+        object.__setattr__(self, "sources", sources)
+        object.__setattr__(self, "units", units)
+
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self._values[key]
+        except KeyError:
+            raise AttributeError(f"parameter section [{self._name}] has no parameter '{key}'") from None
+
+    def __setattr__(self, key, value):
+        raise AttributeError("parameter sets are read-only; use ParameterSet.replace()")
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._values
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self._values.get(key, default)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self._values)
+
+    def __repr__(self) -> str:
+        return f"Section({self._name!r}, {sorted(self._values)})"
+
+
+class ParameterSet:
+    def __init__(self, name: str, path: Path, sections: dict[str, Section], meta: dict[str, Any]):
+        self.name = name
+        self.path = path
+        self._sections = sections
+        self.meta = meta
+
+    def __getattr__(self, key: str) -> Section:
+        if key.startswith("_"):
+            raise AttributeError(key)
+        try:
+            return self._sections[key]
+        except KeyError:
+            raise AttributeError(f"{self.path.name} has no section [{key}]") from None
+
+    def sections(self) -> list[str]:
+        return list(self._sections)
+
+    def source(self, dotted: str) -> str:
+        sec, _, key = dotted.partition(".")
+        return self._sections[sec].sources[key]
+
+    def replace(self, **changes: Any) -> "ParameterSet":
+        """A copy with some values replaced: replace(**{"battery.np": 19}) (source becomes 'override')."""
+        secs = {n: (dict(s._values), dict(s.sources), dict(s.units)) for n, s in self._sections.items()}
+        for dotted, value in changes.items():
+            sec, _, key = dotted.partition(".")
+            if sec not in secs or key not in secs[sec][0]:
+                raise ParameterError(f"cannot override unknown parameter '{dotted}'")
+            secs[sec][0][key] = value
+            secs[sec][1][key] = "override"
+        return ParameterSet(self.name, self.path,
+                            {n: Section(n, v, s, u) for n, (v, s, u) in secs.items()}, self.meta)
+
+
+def _parse_section(path: Path, name: str, table: dict[str, Any]) -> Section:
+    values, sources, units = {}, {}, {}
+    for key, leaf in table.items():
+        where = f"{path.name}: [{name}] {key}"
+        if not isinstance(leaf, dict) or "value" not in leaf:
+            raise ParameterError(f"{where}: expected an inline table {{ value = ..., source = \"...\" }}")
+        if not isinstance(leaf.get("source"), str) or not leaf["source"].strip():
+            raise ParameterError(f"{where}: missing 'source' (thesis table/equation, datasheet or 'assumption: why')")
+        unknown = set(leaf) - {"value", "unit", "source", "note"}
+        if unknown:
+            raise ParameterError(f"{where}: unknown field(s) {sorted(unknown)}")
+        values[key] = leaf["value"]
+        sources[key] = leaf["source"]
+        units[key] = leaf.get("unit", "")
+    return Section(name, values, sources, units)
+
+
+def load(vessel: str | Path = "klitsa") -> ParameterSet:
+    """Load a vessel parameter set by name (a file in plant/params/) or by path."""
+    path = Path(vessel)
+    if path.suffix != ".toml":
+        path = PARAM_DIR / f"{vessel}.toml"
+    if not path.exists():
+        known = sorted(p.stem for p in PARAM_DIR.glob("*.toml"))
+        raise ParameterError(f"no parameter file '{path}'; known vessels: {', '.join(known)}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: {exc}") from None
+    meta = data.pop("meta", {})
+    sections = {}
+    for name, table in data.items():
+        if not isinstance(table, dict):
+            raise ParameterError(f"{path.name}: top-level key '{name}' must be a [section]")
+        sections[name] = _parse_section(path, name, table)
+    return ParameterSet(str(meta.get("name", path.stem)), path, sections, meta)

@@ -1,0 +1,1 @@
+"""Subcommands of `beips` (see rt/cli.py for the contract)."""
