@@ -1,0 +1,142 @@
+"""Process supervision for the bench: start nodes as separate OS processes, watch them, forward
+Ctrl-C/SIGTERM for a clean shutdown, and report which process died with which exit status.
+
+Children get PR_SET_PDEATHSIG(SIGTERM) so a SIGKILLed launcher leaves no orphans behind.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _child_setup() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except Exception:  # noqa: BLE001 - best effort (non-Linux)
+        pass
+    os.setpgrp()  # own process group: Ctrl-C at the terminal reaches the launcher only
+
+
+@dataclass
+class Proc:
+    name: str
+    argv: list[str]
+    popen: subprocess.Popen | None = None
+    returncode: int | None = None
+    restarts: int = 0
+    essential: bool = True
+    log_path: str | None = None
+    env: dict | None = None
+    _log_file: object = field(default=None, repr=False)
+
+
+def beips_argv(*args: str) -> list[str]:
+    """argv that runs `beips ARGS...` with this interpreter (works without the console script)."""
+    return [sys.executable, "-m", "rt.cli", *args]
+
+
+class Supervisor:
+    """Start, watch and stop a set of node processes."""
+
+    def __init__(self, *, stop_timeout_s: float = 5.0, echo=print):
+        self.procs: dict[str, Proc] = {}
+        self.stop_timeout_s = stop_timeout_s
+        self.echo = echo
+        self.failures: list[tuple[str, int]] = []
+
+    def start(self, name: str, argv: list[str], *, essential: bool = True, log_path: str | None = None,
+              env: dict | None = None) -> Proc:
+        p = Proc(name=name, argv=argv, essential=essential, log_path=log_path, env=env)
+        self.procs[name] = p
+        self._spawn(p)
+        return p
+
+    def _spawn(self, p: Proc) -> None:
+        out = None
+        if p.log_path:
+            p._log_file = open(p.log_path, "ab")  # noqa: SIM115
+            out = p._log_file
+        env = dict(os.environ)
+        if p.env:
+            env.update(p.env)
+        p.popen = subprocess.Popen(p.argv, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                   preexec_fn=_child_setup, env=env)
+        p.returncode = None
+
+    def restart(self, name: str) -> None:
+        p = self.procs[name]
+        p.restarts += 1
+        self._spawn(p)
+
+    def poll(self) -> list[Proc]:
+        """Processes that ended since the last poll."""
+        ended = []
+        for p in self.procs.values():
+            if p.popen is not None and p.returncode is None:
+                rc = p.popen.poll()
+                if rc is not None:
+                    p.returncode = rc
+                    ended.append(p)
+        return ended
+
+    def alive(self, name: str) -> bool:
+        p = self.procs[name]
+        return p.popen is not None and p.popen.poll() is None
+
+    def wait(self, name: str, timeout: float | None = None) -> int | None:
+        p = self.procs[name]
+        try:
+            p.returncode = p.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+        return p.returncode
+
+    def signal_all(self, sig: int) -> None:
+        for p in self.procs.values():
+            if p.popen is not None and p.popen.poll() is None:
+                try:
+                    p.popen.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+
+    def stop_all(self, order: list[str] | None = None) -> None:
+        """SIGTERM everything (in `order` first), wait, then SIGKILL what is left."""
+        names = list(order or []) + [n for n in self.procs if n not in (order or [])]
+        for n in names:
+            p = self.procs.get(n)
+            if p and p.popen is not None and p.popen.poll() is None:
+                try:
+                    p.popen.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + self.stop_timeout_s
+        for p in self.procs.values():
+            if p.popen is None:
+                continue
+            try:
+                p.returncode = p.popen.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.echo(f"[launcher] {p.name} did not stop within {self.stop_timeout_s:.0f} s: killing it")
+                p.popen.kill()
+                p.returncode = p.popen.wait()
+        for p in self.procs.values():
+            if p._log_file:
+                p._log_file.close()
+                p._log_file = None
+
+
+def describe_exit(rc: int) -> str:
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exit status {rc}"
