@@ -1,0 +1,559 @@
+"""Frame codec on cantools: encode/decode by message name, alive counter and CRC, receive checks.
+
+Everything comes from the DBC files (`rt.dbcutil.load_database()`): frame IDs, lengths, scaling,
+min/max, which messages carry a counter and a CRC. Convention (stated in beips_hil.dbc's network
+comment):
+
+- a signal named ``Counter`` (or ``*_Counter``) is the alive counter: the codec fills it on encode,
+  incrementing by one modulo 2**length (16 for the 4-bit counters) per encoded frame of that message;
+- a signal named ``CRC`` (or ``*_CRC``) is an 8-bit, byte-aligned CRC-8/SAE-J1850 over all other
+  payload bytes in byte order 0..DLC-1 (counter already in place): polynomial 0x1D, init 0xFF,
+  not reflected, final XOR 0xFF; check value crc8_sae_j1850(b"123456789") == 0x4B.
+
+Encode raises ValueError on anything wrong (unknown message, missing/unknown signal, NaN, value outside
+the DBC [min, max] - or clamps it and counts it if ``clamp=True``). Decode never raises: every problem is
+counted in ``codec.stats`` and reported to the optional ``on_event`` callback as a ``CodecEvent``:
+
+    kind            returned    meaning
+    error_frame     None        python-can error frame
+    remote_frame    None        remote (RTR) frame
+    fd_frame        None        CAN FD frame (the databases are classic CAN)
+    extended_id     None        29-bit identifier (the databases use 11-bit identifiers only)
+    unknown_id      None        identifier not in the databases
+    wrong_dlc       None        DLC / data length differs from the DBC length
+    bad_crc         None        CRC mismatch (frame dropped; counter state untouched)
+    decode_error    None        cantools could not decode (should not happen after the checks above)
+    counter_repeated Decoded    same counter as the previous frame (stale data / frozen sender)
+    counter_skipped  Decoded    counter jumped forward by 2..max_delta (frames lost; stats.frames_lost)
+    counter_stale    Decoded    counter went backwards (old or reordered frame)
+    out_of_range     Decoded    a raw value outside the DBC [min, max] (one event per signal)
+    nan              Decoded    a float signal decoded to NaN
+    timeout          -          from check_timeouts(): no frame for timeout_factor x cycle time
+
+``Decoded.ok`` is True when a frame raised no event; ``Decoded.fresh`` is False for repeated/stale
+counters. Counter sequences are tracked per message and per sender (the frame's ``channel``, so the
+same message arriving over two buses is tracked separately). One codec instance per thread.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import can
+
+from rt import dbcutil
+
+LOG = logging.getLogger(__name__)
+
+# ---------------------------------------------------------------------------------------------------
+# CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, refin/refout false, xorout 0xFF, check 0x4B)
+CRC8_POLY = 0x1D
+CRC8_INIT = 0xFF
+CRC8_XOROUT = 0xFF
+
+
+def _make_table(poly: int) -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8_TABLE = _make_table(CRC8_POLY)
+
+
+def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
+    """CRC-8/SAE-J1850 of `data` (MSB first, table driven)."""
+    crc = CRC8_INIT
+    table = _CRC8_TABLE
+    for b in data:
+        crc = table[crc ^ b]
+    return crc ^ CRC8_XOROUT
+
+
+# ---------------------------------------------------------------------------------------------------
+EVENT_KINDS = (
+    "error_frame", "remote_frame", "fd_frame", "extended_id", "unknown_id", "wrong_dlc", "bad_crc",
+    "decode_error", "counter_repeated", "counter_skipped", "counter_stale", "out_of_range", "nan",
+    "timeout", "clamped",
+)
+_STALE_KINDS = frozenset({"counter_repeated", "counter_stale"})
+
+
+@dataclass(slots=True)
+class CodecEvent:
+    kind: str                     # one of EVENT_KINDS
+    message: str | None           # message name (None for unknown IDs / bad frame types)
+    frame_id: int | None
+    detail: str
+    channel: Any = None
+    timestamp: float | None = None
+    signal: str | None = None
+    value: float | None = None
+
+
+@dataclass(slots=True)
+class Decoded:
+    name: str
+    frame_id: int
+    signals: dict[str, float | int]   # physical values (ints where scale is 1 and offset 0)
+    timestamp: float
+    channel: Any = None
+    sender: str | None = None         # DBC sender node
+    counter: int | None = None        # alive counter value if the message has one
+    events: tuple[str, ...] = ()      # kinds of the events this frame raised
+
+    @property
+    def ok(self) -> bool:
+        return not self.events
+
+    @property
+    def fresh(self) -> bool:
+        """False when the alive counter says this is not new data (repeated or older counter)."""
+        return not (_STALE_KINDS & set(self.events))
+
+    def __getitem__(self, key: str) -> float | int:
+        return self.signals[key]
+
+
+def _zero_counts() -> dict[str, int]:
+    return {"rx": 0, "tx": 0, **{k: 0 for k in EVENT_KINDS}, "frames_lost": 0}
+
+
+@dataclass
+class CodecStats:
+    """Counters of everything the codec saw. Totals as attributes, plus per message and per sender."""
+    rx_frames: int = 0        # frames given to decode()
+    rx_decoded: int = 0       # frames for which decode() returned a Decoded
+    rx_ok: int = 0            # ... and raised no event
+    tx_frames: int = 0
+    error_frame: int = 0
+    remote_frame: int = 0
+    fd_frame: int = 0
+    extended_id: int = 0
+    unknown_id: int = 0
+    wrong_dlc: int = 0
+    bad_crc: int = 0
+    decode_error: int = 0
+    counter_repeated: int = 0
+    counter_skipped: int = 0
+    counter_stale: int = 0
+    frames_lost: int = 0      # sum over skipped-counter gaps
+    out_of_range: int = 0
+    nan: int = 0
+    timeout: int = 0
+    clamped: int = 0          # encode(clamp=True) clamped a value
+    callback_error: int = 0   # the on_event callback raised (logged, swallowed)
+    by_message: dict[str, dict[str, int]] = field(default_factory=dict)
+    by_sender: dict[str, dict[str, int]] = field(default_factory=dict)
+    unknown_ids: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def counter_errors(self) -> int:
+        return self.counter_repeated + self.counter_skipped + self.counter_stale
+
+    @property
+    def frame_type_errors(self) -> int:
+        return self.error_frame + self.remote_frame + self.fd_frame + self.extended_id
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__
+             if k not in ("by_message", "by_sender", "unknown_ids")}
+        d["counter_errors"] = self.counter_errors
+        d["by_message"] = {k: dict(v) for k, v in self.by_message.items()}
+        d["by_sender"] = {k: dict(v) for k, v in self.by_sender.items()}
+        d["unknown_ids"] = {f"0x{k:X}": v for k, v in self.unknown_ids.items()}
+        return d
+
+
+# ---------------------------------------------------------------------------------------------------
+@dataclass(slots=True)
+class _Sig:
+    name: str
+    scale: float
+    offset: float
+    is_float: bool
+    lo: float            # valid physical range: DBC [min, max] intersected with what the bits can hold
+    hi: float
+    raw_lo: int | float  # raw values whose physical value lies in [lo, hi]
+    raw_hi: int | float
+    integral: bool       # scale 1, offset 0: decoded values stay ints
+    choices: dict[str, int]
+    unit: str
+
+
+@dataclass(slots=True)
+class _Msg:
+    name: str
+    frame_id: int
+    length: int
+    extended: bool
+    sender: str | None
+    cycle_s: float | None
+    sigs: dict[str, _Sig]
+    user: tuple[str, ...]        # signals the caller supplies (all but counter and CRC)
+    counter: str | None
+    counter_mod: int
+    crc: str | None
+    crc_byte: int | None
+    cmsg: Any                    # the cantools Message
+
+
+def _build_sig(s) -> _Sig:
+    if s.is_float:
+        lo = -math.inf if s.minimum is None else float(s.minimum)
+        hi = math.inf if s.maximum is None else float(s.maximum)
+        return _Sig(s.name, 1.0, 0.0, True, lo, hi, lo, hi, False, {}, s.unit or "")
+    if s.is_signed:
+        bit_lo, bit_hi = -(1 << (s.length - 1)), (1 << (s.length - 1)) - 1
+    else:
+        bit_lo, bit_hi = 0, (1 << s.length) - 1
+    scale, offset = s.scale, s.offset
+    if scale == 0:
+        raise ValueError(f"signal {s.name}: scale 0")
+    rep = sorted((bit_lo * scale + offset, bit_hi * scale + offset))
+    lo = rep[0] if s.minimum is None else max(float(s.minimum), rep[0])
+    hi = rep[1] if s.maximum is None else min(float(s.maximum), rep[1])
+    if lo > hi:
+        raise ValueError(f"signal {s.name}: empty range [{s.minimum}, {s.maximum}] for its bits")
+    r_a, r_b = sorted(((lo - offset) / scale, (hi - offset) / scale))
+    eps = 1e-9 * max(1.0, abs(r_a), abs(r_b))
+    raw_lo, raw_hi = max(bit_lo, math.ceil(r_a - eps)), min(bit_hi, math.floor(r_b + eps))
+    choices = {str(v): k for k, v in (s.choices or {}).items()}
+    integral = scale == 1 and offset == 0
+    return _Sig(s.name, scale, offset, False, lo, hi, raw_lo, raw_hi, integral, choices, s.unit or "")
+
+
+def _build_msg(m) -> _Msg:
+    sigs = {s.name: _build_sig(s) for s in m.signals}
+    cnt = dbcutil.counter_signal(m)
+    crc = dbcutil.crc_signal(m)
+    crc_byte = None
+    if crc is not None:
+        if (crc.length != 8 or crc.start % 8 or crc.is_signed or crc.byte_order != "little_endian"
+                or crc.scale != 1 or crc.offset != 0):
+            raise ValueError(f"{m.name}.{crc.name}: a CRC signal must be an unscaled unsigned byte-aligned "
+                             f"8-bit Intel signal")
+        crc_byte = crc.start // 8
+    if cnt is not None and (cnt.is_signed or cnt.scale != 1 or cnt.offset != 0 or cnt.length > 8):
+        raise ValueError(f"{m.name}.{cnt.name}: a counter must be an unscaled unsigned signal of <= 8 bits")
+    special = {x.name for x in (cnt, crc) if x is not None}
+    return _Msg(
+        name=m.name, frame_id=m.frame_id, length=m.length, extended=m.is_extended_frame,
+        sender=m.senders[0] if m.senders else None, cycle_s=dbcutil.cycle_time_s(m), sigs=sigs,
+        user=tuple(s.name for s in m.signals if s.name not in special),
+        counter=None if cnt is None else cnt.name, counter_mod=1 if cnt is None else 1 << cnt.length,
+        crc=None if crc is None else crc.name, crc_byte=crc_byte, cmsg=m,
+    )
+
+
+class Codec:
+    """Encode/decode frames of the BEIPS databases.
+
+    db:          a cantools Database (default: both DBC files via rt.dbcutil.load_database()).
+    on_event:    optional callable(CodecEvent), called for every event (exceptions are swallowed and
+                 counted in stats.callback_error).
+    clamp:       default for encode(): clamp out-of-range values instead of raising.
+    max_delta:   largest forward counter jump still counted as "skipped" (lost frames); bigger jumps
+                 (i.e. the counter moved backwards) are "stale".
+    """
+
+    def __init__(self, db=None, *, on_event: Callable[[CodecEvent], Any] | None = None,
+                 clamp: bool = False, max_delta: int = 7):
+        self.db = dbcutil.default_database() if db is None else db
+        self.on_event = on_event
+        self.clamp = clamp
+        self.max_delta = max_delta
+        self.stats = CodecStats()
+        self._by_name: dict[str, _Msg] = {}
+        self._by_id: dict[tuple[int, bool], _Msg] = {}
+        for m in self.db.messages:
+            info = _build_msg(m)
+            self._by_name[m.name] = info
+            self._by_id[(m.frame_id, m.is_extended_frame)] = info
+        self._tx_counter: dict[str, int] = {}
+        # (frame_id, channel) -> [last counter, candidate for resync or None]
+        self._rx_counter: dict[tuple[int, Any], list] = {}
+        self._last_rx: dict[tuple[int, Any], float] = {}
+        self._timed_out: set[tuple[int, Any]] = set()
+
+    # ------------------------------------------------------------------ helpers
+    def message_names(self) -> list[str]:
+        return list(self._by_name)
+
+    def has_counter(self, name: str) -> bool:
+        return self._info(name).counter is not None
+
+    def has_crc(self, name: str) -> bool:
+        return self._info(name).crc is not None
+
+    def signal_range(self, name: str, signal: str) -> tuple[float, float]:
+        """Valid physical range of a signal: DBC [min, max] within what its bits can represent."""
+        s = self._info(name).sigs[signal]
+        return s.lo, s.hi
+
+    def choice_name(self, name: str, signal: str, value) -> str | None:
+        """VAL_ label of a value (None if the signal has no such entry)."""
+        for label, number in self._info(name).sigs[signal].choices.items():
+            if number == value:
+                return label
+        return None
+
+    def frame_id(self, name: str) -> int:
+        return self._info(name).frame_id
+
+    def _info(self, name: str) -> _Msg:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise ValueError(f"unknown message {name!r}; known: {', '.join(sorted(self._by_name))}") from None
+
+    def _msg_stats(self, name: str) -> dict[str, int]:
+        d = self.stats.by_message.get(name)
+        if d is None:
+            d = self.stats.by_message[name] = _zero_counts()
+        return d
+
+    def _sender_stats(self, sender: str | None) -> dict[str, int]:
+        key = sender or "?"
+        d = self.stats.by_sender.get(key)
+        if d is None:
+            d = self.stats.by_sender[key] = _zero_counts()
+        return d
+
+    def _event(self, kind: str, info: _Msg | None, frame_id: int | None, detail: str, channel=None,
+               timestamp=None, signal=None, value=None, n: int = 1) -> None:
+        setattr(self.stats, kind, getattr(self.stats, kind) + n)
+        if info is not None:
+            self._msg_stats(info.name)[kind] += n
+            self._sender_stats(info.sender)[kind] += n
+        if self.on_event is not None:
+            try:
+                self.on_event(CodecEvent(kind, None if info is None else info.name, frame_id, detail,
+                                         channel, timestamp, signal, value))
+            except Exception:  # the callback must not break the receive loop
+                self.stats.callback_error += 1
+                LOG.exception("codec on_event callback failed")
+
+    # ------------------------------------------------------------------ encode
+    def encode(self, name: str, signals: dict[str, Any], *, clamp: bool | None = None,
+               timestamp: float = 0.0, channel: Any = None) -> can.Message:
+        """Build a classic 11-bit CAN frame for message `name` from physical values.
+
+        `signals` maps every signal of the message (except Counter and CRC, which are filled in) to a
+        number, a bool or a VAL_ label. Supplying Counter or CRC explicitly overrides them (fault
+        injection); a supplied Counter also sets the sequence the next frames continue from.
+        """
+        info = self._info(name)
+        clamp = self.clamp if clamp is None else clamp
+        unknown = set(signals) - set(info.sigs)
+        if unknown:
+            raise ValueError(f"{name}: unknown signal(s) {sorted(unknown)}; signals are {list(info.sigs)}")
+        missing = [s for s in info.user if s not in signals]
+        if missing:
+            raise ValueError(f"{name}: missing signal(s) {missing}")
+        raw: dict[str, int | float] = {}
+        for sname in info.user:
+            raw[sname] = self._to_raw(info, info.sigs[sname], signals[sname], clamp)
+        if info.counter is not None:
+            if info.counter in signals:
+                c = int(signals[info.counter])
+                if not 0 <= c < info.counter_mod:
+                    raise ValueError(f"{name}.{info.counter}: {c} outside 0..{info.counter_mod - 1}")
+            else:
+                c = (self._tx_counter.get(name, -1) + 1) % info.counter_mod
+            self._tx_counter[name] = c
+            raw[info.counter] = c
+        if info.crc is not None:
+            raw[info.crc] = 0
+        data = bytearray(info.cmsg.encode(raw, scaling=False, padding=False, strict=False))
+        if info.crc is not None:
+            if info.crc in signals:
+                data[info.crc_byte] = int(signals[info.crc]) & 0xFF
+            else:
+                data[info.crc_byte] = crc8_sae_j1850(self._crc_payload(info, data))
+        self.stats.tx_frames += 1
+        self._msg_stats(name)["tx"] += 1
+        self._sender_stats(info.sender)["tx"] += 1
+        return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=bytes(data),
+                           dlc=len(data), timestamp=timestamp, channel=channel)
+
+    def _to_raw(self, info: _Msg, s: _Sig, value: Any, clamp: bool) -> int | float:
+        if isinstance(value, str):
+            if value not in s.choices:
+                raise ValueError(f"{info.name}.{s.name}: {value!r} is not one of {list(s.choices)}")
+            value = s.choices[value]
+        elif hasattr(value, "value") and not isinstance(value, (int, float)):  # NamedSignalValue
+            value = value.value
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{info.name}.{s.name}: {value!r} is not a number") from None
+        if math.isnan(v):
+            raise ValueError(f"{info.name}.{s.name}: NaN")
+        tol = 1e-9 * max(1.0, abs(s.lo), abs(s.hi))
+        if v < s.lo - tol or v > s.hi + tol:
+            if not clamp:
+                unit = f" {s.unit}" if s.unit else ""
+                raise ValueError(f"{info.name}.{s.name}: {v:g}{unit} outside [{s.lo:g}, {s.hi:g}]")
+            v = min(max(v, s.lo), s.hi)
+            self._event("clamped", info, info.frame_id, f"{s.name} clamped to {v:g}", signal=s.name, value=v)
+        if s.is_float:
+            return v
+        r = round((v - s.offset) / s.scale)
+        return min(max(r, s.raw_lo), s.raw_hi)  # rounding at the edges
+
+    @staticmethod
+    def _crc_payload(info: _Msg, data) -> bytes:
+        return bytes(data[:info.crc_byte]) + bytes(data[info.crc_byte + 1:])
+
+    # ------------------------------------------------------------------ decode
+    def decode(self, msg: can.Message) -> Decoded | None:
+        """Decode a received frame; never raises. None if the frame must not be used."""
+        try:
+            return self._decode(msg)
+        except Exception as exc:  # last line of defence: report, never propagate
+            fid = getattr(msg, "arbitration_id", None)
+            self._event("decode_error", None, fid, f"{type(exc).__name__}: {exc}",
+                        getattr(msg, "channel", None), getattr(msg, "timestamp", None))
+            return None
+
+    def _decode(self, msg: can.Message) -> Decoded | None:
+        st = self.stats
+        st.rx_frames += 1
+        fid, ch, ts = msg.arbitration_id, msg.channel, msg.timestamp
+        if msg.is_error_frame:
+            self._event("error_frame", None, fid, "error frame", ch, ts)
+            return None
+        if msg.is_remote_frame:
+            self._event("remote_frame", None, fid, f"remote frame 0x{fid:X}", ch, ts)
+            return None
+        if msg.is_fd:
+            self._event("fd_frame", None, fid, f"CAN FD frame 0x{fid:X}", ch, ts)
+            return None
+        info = self._by_id.get((fid, bool(msg.is_extended_id)))
+        if info is None:
+            if msg.is_extended_id:
+                self._event("extended_id", None, fid, f"29-bit identifier 0x{fid:08X}", ch, ts)
+            else:
+                if fid in st.unknown_ids or len(st.unknown_ids) < 4096:
+                    st.unknown_ids[fid] = st.unknown_ids.get(fid, 0) + 1
+                self._event("unknown_id", None, fid, f"unknown identifier 0x{fid:03X}", ch, ts)
+            return None
+        self._msg_stats(info.name)["rx"] += 1
+        self._sender_stats(info.sender)["rx"] += 1
+        data = msg.data
+        if msg.dlc != info.length or len(data) != info.length:
+            self._event("wrong_dlc", info, fid, f"{info.name}: DLC {msg.dlc} / {len(data)} data bytes, "
+                        f"expected {info.length}", ch, ts)
+            return None
+        if info.crc is not None:
+            want = crc8_sae_j1850(self._crc_payload(info, data))
+            got = data[info.crc_byte]
+            if got != want:
+                self._event("bad_crc", info, fid, f"{info.name}: CRC 0x{got:02X}, computed 0x{want:02X}",
+                            ch, ts, info.crc, got)
+                return None
+        try:
+            raw = info.cmsg.decode(bytes(data), decode_choices=False, scaling=False)
+        except Exception as exc:
+            self._event("decode_error", info, fid, f"{info.name}: {exc}", ch, ts)
+            return None
+        events: list[str] = []
+        key = (fid, ch)
+        self._last_rx[key] = ts
+        self._timed_out.discard(key)
+        counter = None
+        if info.counter is not None:
+            counter = int(raw[info.counter])
+            self._check_counter(info, key, counter, events, ch, ts)
+        values: dict[str, float | int] = {}
+        for sname, r in raw.items():
+            s = info.sigs[sname]
+            if s.is_float:
+                v = float(r)
+                if math.isnan(v):
+                    events.append("nan")
+                    self._event("nan", info, fid, f"{info.name}.{sname} is NaN", ch, ts, sname, v)
+                    values[sname] = v
+                    continue
+                if v < s.lo or v > s.hi:
+                    events.append("out_of_range")
+                    self._event("out_of_range", info, fid, f"{info.name}.{sname} = {v:g} outside "
+                                f"[{s.lo:g}, {s.hi:g}]", ch, ts, sname, v)
+                values[sname] = v
+                continue
+            v = r if s.integral else r * s.scale + s.offset
+            if r < s.raw_lo or r > s.raw_hi:
+                events.append("out_of_range")
+                self._event("out_of_range", info, fid, f"{info.name}.{sname} = {v:g} {s.unit} outside "
+                            f"[{s.lo:g}, {s.hi:g}]", ch, ts, sname, v)
+            values[sname] = v
+        st.rx_decoded += 1
+        if not events:
+            st.rx_ok += 1
+        return Decoded(info.name, fid, values, ts, ch, info.sender, counter, tuple(events))
+
+    def _check_counter(self, info: _Msg, key, c: int, events: list[str], ch, ts) -> None:
+        state = self._rx_counter.get(key)
+        if state is None:                       # first frame from this sender: synchronise
+            self._rx_counter[key] = [c, None]
+            return
+        last, candidate = state
+        mod = info.counter_mod
+        delta = (c - last) % mod
+        if delta == 1:
+            state[0], state[1] = c, None
+            return
+        if candidate is not None and (c - candidate) % mod == 1:
+            # two consecutive frames agree on a new sequence (sender restarted): resynchronise
+            state[0], state[1] = c, None
+            return
+        if delta == 0:
+            kind, detail = "counter_repeated", f"{info.name}: counter {c} repeated"
+            state[1] = None
+        elif delta <= self.max_delta:
+            lost = delta - 1
+            kind, detail = "counter_skipped", f"{info.name}: counter {last} -> {c}, {lost} frame(s) lost"
+            self.stats.frames_lost += lost
+            self._msg_stats(info.name)["frames_lost"] += lost
+            self._sender_stats(info.sender)["frames_lost"] += lost
+            state[0], state[1] = c, None
+        else:
+            kind, detail = "counter_stale", f"{info.name}: counter {last} -> {c} (older or reordered frame)"
+            state[1] = c
+        events.append(kind)
+        self._event(kind, info, info.frame_id, detail, ch, ts, info.counter, c)
+
+    # ------------------------------------------------------------------ timeouts, reset
+    def check_timeouts(self, now: float, factor: float = 3.0) -> list[str]:
+        """Report (once per outage) every message/sender seen before but silent for more than
+        `factor` x its GenMsgCycleTime at time `now` (same clock as the frames' timestamps).
+        Returns the names of the messages that timed out in this call."""
+        out = []
+        for key, last in self._last_rx.items():
+            if key in self._timed_out:
+                continue
+            info = self._by_id.get((key[0], False)) or self._by_id.get((key[0], True))
+            if info is None or not info.cycle_s:
+                continue
+            if now - last > factor * info.cycle_s:
+                self._timed_out.add(key)
+                out.append(info.name)
+                self._event("timeout", info, info.frame_id, f"{info.name}: no frame for {now - last:.3f} s "
+                            f"(cycle {info.cycle_s * 1000:g} ms)", key[1], now)
+        return out
+
+    def reset(self, stats: bool = False) -> None:
+        """Forget counter sequences and timing (e.g. after a restart); optionally zero the stats."""
+        self._tx_counter.clear()
+        self._rx_counter.clear()
+        self._last_rx.clear()
+        self._timed_out.clear()
+        if stats:
+            self.stats = CodecStats()
