@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/beips dbc --summary
+	$(VENV)/bin/beips run --profile LP1 --record runs/make-run
 
 test: $(STAMP)
 	CI=true $(PY) -m pytest -q

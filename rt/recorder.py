@@ -59,6 +59,11 @@ class CanRecorder:
         self._bucket.clear()
         self._seq = 0
 
+    def discard_step(self) -> None:
+        """Drop the frames of the current (canonical) step, e.g. a repeated start-up burst."""
+        self._bucket.clear()
+        self._seq = 0
+
     def _emit(self, msg: can.Message) -> None:
         self._blf.on_message_received(msg)
         self._log.on_message_received(msg)

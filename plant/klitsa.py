@@ -1,0 +1,202 @@
+"""The whole M.V. Klitsa plant: the BEIPS (battery, shore charger, two DC/DC converters on the 750 V bus,
+two PMSM drives, islanding converter + hotel load) coupled to the ship (two azimuth thrusters, two
+drivetrains, hull). Pure computation: `KlitsaPlant.step(dt, PlantIn) -> PlantOut`.
+
+Electrical topology (thesis ch. 5.1, Figure 60): the battery and the shore charger share the low-voltage
+node; the DC/DC converters (plant/dcdc.py) move power between that node and the 750 V DC bus
+(plant/dcbus.py) that feeds the two drives (plant/pmsm.py) and the islanding converter (plant/hotel.py).
+
+Order of evaluation within one step (explicit coupling through the previous step's states, so each
+component is advanced exactly once; all coupling variables are slow compared with the step):
+  1. drives: machine currents advance with the bus voltage and shaft speed at the start of the step,
+     giving electromagnetic torque and DC-side power;
+  2. islanding converter: DC-side power of the hotel load;
+  3. DC grid: converters + bus capacitor, with the battery voltage at the start of the step, giving the
+     battery-side current demand of the converters;
+  4. shore charger: output current into the battery node (carrying the load while connected);
+  5. battery: advances with the net current (demand - charger);
+  6. ship: thrusters, drivetrains and hull advance with the motor torques.
+
+Energy bookkeeping (`PlantOut.energy`, J, cumulative): every source, sink, loss and storage change,
+so a test can close the balance of the whole plant (`energy_residual()`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from plant.battery import Battery, BatteryIn, BatteryOut
+from plant.charger import ChargerIn, ChargerOut, ShoreCharger
+from plant.dcbus import DCGrid, DCGridIn, DCGridOut
+from plant.hotel import IslandingConverter, IslandingIn, IslandingOut
+from plant.params import ParameterSet, load
+from plant.pmsm import DriveIn, DriveOut, PMSMDrive
+from plant.ship import Ship, ShipIn, ShipOut
+
+
+@dataclass(slots=True)
+class PlantIn:
+    # drive commands (Drv1_Cmd / Drv2_Cmd)
+    id_ref: tuple = (0.0, 0.0)            # A
+    iq_ref: tuple = (0.0, 0.0)            # A
+    drive_enable: tuple = (False, False)
+    # converter command (Conv_Cmd)
+    conv_enable: tuple = (True, False)
+    v_set: float = 750.0                  # V
+    i_lim_discharge: float = 3000.0       # A, battery-side limit for both converters together
+    i_lim_charge: float = 7000.0          # A
+    # charger command (Chg_Cmd)
+    charger_contactor_req: bool = False
+    charger_i_ref: float = 0.0            # A, battery charge-current reference
+    charger_v_limit: float = 630.0        # V
+    # helm (Helm_Cmd / Helm_ShoreCmd)
+    azimuth_ref_deg: tuple = (0.0, 0.0)
+    clutch: tuple = (True, True)
+    shore_connected: bool = False
+    # scenario
+    hotel_ac_w: float = 11.6e3            # W, AC hotel load (PARAMETERS.md section 7 mean)
+    prescribed_speed: float | None = None  # m/s, used when the ship runs in 'prescribed' mode
+    berth: bool = False
+    # faults / protections
+    battery_contactor: bool = True
+    conv_fault: tuple = (False, False)
+
+
+@dataclass(slots=True)
+class PlantEnergy:
+    """Cumulative energies [J]. Signs: battery_out + charger_out = everything else."""
+    battery_out: float = 0.0       # battery terminal energy delivered (+ out)
+    charger_out: float = 0.0       # shore charger energy delivered into the battery node
+    drive_dc: list = field(default_factory=lambda: [0.0, 0.0])     # drive DC input energy
+    motor_shaft: list = field(default_factory=lambda: [0.0, 0.0])  # electromagnetic torque x speed
+    drive_loss: list = field(default_factory=lambda: [0.0, 0.0])   # copper + iron + inverter
+    drive_stored: list = field(default_factory=lambda: [0.0, 0.0]) # magnetic energy change
+    hotel_ac: float = 0.0
+    islanding_loss: float = 0.0
+    converter_loss: float = 0.0
+    bus_stored: float = 0.0        # DC-link capacitor energy change
+    bus_unserved: float = 0.0      # load the bus could not serve (converter limits)
+    bus_chopper: float = 0.0       # surplus burnt by the bus clamp
+    battery_loss: float = 0.0
+
+
+@dataclass(slots=True)
+class PlantOut:
+    t: float
+    battery: BatteryOut
+    charger: ChargerOut
+    grid: DCGridOut
+    drives: tuple          # (DriveOut, DriveOut)
+    islanding: IslandingOut
+    ship: ShipOut
+    energy: PlantEnergy
+    hotel_ac_w: float
+
+
+class KlitsaPlant:
+    """The M.V. Klitsa plant. `dynamics`: '1dof' (default, as the thesis validated), '3dof' or
+    'prescribed' (the measured speed profile drives the hull); `damping`: 'revised' or 'linear'."""
+
+    def __init__(self, params: ParameterSet | None = None, *, dynamics: str = "1dof",
+                 damping: str = "revised", soc0: float = 1.0):
+        self.params = p = params or load("klitsa")
+        self.battery = Battery(p.battery, soc0=soc0)
+        self.charger = ShoreCharger(p.charger)
+        self.grid = DCGrid(p.converter, p.dcbus)
+        self.islanding = IslandingConverter(p.hotel)
+        self.drives = (PMSMDrive(p.drive), PMSMDrive(p.drive))
+        self.ship = Ship(p, dynamics=dynamics, damping=damping)
+        self.t = 0.0
+        self.energy = PlantEnergy()
+        self._gin = DCGridIn()
+        self._din = (DriveIn(), DriveIn())
+        self._iin = IslandingIn()
+        self._cin = ChargerIn()
+        self._bin = BatteryIn()
+        self._sin = ShipIn()
+        b0 = self.battery.step(0.0, BatteryIn(0.0, True))
+        self.out = PlantOut(0.0, b0, self.charger.step(0.0, ChargerIn(v_batt=b0.v_term)), self.grid.out,
+                            (DriveOut(), DriveOut()), IslandingOut(), self.ship.out, self.energy, 0.0)
+
+    def step(self, dt: float, inp: PlantIn) -> PlantOut:
+        prev = self.out
+        e = self.energy
+        v_bus = self.grid.v_bus
+        omega = self.ship.out.motor_speed_rad_s
+        # 1. drives
+        douts = []
+        for k in (0, 1):
+            di = self._din[k]
+            di.id_ref = inp.id_ref[k]
+            di.iq_ref = inp.iq_ref[k]
+            di.enable = bool(inp.drive_enable[k])
+            di.v_dc = v_bus
+            di.omega_m = omega[k]
+            d = self.drives[k].step(dt, di)
+            douts.append(d)
+            e.drive_dc[k] += d.p_dc * dt
+            e.motor_shaft[k] += d.p_mech * dt
+            e.drive_loss[k] += (d.p_copper + d.p_iron + d.p_inverter) * dt
+            e.drive_stored[k] += d.p_stored * dt
+        # 2. hotel through the islanding converter
+        ii = self._iin
+        ii.p_ac = inp.hotel_ac_w
+        ii.v_bus = v_bus
+        io = self.islanding.step(dt, ii)
+        e.hotel_ac += max(inp.hotel_ac_w, 0.0) * dt
+        e.islanding_loss += io.p_loss * dt
+        # 3. DC grid
+        gi = self._gin
+        gi.enable1, gi.enable2 = bool(inp.conv_enable[0]), bool(inp.conv_enable[1])
+        gi.fault1, gi.fault2 = bool(inp.conv_fault[0]), bool(inp.conv_fault[1])
+        gi.v_set = inp.v_set
+        gi.p_drive1, gi.p_drive2 = douts[0].p_dc, douts[1].p_dc
+        gi.p_hotel_dc = io.p_dc
+        gi.v_batt = prev.battery.v_term if prev.battery.contactor_closed else 0.0
+        gi.i_lim_discharge = inp.i_lim_discharge
+        gi.i_lim_charge = inp.i_lim_charge
+        go = self.grid.step(dt, gi)
+        e.converter_loss += go.p_loss * dt
+        e.bus_stored += go.dW
+        e.bus_unserved += go.p_unserved * dt
+        e.bus_chopper += go.p_chopper * dt
+        # 4. charger at the battery node
+        ci = self._cin
+        ci.shore_connected = bool(inp.shore_connected)
+        ci.contactor_req = bool(inp.charger_contactor_req)
+        ci.i_ref = inp.charger_i_ref
+        ci.v_limit = inp.charger_v_limit
+        ci.i_load = go.i_batt_side
+        ci.v_batt = prev.battery.v_term
+        co = self.charger.step(dt, ci)
+        # 5. battery
+        bi = self._bin
+        bi.current = go.i_batt_side - co.i_out
+        bi.contactor_cmd = bool(inp.battery_contactor)
+        e0_out, e0_loss = prev.battery.energy_out_J, prev.battery.energy_loss_J
+        bo = self.battery.step(dt, bi)
+        e.battery_out += bo.energy_out_J - e0_out
+        e.battery_loss += bo.energy_loss_J - e0_loss
+        # the node: battery + charger deliver exactly what the converters draw (same v_term)
+        e.charger_out += co.i_out * bo.v_term * dt
+        # 6. ship
+        si = self._sin
+        si.motor_torque = (douts[0].torque, douts[1].torque)
+        si.azimuth_ref_deg = inp.azimuth_ref_deg
+        si.clutch = inp.clutch
+        si.prescribed_speed = inp.prescribed_speed
+        si.berth = inp.berth
+        so = self.ship.step(dt, si)
+        self.t += dt
+        out = self.out = PlantOut(self.t, bo, co, go, (douts[0], douts[1]), io, so, e, inp.hotel_ac_w)
+        return out
+
+    def energy_residual(self) -> tuple[float, float]:
+        """(residual J, reference J) of the electrical energy balance of the whole plant:
+        battery + charger = drive DC inputs + hotel + islanding and converter losses + bus storage
+        + unserved (negative) + chopper; and each drive: DC input = shaft + losses + stored."""
+        e = self.energy
+        src = e.battery_out + e.charger_out
+        sink = (sum(e.drive_dc) + e.hotel_ac + e.islanding_loss + e.converter_loss + e.bus_stored
+                - e.bus_unserved + e.bus_chopper)
+        ref = max(abs(src), abs(sink), 1.0)
+        return src - sink, ref

@@ -1,0 +1,99 @@
+"""`beips plant`: the plant process behind the bus."""
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+HELP = "run the plant process (fixed-step loop, rest-bus, command supervision) on a bus"
+DESCRIPTION = """\
+Run the Klitsa plant as a node on a bus. Every step it decodes the commands (counter/CRC/timeout checked),
+advances the physics and sends every plant message of both DBC files at its DBC cycle time (the thesis DAQ
+messages too), plus the helm commands from the profile unless HELM is external.
+
+modes:
+  lockstep  deterministic SIL: sends SimClock after each step's status frames and advances only when
+            every controller due at that step has acknowledged it (default step 10 ms)
+  realtime  fixed-step loop with absolute deadlines at --rate Hz, paced at --speed x real time
+
+examples:
+  beips plant --bus zenoh:bench --profile LP1 --mode lockstep
+  beips plant --bus socketcan:vcan0 --rate 1000 --mode realtime --external DRV1_CTRL
+"""
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--bus", default="zenoh:bench", help="bus URL (default zenoh:bench)")
+    p.add_argument("--profile", default="LP1", help="LP1, LP2, LP3, day or a profile CSV (default LP1)")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="lockstep")
+    p.add_argument("--rate", type=float, default=None,
+                   help="plant step rate [Hz] (default 100 in lockstep = 10 ms, 1000 in realtime)")
+    p.add_argument("--speed", type=float, default=1.0, help="real-time pacing factor (realtime mode)")
+    p.add_argument("--external", nargs="*", default=[], metavar="NODE",
+                   help="nodes left to external ECUs: CONV_CTRL CHG_CTRL DRV1_CTRL DRV2_CTRL HELM")
+    p.add_argument("--until", type=float, default=None, help="stop at this sim time [s] (default profile end)")
+    p.add_argument("--vessel-dynamics", action="store_true", help="integrate the hull instead of prescribing speed")
+    p.add_argument("--damping", choices=("revised", "linear"), default="revised")
+    p.add_argument("--soc0", type=float, default=1.0)
+    p.add_argument("--ack-timeout", type=float, default=5.0,
+                   help="lockstep: seconds to wait for a controller's acknowledge before failing (default 5)")
+    p.add_argument("--overrun", choices=("continue", "skip", "halt"), default="continue",
+                   help="realtime overrun policy (default continue)")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="write can.blf, can.log and plant_summary.json into DIR")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-summary", action="store_true", help="do not print the summary at the end")
+
+
+def run(args) -> int:
+    from rt.busurl import BusURLError, open_bus
+    from rt.lockstep import CONTROLLER_NODES, LockstepTimeout
+    from rt.plant_node import PlantNode, PlantNodeConfig, write_json
+    from rt.summary import format_summary
+
+    known = set(CONTROLLER_NODES) | {"HELM"}
+    bad = [n for n in args.external if n not in known]
+    if bad:
+        print(f"beips plant: unknown --external node(s) {bad}; known: {' '.join(sorted(known))}", file=sys.stderr)
+        return 2
+    rate = args.rate or (100.0 if args.mode == "lockstep" else 1000.0)
+    if not (1.0 <= rate <= 10000.0):
+        print(f"beips plant: --rate {rate} outside 1..10000 Hz", file=sys.stderr)
+        return 2
+    cfg = PlantNodeConfig(profile=args.profile, dt=1.0 / rate, mode=args.mode, speed=args.speed,
+                          external=tuple(args.external),
+                          dynamics="1dof" if args.vessel_dynamics else "prescribed", damping=args.damping,
+                          soc0=args.soc0, until=args.until, ack_timeout_s=args.ack_timeout,
+                          record_dir=args.record, overrun_policy=args.overrun, progress=not args.no_progress)
+    try:
+        bus = open_bus(args.bus)
+    except (BusURLError, OSError, ValueError) as exc:
+        print(f"beips plant: {exc}", file=sys.stderr)
+        return 2
+    try:
+        node = PlantNode(bus, cfg)
+    except Exception as exc:  # noqa: BLE001 - bad profile/parameters: report clearly
+        bus.shutdown()
+        print(f"beips plant: {exc}", file=sys.stderr)
+        return 2
+
+    def on_signal(signum, frame):
+        node.stop()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    rc = 0
+    try:
+        node.run()
+    except LockstepTimeout as exc:
+        print(f"beips plant: {exc}", file=sys.stderr)
+        rc = 3
+    finally:
+        summary = node.summary()
+        summary["exit"] = "stopped" if node.stopped else ("lockstep timeout" if rc == 3 else "completed")
+        node.close()
+        bus.shutdown()
+        if args.record:
+            write_json(Path(args.record) / "plant_summary.json", summary)
+    if not args.no_summary:
+        print(format_summary(summary))
+    return rc

@@ -1,0 +1,174 @@
+"""`beips run`: start the plant, the built-in controllers and the telemetry node as separate processes,
+supervise them, shut down cleanly on Ctrl-C/SIGTERM, and write the run record and summary."""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rt.procs import Supervisor, beips_argv, describe_exit
+
+CONTROLLER_ARGS = {
+    "CONV_CTRL": ["converter"],
+    "CHG_CTRL": ["charger"],
+    "DRV1_CTRL": ["drive", "--drive", "1"],
+    "DRV2_CTRL": ["drive", "--drive", "2"],
+}
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class RunConfig:
+    profile: str = "LP1"
+    bus: str | None = None            # None: a private Zenoh bench on loopback
+    mode: str = "lockstep"
+    speed: float = 1.0
+    rate: float | None = None
+    external: tuple = ()
+    record: str | None = None
+    until: float | None = None
+    telemetry: bool = True
+    restart: bool = False
+    ack_timeout: float = 5.0
+    progress: bool = True
+    extra_plant_args: list = field(default_factory=list)
+
+
+def bus_urls(bus: str | None) -> tuple[str, str]:
+    """(plant URL, others URL). Default: Zenoh on a free loopback port, the plant listening."""
+    if bus is None:
+        port = free_port()
+        return (f"zenoh:bench?listen=tcp/127.0.0.1:{port}", f"zenoh:bench?connect=tcp/127.0.0.1:{port}")
+    return bus, bus
+
+
+class Launcher:
+    def __init__(self, cfg: RunConfig, echo=print):
+        self.cfg = cfg
+        self.echo = echo
+        self.sup = Supervisor(echo=echo)
+        self.record = Path(cfg.record or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{cfg.profile}")
+        self.record.mkdir(parents=True, exist_ok=True)
+        self._stop = False
+        self.died: list[str] = []
+
+    def _on_signal(self, signum, frame):
+        self._stop = True
+
+    def start(self) -> None:
+        cfg = self.cfg
+        plant_url, node_url = bus_urls(cfg.bus)
+        self.plant_url, self.node_url = plant_url, node_url
+        logs = self.record
+        plant_args = ["plant", "--bus", plant_url, "--profile", cfg.profile, "--mode", cfg.mode,
+                      "--speed", str(cfg.speed), "--record", str(self.record), "--ack-timeout", str(cfg.ack_timeout),
+                      "--no-summary"]
+        if cfg.rate:
+            plant_args += ["--rate", str(cfg.rate)]
+        if cfg.until is not None:
+            plant_args += ["--until", str(cfg.until)]
+        if cfg.external:
+            plant_args += ["--external", *cfg.external]
+        if not cfg.progress:
+            plant_args.append("--no-progress")
+        plant_args += list(cfg.extra_plant_args)
+        # the plant listens first (it owns the Zenoh endpoint); the others connect to it
+        self.sup.start("PLANT", beips_argv(*plant_args))
+        time.sleep(0.3)
+        if cfg.telemetry:
+            try:
+                import rt.commands.telemetry  # noqa: F401
+            except ModuleNotFoundError:
+                pass
+            else:
+                self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", node_url, "--save",
+                                                       str(self.record / "telemetry.rrd")),
+                               essential=False, log_path=str(logs / "telemetry.log"))
+        for node, a in CONTROLLER_ARGS.items():
+            if node in cfg.external:
+                continue
+            self.sup.start(node, beips_argv("ctrl", *a, "--bus", node_url, "--mode", cfg.mode,
+                                            "--speed", str(cfg.speed), "--quiet"),
+                           log_path=str(logs / f"{node.lower()}.log"))
+
+    def supervise(self) -> int:
+        old_int = signal.signal(signal.SIGINT, self._on_signal)
+        old_term = signal.signal(signal.SIGTERM, self._on_signal)
+        rc = 0
+        try:
+            while True:
+                if self._stop:
+                    self.echo("[launcher] stopping (signal)")
+                    break
+                ended = self.sup.poll()
+                plant_done = False
+                for p in ended:
+                    if p.name == "PLANT":
+                        plant_done = True
+                        if p.returncode != 0:
+                            self.echo(f"[launcher] PLANT failed: {describe_exit(p.returncode)}")
+                            rc = 1
+                    else:
+                        self.echo(f"[launcher] {p.name} died: {describe_exit(p.returncode)}")
+                        self.died.append(f"{p.name}: {describe_exit(p.returncode)}")
+                        if self.cfg.restart and p.essential:
+                            self.echo(f"[launcher] restarting {p.name}")
+                            self.sup.restart(p.name)
+                        elif p.essential:
+                            rc = 1
+                if plant_done:
+                    break
+                time.sleep(0.2)
+        finally:
+            self.sup.stop_all(order=["PLANT"])
+            signal.signal(signal.SIGINT, old_int)
+            signal.signal(signal.SIGTERM, old_term)
+        for p in self.sup.procs.values():
+            if p.name != "PLANT" and p.essential and p.returncode not in (0, -signal.SIGTERM, None) \
+                    and not self.cfg.restart and f"{p.name}: {describe_exit(p.returncode)}" not in self.died:
+                self.echo(f"[launcher] {p.name} ended with {describe_exit(p.returncode)}")
+                rc = 1
+        if self._stop:
+            rc = rc or 130
+        return rc
+
+    def write_summary(self, rc: int) -> dict | None:
+        from rt.summary import write_summary
+        ps = self.record / "plant_summary.json"
+        if not ps.exists():
+            return None
+        s = json.loads(ps.read_text())
+        s["processes"] = {p.name: {"exit": None if p.returncode is None else describe_exit(p.returncode),
+                                   "restarts": p.restarts} for p in self.sup.procs.values()}
+        s["launcher_exit_status"] = rc
+        if self.died:
+            s.setdefault("faults", {})["processes_died"] = self.died
+        s["record"] = {"dir": str(self.record), "can_blf": "can.blf", "can_log": "can.log"}
+        write_summary(s, self.record)
+        return s
+
+
+def run(cfg: RunConfig, echo=print) -> int:
+    from rt.summary import format_summary
+    la = Launcher(cfg, echo=echo)
+    echo(f"[launcher] profile {cfg.profile}, {cfg.mode}, bus {cfg.bus or 'zenoh (loopback, private port)'}, "
+         f"record {la.record}")
+    la.start()
+    rc = la.supervise()
+    s = la.write_summary(rc)
+    if s is not None:
+        echo(format_summary(s))
+        echo(f"[launcher] record: {la.record}/summary.json, can.blf, can.log")
+    else:
+        echo("[launcher] no plant summary was written")
+        rc = rc or 1
+    return rc

@@ -1,0 +1,510 @@
+"""The plant process: the Klitsa plant behind the bus.
+
+Every step it
+  * drains the bus: each frame is recorded, decoded by the codec (counter/CRC/DLC/range checks, counted)
+    and, if it is a valid, fresh command, stored as the latest command of its message;
+  * applies the latest commands, with per-message timeouts (3 cycle times of the DBC, in sim time) and
+    the safe state of each component on a stale or invalid command:
+      drive      - current references ramp to zero (torque ramps to zero), then the inverter is disabled;
+      charger    - contactors open (current reference 0);
+      converters - hold the bus with the last valid enables; trip (both off, mode FAULT) when the timeout
+                   persists longer than `conv_trip_s`;
+    each flagged in the status messages (DrvN_Status.CmdTimeout, DcBus_Status ConvNMode = FAULT,
+    Plant_Faults counters); valid traffic restores normal operation at once;
+  * advances the physics one fixed step;
+  * sends every plant message of both DBC files due at this step (rest-bus: the thesis DAQ messages too -
+    engines become the two motors, thruster messages the azimuth state, electrical power the hotel load,
+    wind from the scenario), plus the helm commands from the profile (built-in HELM node) unless HELM is
+    external.
+
+Lockstep (rt/lockstep.py): status frames due at step k, then SimClock(k); wait for the acknowledges of
+the controllers due at k; apply the commands; advance the physics to t_{k+1}. Real time: the same step
+body on a FixedStepLoop (rt/loop.py) with absolute deadlines; controllers run on their own clocks.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from plant.klitsa import KlitsaPlant, PlantIn
+from plant.params import load
+from plant.profiles import load_profile
+from rt import lockstep
+from rt.codec import Codec
+from rt.recorder import CanRecorder
+from rt.sim import accumulate
+from rt.summary import PhaseAccumulator, build_summary
+
+PHASE_ENUM = {"berth": 0, "manoeuvring": 1, "transit": 2, "layover": 0}   # Vessel_Status.Phase VAL_
+NM_TO_FTLB = 0.737562149
+CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}
+
+# command message -> controller node, from the DBC via rt/lockstep.py
+CMD_NODE = {m: n for n, ms in lockstep.COMMAND_MESSAGES.items() for m in ms}
+HELM_MESSAGES = ("Helm_Cmd", "Helm_ShoreCmd")
+
+
+def _wrap180(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+@dataclass
+class CommandState:
+    signals: dict | None = None
+    t_valid: float = -math.inf     # sim time of the last valid frame
+    timed_out: bool = False
+    timeouts: int = 0              # timeout episodes
+    rejected: int = 0              # invalid frames (out of range, stale counter)
+
+
+@dataclass
+class PlantNodeConfig:
+    profile: str = "LP1"
+    dt: float = 0.01
+    mode: str = "lockstep"                 # lockstep | realtime
+    speed: float = 1.0                     # real-time pacing factor
+    external: tuple = ()                   # nodes left to external ECUs (e.g. DRV1_CTRL, HELM)
+    dynamics: str = "prescribed"
+    damping: str = "revised"
+    soc0: float = 1.0
+    until: float | None = None             # sim time to stop (default: profile end)
+    ack_timeout_s: float = lockstep.DEFAULT_ACK_TIMEOUT_S
+    timeout_cycles: float = 3.0            # command timeout in DBC cycle times
+    startup_grace_s: float = 1.0           # commands are not missed before this sim time
+    conv_trip_s: float = 1.0               # converter command timeout that trips the converters
+    drive_ramp_a_per_s: float = 2000.0     # current-reference ramp to zero in the drive safe state
+    record_dir: str | None = None
+    overrun_policy: str = "continue"
+    progress: bool = True
+    startup_timeout_s: float = 60.0        # lockstep: time for the controllers to join at step 0
+    resend_s: float = 1.0                  # lockstep: re-send the first step's burst this often
+
+
+class PlantNode:
+    def __init__(self, bus: can.BusABC, cfg: PlantNodeConfig, *, echo=print):
+        self.bus = bus
+        self.cfg = cfg
+        self.echo = echo
+        self.params = load("klitsa")
+        self.profile = load_profile(cfg.profile)
+        self.plant = KlitsaPlant(self.params, dynamics=cfg.dynamics, damping=cfg.damping, soc0=cfg.soc0)
+        s0 = self.profile.sample(0.0)
+        self.plant.ship.reset(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
+                              clutch=s0.clutch, u=s0.surge_u_m_s)
+        self.dt = cfg.dt
+        self.dt_ms = cfg.dt * 1000.0
+        self.codec = Codec(on_event=self._on_codec_event)
+        self.external = tuple(cfg.external)
+        self.helm_internal = "HELM" not in self.external
+        senders = ["PLANT", *lockstep.daq_senders()]
+        if self.helm_internal:
+            senders.append("HELM")
+        self.senders = tuple(senders)
+        self.controllers = tuple(lockstep.CONTROLLER_NODES)     # built-in or external: all take part
+        self.tracker = lockstep.AckTracker(timeout_s=cfg.ack_timeout_s)
+        self.cmds = {name: CommandState() for name in CMD_NODE}
+        self.helm = {name: CommandState() for name in HELM_MESSAGES}
+        from rt import dbcutil
+        db = dbcutil.default_database()
+        self.cmd_timeout = {name: cfg.timeout_cycles * dbcutil.cycle_time_s(db.get_message_by_name(name))
+                            for name in list(CMD_NODE) + list(HELM_MESSAGES)}
+        self.inp = PlantIn()
+        self.acc = PhaseAccumulator()
+        self.k = 0
+        self.t = 0.0
+        self.sample = s0
+        self.helm_override: dict = {}
+        self.recorder = CanRecorder(cfg.record_dir, canonical=cfg.mode == "lockstep") if cfg.record_dir else None
+        self.exec_last_us = 0.0
+        self.exec_max_us = 0.0
+        self.overruns = 0
+        self.faults: dict[str, int] = {"timeouts": 0, "rejected_commands": 0, "conv_trips": 0}
+        self.fault_log: list[str] = []
+        self._conv_timeout_since: float | None = None
+        self._conv_tripped = False
+        self._drive_ramp = [None, None]
+        self._charge_mode_last = None
+        self._chg_mode = 0
+        self.loop = None
+        self.stopped = False
+        self._first_step = 0
+        self._exec_max_win = 0.0
+
+    # -- receive -----------------------------------------------------------------------------------
+    def _on_codec_event(self, ev) -> None:
+        if ev.kind == "clamped":
+            return      # counted in codec.stats.clamped
+        if len(self.fault_log) < 1000:
+            self.fault_log.append(f"t={self.t:.2f} {ev.kind} {ev.message or hex(ev.frame_id or 0)}: {ev.detail}")
+
+    def handle(self, msg: can.Message) -> None:
+        if self.recorder:
+            self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
+        d = self.codec.decode(msg)
+        if d is None:
+            return
+        if self.tracker.on_decoded(d):
+            return
+        st = self.cmds.get(d.name) or (self.helm.get(d.name) if not self.helm_internal else None)
+        if st is None:
+            return
+        if not d.ok:
+            st.rejected += 1
+            self.faults["rejected_commands"] += 1
+            return
+        st.signals = d.signals
+        st.t_valid = self.t
+        if st.timed_out:
+            st.timed_out = False
+            self.fault_log.append(f"t={self.t:.2f} {d.name}: valid again")
+
+    def drain(self) -> None:
+        recv = self.bus.recv
+        while True:
+            m = recv(0.0)
+            if m is None:
+                return
+            self.handle(m)
+
+    # -- commands -> plant inputs --------------------------------------------------------------------
+    def _fresh(self, name: str, states: dict) -> dict | None:
+        st = states[name]
+        late = self.t - st.t_valid > self.cmd_timeout[name] + 1e-9
+        if st.signals is None and self.t < self.cfg.startup_grace_s:
+            return None
+        if st.signals is None or late:
+            if not st.timed_out:
+                st.timed_out = True
+                st.timeouts += 1
+                self.faults["timeouts"] += 1
+                self.fault_log.append(f"t={self.t:.2f} {name}: command timeout -> safe state")
+            return None
+        return st.signals
+
+    def apply_commands(self) -> None:
+        inp = self.inp
+        s = self.sample
+        idr, iqr, en = list(inp.id_ref), list(inp.iq_ref), list(inp.drive_enable)
+        for j, name in enumerate(("Drv1_Cmd", "Drv2_Cmd")):
+            c = self._fresh(name, self.cmds)
+            if c is not None:
+                self._drive_ramp[j] = None
+                on = bool(c["Enable"]) and c["Mode"] == 2      # Mode CURRENT
+                idr[j], iqr[j], en[j] = float(c["IdRef"]), float(c["IqRef"]), on
+            elif self.cmds[name].timed_out:
+                # safe state: ramp the current references (torque) to zero, then disable
+                step = self.cfg.drive_ramp_a_per_s * self.dt
+                idr[j] = math.copysign(max(abs(idr[j]) - step, 0.0), idr[j])
+                iqr[j] = math.copysign(max(abs(iqr[j]) - step, 0.0), iqr[j])
+                if idr[j] == 0.0 and iqr[j] == 0.0:
+                    en[j] = False
+            else:
+                en[j] = False
+        inp.id_ref, inp.iq_ref, inp.drive_enable = tuple(idr), tuple(iqr), tuple(en)
+
+        c = self._fresh("Conv_Cmd", self.cmds)
+        if c is not None:
+            self._conv_timeout_since = None
+            self._conv_tripped = False
+            inp.conv_enable = (bool(c["Conv1Enable"]), bool(c["Conv2Enable"]))
+            inp.v_set = float(c["VdcRef"])
+            inp.i_lim_discharge = float(c["IBattDisLim"])
+            inp.i_lim_charge = float(c["IBattChgLim"])
+        elif self.cmds["Conv_Cmd"].timed_out:
+            if self._conv_timeout_since is None:
+                self._conv_timeout_since = self.t
+            if not self._conv_tripped and self.t - self._conv_timeout_since >= self.cfg.conv_trip_s:
+                self._conv_tripped = True
+                self.faults["conv_trips"] += 1
+                self.fault_log.append(f"t={self.t:.2f} Conv_Cmd timeout persists: converters tripped")
+        else:
+            # before the first command: converter 1 holds the bus at its local default set-point
+            b = self.plant.out.battery
+            inp.conv_enable = (True, False)
+            inp.i_lim_discharge, inp.i_lim_charge = b.i_max_discharge, b.i_max_charge
+        inp.conv_fault = (self._conv_tripped, self._conv_tripped)
+
+        c = self._fresh("Chg_Cmd", self.cmds)
+        if c is not None:
+            inp.charger_contactor_req = bool(c["ContactorReq"])
+            inp.charger_i_ref = float(c["IRef"])
+            inp.charger_v_limit = float(c["VLim"])
+            self._chg_mode = int(c["Mode"])
+        else:
+            inp.charger_contactor_req, inp.charger_i_ref = False, 0.0
+            self._chg_mode = 0
+        if self._chg_mode != self._charge_mode_last:
+            self.acc.charge_modes.append((round(self.t, 2), CHARGE_MODE_NAMES.get(self._chg_mode, "?")))
+            self._charge_mode_last = self._chg_mode
+
+        # helm and scenario
+        inp.hotel_ac_w = s.hotel_kw * 1e3
+        inp.prescribed_speed = s.surge_u_m_s
+        inp.berth = s.berth
+        if self.helm_internal:
+            h = self._helm_signals()
+            inp.azimuth_ref_deg = (h["Az1Ref"] % 360.0, h["Az2Ref"] % 360.0)
+            inp.clutch = (bool(h["Clutch1"]), bool(h["Clutch2"]))
+            inp.shore_connected = bool(self._shore_signals()["ShoreConnReq"])
+        else:
+            h = self._fresh("Helm_Cmd", self.helm)
+            if h is not None:
+                inp.azimuth_ref_deg = (h["Az1Ref"] % 360.0, h["Az2Ref"] % 360.0)
+                inp.clutch = (bool(h["Clutch1"]), bool(h["Clutch2"]))
+            sh = self._fresh("Helm_ShoreCmd", self.helm)
+            inp.shore_connected = bool(sh["ShoreConnReq"]) if sh is not None else False
+
+    # -- helm (built-in HELM node: the profile) --------------------------------------------------------
+    def _helm_signals(self) -> dict:
+        s = self.sample
+        h = {"Drv1SpeedRef": round(s.speed_ref_rpm[0]), "Drv2SpeedRef": round(s.speed_ref_rpm[1]),
+             "Az1Ref": _wrap180(s.azimuth_ref_deg[0]), "Az2Ref": _wrap180(s.azimuth_ref_deg[1]),
+             "Clutch1": int(s.clutch[0]), "Clutch2": int(s.clutch[1])}
+        h.update({k: v for k, v in self.helm_override.items() if k in h})
+        return h
+
+    def _shore_signals(self) -> dict:
+        s = self.sample
+        h = {"ShoreConnReq": int(s.shore_connected), "ChargeModeReq": int(s.charge_request)}
+        h.update({k: v for k, v in self.helm_override.items() if k in h})
+        return h
+
+    # -- status frames ---------------------------------------------------------------------------------
+    def _signals(self, name: str) -> dict:
+        o = self.plant.out
+        b, g, ch, sh = o.battery, o.grid, o.charger, o.ship
+        if name in ("Drv1_Status", "Drv2_Status"):
+            j = 0 if name == "Drv1_Status" else 1
+            d = o.drives[j]
+            cmd = "Drv1_Cmd" if j == 0 else "Drv2_Cmd"
+            return {"Speed": sh.motor_speed_rpm[j], "Torque": d.torque, "Id": d.id, "Iq": d.iq, "Idc": d.i_dc,
+                    "Fault": int(bool(d.fault & 3)), "CmdTimeout": int(self.cmds[cmd].timed_out)}
+        if name == "DcBus_Status":
+            return {"Vdc": g.v_bus, "ConvPower": g.p_conv / 1e3, "ConvActive": g.n_active,
+                    "Conv1Mode": g.conv1.mode, "Conv2Mode": g.conv2.mode, "LoadPower": g.p_load / 1e3}
+        if name == "Batt_Status":
+            return {"Vbatt": b.v_term, "Ibatt": b.current, "SOC": b.soc, "Temp": b.temp_c}
+        if name == "Batt_Limits":
+            return {"IChgMax": b.i_max_charge, "IDisMax": b.i_max_discharge, "VMax": b.v_max, "VMin": b.v_min,
+                    "ContactorState": 2 if b.contactor_closed else 0}
+        if name in ("Conv1_Status", "Conv2_Status"):
+            c = g.conv1 if name == "Conv1_Status" else g.conv2
+            return {"Power": c.p_out / 1e3, "ILow": c.i_in, "Mode": c.mode}
+        if name == "Chg_Status":
+            return {"ShoreConnected": int(ch.connected), "ContactorClosed": int(ch.contactor_closed),
+                    "Fault": int(ch.fault), "Mode": self._chg_mode, "IOut": ch.i_out, "VOut": ch.v_out,
+                    "ShorePower": ch.p_out / 1e3}
+        if name == "Vessel_Status":
+            return {"SpeedThroughWater": sh.u, "Heading": sh.heading_deg % 360.0, "PosNorth": sh.north,
+                    "PosEast": sh.east, "Phase": PHASE_ENUM.get(self.sample.phase, 3)}
+        if name == "Thr_Status":
+            return {"Az1Act": _wrap180(sh.azimuth_deg[0]), "Az2Act": _wrap180(sh.azimuth_deg[1]),
+                    "Clutch1Engaged": int(self.inp.clutch[0]), "Clutch2Engaged": int(self.inp.clutch[1]),
+                    "Thrust1": sh.thrust[0] / 1e3, "Thrust2": sh.thrust[1] / 1e3}
+        if name == "Hotel_Status":
+            return {"AcLoad": o.hotel_ac_w / 1e3, "IslandIdc": o.islanding.i_dc}
+        if name == "Plant_Timing":
+            # ExecMax: the maximum since the previous Plant_Timing frame (the run maximum is in the summary)
+            win, self._exec_max_win = self._exec_max_win, 0.0
+            return {"StepCount": self.k & 0xFFFFFF, "ExecLast": self.exec_last_us, "ExecMax": max(win, self.exec_last_us),
+                    "Overruns": self.overruns & 0xFFF}
+        if name == "Plant_Faults":
+            st = self.codec.stats
+            return {"Timeouts": self.faults["timeouts"] & 0xFFF, "CrcErrors": st.bad_crc & 0xFFF,
+                    "CounterErrors": st.counter_errors & 0xFFF, "DlcErrors": st.wrong_dlc & 0xFFF,
+                    "UnknownIds": st.unknown_id & 0xFFF}
+        if name == "Helm_Cmd":
+            return self._helm_signals()
+        if name == "Helm_ShoreCmd":
+            return self._shore_signals()
+        if name in ("Eng1_Signals", "Eng2_Signals"):
+            j = 0 if name == "Eng1_Signals" else 1
+            n = "Eng1_" if j == 0 else "Eng2_"
+            d = o.drives[j]
+            rated = float(self.params.drive.P_rated) if "P_rated" in self.params.drive else 250e3
+            return {n + "Speed": max(sh.motor_speed_rpm[j], 0.0), n + "Load": max(d.p_mech, 0.0) / rated * 100.0,
+                    n + "Trq": max(d.torque, 0.0) * NM_TO_FTLB,
+                    n + "Throt": max(self.sample.speed_ref_rpm[j], 0.0) / 2250.0 * 100.0}
+        if name in ("Thrust1_Signals", "Thrust2_Signals"):
+            j = 0 if name == "Thrust1_Signals" else 1
+            return {"Thrst_Pos_Ref": self.sample.azimuth_ref_deg[j] % 360.0,
+                    "Thrst_Pos_Act": sh.azimuth_deg[j] % 360.0,
+                    "Thrst_Per": max(self.sample.speed_ref_rpm[j], 0.0) / 2250.0 * 100.0,
+                    "Prop_Spd": abs(sh.prop_speed_rpm[j]) / 464.0 * 100.0,
+                    "Clutch_Ena": int(self.inp.clutch[j])}
+        if name == "ElecPower_Signals":
+            return {"Elec_Pwr_Act": o.hotel_ac_w / 1e3}
+        if name == "Wind_Signals":
+            return {"Wind_Spd_Act": 0.0, "Wind_Dir_Act": 0.0}    # calm (the scenario has no wind)
+        raise KeyError(name)
+
+    def send(self, name: str, signals: dict) -> None:
+        msg = self.codec.encode(name, signals, clamp=True, timestamp=self.t)
+        try:
+            self.bus.send(msg)
+        except can.CanError as exc:
+            self.fault_log.append(f"t={self.t:.2f} send {name} failed: {exc}")
+            return
+        if self.recorder:
+            self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
+
+    def send_due(self, k: int) -> None:
+        for name in lockstep.messages_due(k, self.dt_ms, self.senders):
+            self.send(name, self._signals(name))
+        self.send(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, self.dt_ms))
+
+    # -- the step --------------------------------------------------------------------------------------
+    def physics_step(self) -> None:
+        t0 = time.perf_counter()
+        ocv0 = self.plant.out.battery.energy_ocv_J
+        o = self.plant.step(self.dt, self.inp)
+        accumulate(self.acc, self.sample.phase, self.dt, o, ocv0)
+        if self.k % 10 == 0:
+            self.acc.v_bus.append(o.grid.v_bus)
+        self.k += 1
+        self.t = self.k * self.dt
+        self.sample = self.profile.sample(self.t)
+        us = (time.perf_counter() - t0) * 1e6
+        self.exec_last_us = us
+        if us > self.exec_max_us:
+            self.exec_max_us = us
+        if us > self._exec_max_win:
+            self._exec_max_win = us
+
+    def lockstep_step(self) -> None:
+        k = self.k
+        self.drain()
+        self.tracker.expect(k, lockstep.nodes_due(k, self.dt_ms, self.controllers))
+        self.send_due(k)
+        if k == self._first_step:
+            self._startup(k)
+        resend = time.monotonic() + self.cfg.resend_s
+        while not self.tracker.complete:
+            m = self.bus.recv(min(0.2, max(self.tracker.remaining(), 1e-3)))
+            if m is not None:
+                self.handle(m)
+            elif time.monotonic() >= resend and not self.tracker.complete:
+                # a controller is late (e.g. restarted): repeat the burst; those that already
+                # acknowledged ignore the repeated SimClock
+                self.send_due(k)
+                resend = time.monotonic() + self.cfg.resend_s
+            self.tracker.raise_if_expired()
+        if self.recorder:
+            self.recorder.end_step()
+        self.apply_commands()
+        self.physics_step()
+
+    def _startup(self, k: int) -> None:
+        """First lockstep step: controllers may still be connecting. Re-send the step's burst every
+        `resend_s` until every controller has acknowledged (up to `startup_timeout_s`); a controller that
+        already acknowledged ignores the repeated SimClock. The repeated bursts are not recorded."""
+        t_start = time.monotonic()
+        resend = time.monotonic() + self.cfg.resend_s
+        while not self.tracker.complete:
+            m = self.bus.recv(0.05)
+            if m is not None:
+                self.handle(m)
+            now = time.monotonic()
+            if now - t_start > self.cfg.startup_timeout_s:
+                self.tracker.timeout_s = 0.0
+                self.tracker.raise_if_expired()
+            if now >= resend and not self.tracker.complete:
+                if self.recorder:
+                    self.recorder.discard_step()
+                self.tracker._t_expect = now   # noqa: SLF001 - restart the ack timeout
+                self.send_due(k)
+                resend = now + self.cfg.resend_s
+        self.tracker.timeout_s = self.cfg.ack_timeout_s
+
+    def realtime_step(self, k: int, t_sim: float) -> None:
+        t0 = time.perf_counter()
+        self.drain()
+        self.apply_commands()
+        self.physics_step()
+        self.send_due(self.k)
+        self.exec_last_us = us = (time.perf_counter() - t0) * 1e6
+        if us > self.exec_max_us:
+            self.exec_max_us = us
+        if us > self._exec_max_win:
+            self._exec_max_win = us
+        if self.loop is not None and self.k % 100 == 0:
+            self.overruns = self.loop.stats().overruns if self.k % 1000 == 0 else self.overruns
+
+    # -- run -------------------------------------------------------------------------------------------
+    def run(self, until: float | None = None, condition=None) -> None:
+        """Run to `until` (sim s; default: cfg.until or the profile end) or until `condition()` is true."""
+        t_end = until if until is not None else (self.cfg.until if self.cfg.until is not None
+                                                 else self.profile.duration)
+        n_end = int(math.floor(t_end / self.dt + 1e-9))
+        bar = None
+        if self.cfg.progress:
+            from tqdm import tqdm
+            bar = tqdm(total=round(t_end), initial=round(self.t), unit="sim-s", file=sys.stderr,
+                       desc=f"plant {self.profile.name} {self.cfg.mode}", dynamic_ncols=True, mininterval=1.0)
+        try:
+            if self.cfg.mode == "lockstep":
+                while self.k < n_end and not self.stopped:
+                    self.lockstep_step()
+                    if bar is not None and self.k % 100 == 0:
+                        bar.update(round(self.t) - bar.n)
+                    if condition is not None and condition():
+                        break
+            else:
+                from rt.loop import FixedStepLoop
+                self.send_due(self.k)
+
+                def until_fn():
+                    if bar is not None and self.k % 100 == 0:
+                        bar.update(round(self.t) - bar.n)
+                    return self.stopped or self.k >= n_end or (condition is not None and condition())
+                self.loop = FixedStepLoop(self.dt, self.realtime_step, speed=self.cfg.speed,
+                                          overrun_policy=self.cfg.overrun_policy)
+                self.loop.run(until=until_fn)
+                self.overruns = self.loop.stats().overruns
+        finally:
+            if bar is not None:
+                bar.update(round(self.t) - bar.n)
+                bar.close()
+
+    def stop(self) -> None:
+        self.stopped = True
+        if self.loop is not None:
+            self.loop.stop()
+
+    def close(self) -> None:
+        if self.recorder:
+            self.recorder.close()
+
+    # -- results ---------------------------------------------------------------------------------------
+    def timing(self) -> dict:
+        d = {"steps": self.k, "exec_last_us": round(self.exec_last_us, 1), "exec_max_us": round(self.exec_max_us, 1),
+             "overruns": self.overruns, "mode": self.cfg.mode, "dt_s": self.dt}
+        if self.loop is not None:
+            d["loop"] = self.loop.stats().to_dict()
+        return d
+
+    def fault_summary(self) -> dict:
+        st = self.codec.stats
+        return {"command_timeouts": self.faults["timeouts"], "rejected_commands": self.faults["rejected_commands"],
+                "converter_trips": self.faults["conv_trips"], "crc_errors": st.bad_crc,
+                "counter_errors": st.counter_errors, "dlc_errors": st.wrong_dlc, "unknown_ids": st.unknown_id,
+                "out_of_range": st.out_of_range, "clamped_on_send": st.clamped,
+                "drive_cmd_timeout_flags": [self.cmds["Drv1_Cmd"].timeouts, self.cmds["Drv2_Cmd"].timeouts],
+                "lockstep": dict(self.tracker.stats), "log": self.fault_log[-50:]}
+
+    def summary(self) -> dict:
+        self.acc.switches = self.plant.grid.conv1.switches if hasattr(self.plant.grid.conv1, "switches") else self.acc.switches
+        return build_summary(self.acc, profile=self.profile.name, dt=self.dt, damping=self.cfg.damping,
+                             dynamics=self.cfg.dynamics, extra={"faults": self.fault_summary(),
+                                                                "timing": self.timing(),
+                                                                "sim_time_s": round(self.t, 3)})
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(data, indent=2, default=str) + "\n")
