@@ -1,0 +1,99 @@
+"""`beips ctrl converter|charger|drive`: one controller ECU process on a bus."""
+from __future__ import annotations
+
+HELP = "run one controller node (converter, charger or drive 1|2) on a bus, real-time or lockstep"
+DESCRIPTION = """\
+Run one controller as its own process, the way an ECU would: decode the status frames it needs, step
+the pure controller at the DBC cycle time of its command message (Conv_Cmd 10 ms, Chg_Cmd 100 ms,
+Drv1_Cmd/Drv2_Cmd 10 ms), send the command with alive counter and CRC.
+
+  converter      CONV_CTRL  load sharing of the two DC/DC converters (thesis ch. 5.2.2)   -> Conv_Cmd
+  charger        CHG_CTRL   shore charger CC/CV (ch. 5.2.4)                               -> Chg_Cmd
+  drive --drive N DRVN_CTRL  speed PI + MTPA (ch. 5.2.3)                                  -> DrvN_Cmd
+
+--mode realtime  steps on its own clock (FixedStepLoop at --speed x real time) until SIGTERM/Ctrl-C or
+                 --duration; sends its *_Ack every step too (StepIndex = own step count, Overrun flag).
+--mode lockstep  steps on the plant's SimClock (rt/lockstep.py): applies the frames received before
+                 SimClock(k), and on due steps sends its command then its *_Ack(StepIndex = k). Exits
+                 cleanly when no SimClock came for --timeout seconds, or on SIGTERM.
+A missing or timed-out input (3 cycle times) gives the safe output and Fault = 1 in the acknowledge.
+At exit the node prints its statistics as one JSON line on stdout.
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("kind", choices=("converter", "charger", "drive"), help="controller to run")
+    parser.add_argument("--drive", type=int, choices=(1, 2), default=1, help="drive number (kind drive)")
+    parser.add_argument("--bus", default="zenoh:beips",
+                        help="bus URL (default zenoh:beips; see `beips --help` for the forms)")
+    parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    parser.add_argument("--speed", type=float, default=1.0, help="real-time pacing factor (realtime mode)")
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="lockstep: exit after this many seconds without SimClock (default 10)")
+    parser.add_argument("--start-timeout", type=float, default=None,
+                        help="lockstep: wait this long for the first SimClock (default: --timeout)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="realtime: stop after this many sim seconds (default: run until SIGTERM)")
+    parser.add_argument("--params", default="klitsa", help="parameter set (plant/params/NAME.toml)")
+    parser.add_argument("--no-ack", action="store_true", help="realtime: do not send *_Ack frames")
+    parser.add_argument("--wait-peers", type=float, default=0.0,
+                        help="zenoh: wait up to this many seconds for another bus on the channel first")
+    parser.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
+
+
+def run(args) -> int:
+    import json
+    import signal
+    import sys
+
+    from rt import lockstep
+    from rt.busurl import BusOpenError, BusURLError, open_bus
+    from rt.ctrl_node import ControllerNode, make_adapter
+
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    try:
+        adapter = make_adapter(args.kind, args.drive, args.params)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"beips ctrl: {exc}", file=sys.stderr)
+        return 2
+    try:
+        bus = open_bus(args.bus)
+    except (BusURLError, BusOpenError, OSError) as exc:
+        print(f"beips ctrl: {exc}", file=sys.stderr)
+        return 2
+    node = ControllerNode(adapter, bus, ack_in_realtime=not args.no_ack)
+
+    def _on_signal(signum, frame):  # noqa: ARG001
+        node.stop()
+
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    rc = 0
+    try:
+        if args.wait_peers > 0 and hasattr(bus, "wait_for_peers"):
+            bus.wait_for_peers(1, timeout=args.wait_peers)
+        say(f"beips ctrl: {node.node} on {args.bus}, {args.mode}, period {node.period_ms} ms")
+        if args.mode == "lockstep":
+            idle = lockstep.DEFAULT_IDLE_TIMEOUT_S if args.timeout is None else args.timeout
+            reason = node.run_lockstep(idle_timeout=idle, start_timeout=args.start_timeout)
+        else:
+            reason = node.run_realtime(speed=args.speed, duration=args.duration)
+        say(f"beips ctrl: {node.node} stopped ({reason}) after {node.stats.steps} steps, "
+            f"{node.stats.fault_steps} with a missing input")
+    except Exception as exc:  # noqa: BLE001 - report and fail
+        print(f"beips ctrl: {node.node}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        rc = 1
+        reason = "error"
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        try:
+            bus.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+    summary = node.summary()
+    summary["reason"] = reason
+    print(json.dumps(summary), flush=True)
+    return rc
