@@ -1,0 +1,516 @@
+"""A python-can interface that carries CAN frames over Zenoh: `can.Bus(interface="zenoh", channel="X")`.
+
+Registered through the `can.interface` entry point (`zenoh = "rt.zenoh_can:ZenohBus"`), so every tool
+built on python-can (Notifier, send_periodic, can.logger, the gateway) works on it unchanged.
+
+Model
+-----
+A *channel* is one virtual CAN segment. Every frame sent on channel X is published on the Zenoh key
+``beips/can/X/frames`` and received by every other bus open on X, in this or any other process
+(own frames come back only with ``receive_own_messages=True``, as with SocketCAN). Frames from one
+sender keep their order: the publisher is RELIABLE with BLOCK congestion control, so a slow receiver
+slows the sender down instead of losing frames. Each bus also holds a liveliness token
+``beips/can/X/members/<sender id>`` so peers can wait for each other (`wait_for_peers`) and
+`can.detect_available_configs("zenoh")` can list channels in use.
+
+Wire format (version 1), little-endian, header `<BBBBQIId` (28 bytes) followed by the data bytes:
+    version u8 | flags u8 | dlc u8 | len(data) u8 | sender id u64 | sequence u32 | arbitration id u32 |
+    sender timestamp f64 (time.time() at send) | data[len]
+flags: bit0 extended id, bit1 remote, bit2 error frame, bit3 CAN FD, bit4 bitrate switch, bit5 ESI.
+The sender id is random per bus; the sequence number counts frames per sender (gaps are counted in
+`stats["lost"]`). Payloads that do not decode are counted in `stats["malformed"]` and dropped.
+
+Configuration (keyword arguments, or `zenoh:X?connect=...&listen=...&mode=...` bus URLs)
+------------------------------------------------------------------------------------------
+Multicast scouting is always off (it would send on the real network); gossip scouting is on so peers
+mesh with each other. Endpoints default to loopback:
+
+* nothing given, peer mode (the default) - *zero-config rendezvous*: the bus tries to listen on the
+  well-known ``tcp/127.0.0.1:7447`` (override with env ``BEIPS_ZENOH_RENDEZVOUS``). If that port is
+  taken, it connects to it instead and listens on an ephemeral loopback port, so later peers mesh with
+  it through gossip. Two processes that just open ``can.Bus(interface="zenoh", channel="X")`` find
+  each other.
+  When the process holding 7447 exits: peers already meshed keep talking to each other directly (gossip
+  gave them each other's ephemeral endpoints), but frames to/from the hub itself stop. The peers keep
+  retrying to connect to 7447 (every <= 2 s); the next process that opens a zero-config bus finds the
+  port free, becomes the new hub, and the surviving peers reconnect to it. A peer that started when the
+  hub was gone and saw the port free becomes the hub itself. If something that is not Zenoh holds 7447,
+  zero-config buses are isolated (a warning is logged): give explicit endpoints.
+* ``connect=[...]`` and/or ``listen=[...]`` given: exactly those (a peer given only ``connect``
+  also listens on an ephemeral loopback port for gossip meshing). No fallback.
+* ``mode="router"``: a Python session acting as Zenoh router (there is no zenohd here); default listen
+  ``tcp/127.0.0.1:7447``. ``mode="client"``: default connect ``tcp/127.0.0.1:7447``, no listen.
+
+Buses with identical configuration in one process share one Zenoh session (reference counted), which
+keeps socket counts low; they still see each other's frames (filtered by sender id, not session).
+
+Receive path: the Zenoh subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
+blocks); `_recv_internal` pops. The queue is bounded by `rx_queue_size` frames (default 100000);
+overflow drops the newest frame and counts `stats["overflow"]`, like a CAN controller's rx FIFO.
+Timestamps of received messages are the local arrival time (like a CAN controller); pass
+``timestamp="sender"`` to get the sender's send time instead. `send(timeout=...)` ignores the timeout:
+a put blocks only while Zenoh's transmit queue is full.
+"""
+from __future__ import annotations
+
+import atexit
+import json
+import logging
+import os
+import queue
+import socket
+import struct
+import threading
+import time
+import weakref
+from typing import Any, Sequence
+
+import can
+from can import BusABC, BusState, CanOperationError, CanProtocol, Message
+
+import zenoh
+
+log = logging.getLogger(__name__)
+
+WIRE_VERSION = 1
+HEADER = struct.Struct("<BBBBQIId")
+KEY_PREFIX = "beips/can"
+DEFAULT_RENDEZVOUS = "tcp/127.0.0.1:7447"
+RENDEZVOUS_ENV = "BEIPS_ZENOH_RENDEZVOUS"
+MODES = ("peer", "router", "client")
+
+F_EXT, F_RTR, F_ERR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
+_KNOWN_FLAGS = F_EXT | F_RTR | F_ERR | F_FD | F_BRS | F_ESI
+
+
+class MalformedFrame(ValueError):
+    """A Zenoh payload that is not a version-1 CAN frame."""
+
+
+def rendezvous_endpoint() -> str:
+    return os.environ.get(RENDEZVOUS_ENV, "").strip() or DEFAULT_RENDEZVOUS
+
+
+def encode_frame(msg: Message, sender: int, seq: int, timestamp: float | None = None) -> bytes:
+    """Encode a python-can Message into the version-1 wire format."""
+    data = bytes(msg.data or b"")
+    if len(data) > 64:
+        raise ValueError(f"CAN frame data too long: {len(data)} bytes (max 64)")
+    aid = int(msg.arbitration_id)
+    limit = 0x1FFFFFFF if msg.is_extended_id else 0x7FF
+    if not 0 <= aid <= limit:
+        raise ValueError(f"arbitration id 0x{aid:X} out of range for "
+                         f"{'extended' if msg.is_extended_id else 'standard'} frame")
+    flags = ((F_EXT if msg.is_extended_id else 0) | (F_RTR if msg.is_remote_frame else 0)
+             | (F_ERR if msg.is_error_frame else 0) | (F_FD if msg.is_fd else 0)
+             | (F_BRS if msg.bitrate_switch else 0) | (F_ESI if msg.error_state_indicator else 0))
+    dlc = int(msg.dlc) if msg.dlc is not None else len(data)
+    if not 0 <= dlc <= 64:
+        raise ValueError(f"bad dlc {dlc}")
+    ts = time.time() if timestamp is None else float(timestamp)
+    return HEADER.pack(WIRE_VERSION, flags, dlc, len(data), sender & 0xFFFFFFFFFFFFFFFF,
+                       seq & 0xFFFFFFFF, aid, ts) + data
+
+
+def decode_frame(payload: bytes) -> tuple[int, int, float, Message]:
+    """Decode a wire payload -> (sender, seq, sender_timestamp, Message). Raises MalformedFrame."""
+    if len(payload) < HEADER.size:
+        raise MalformedFrame(f"payload too short ({len(payload)} bytes)")
+    version, flags, dlc, n, sender, seq, aid, ts = HEADER.unpack_from(payload)
+    if version != WIRE_VERSION:
+        raise MalformedFrame(f"unknown wire version {version}")
+    if flags & ~_KNOWN_FLAGS:
+        raise MalformedFrame(f"unknown flags 0x{flags:02X}")
+    if len(payload) != HEADER.size + n or n > 64 or dlc > 64:
+        raise MalformedFrame(f"length mismatch: header says {n} data bytes, got {len(payload) - HEADER.size}")
+    if aid > (0x1FFFFFFF if flags & F_EXT else 0x7FF):
+        raise MalformedFrame(f"arbitration id 0x{aid:X} out of range")
+    if ts != ts:  # NaN
+        raise MalformedFrame("NaN timestamp")
+    msg = Message(
+        timestamp=ts, arbitration_id=aid, is_extended_id=bool(flags & F_EXT),
+        is_remote_frame=bool(flags & F_RTR), is_error_frame=bool(flags & F_ERR),
+        is_fd=bool(flags & F_FD), bitrate_switch=bool(flags & F_BRS),
+        error_state_indicator=bool(flags & F_ESI), dlc=dlc, data=payload[HEADER.size:],
+        check=False,
+    )
+    return sender, seq, ts, msg
+
+
+# --------------------------------------------------------------------------- sessions
+
+def _as_list(v: Any) -> list[str]:
+    if v is None:
+        return []
+    if isinstance(v, str):
+        return [e.strip() for e in v.split(",") if e.strip()]
+    return [str(e) for e in v]
+
+
+def _base_config(mode: str) -> "zenoh.Config":
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "true")
+    # reconnect quickly to configured connect endpoints (e.g. a restarted rendezvous hub)
+    cfg.insert_json5("connect/retry", json.dumps(
+        {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}))
+    return cfg
+
+
+def _config(mode: str, connect: list[str], listen: list[str], listen_strict: bool) -> "zenoh.Config":
+    cfg = _base_config(mode)
+    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    cfg.insert_json5("connect/exit_on_failure", "false")
+    cfg.insert_json5("connect/timeout_ms", "0")
+    cfg.insert_json5("listen/endpoints", json.dumps(listen))
+    cfg.insert_json5("listen/exit_on_failure", "true" if listen_strict else "false")
+    return cfg
+
+
+class _SharedSession:
+    def __init__(self, session: "zenoh.Session", key: tuple, role: str, connect: list[str], listen: list[str]):
+        self.session = session
+        self.key = key
+        self.role = role  # "hub", "peer", "router", "client", "explicit"
+        self.connect = connect
+        self.listen = listen
+        self.refs = 0
+
+
+_sessions: dict[tuple, _SharedSession] = {}
+_sessions_lock = threading.Lock()
+_live_buses: "weakref.WeakSet[ZenohBus]" = weakref.WeakSet()
+
+
+def _open_session(mode: str, connect: list[str], listen: list[str]) -> _SharedSession:
+    """Open (or share) the Zenoh session for a configuration; see the module docstring."""
+    zero_config = mode == "peer" and not connect and not listen
+    key = (mode, tuple(connect), tuple(listen), rendezvous_endpoint() if zero_config else None)
+    with _sessions_lock:
+        shared = _sessions.get(key)
+        if shared is not None and not shared.session.is_closed():
+            shared.refs += 1
+            return shared
+        if zero_config:
+            rv = rendezvous_endpoint()
+            try:
+                sess = zenoh.open(_config("peer", [], [rv], listen_strict=True))
+                shared = _SharedSession(sess, key, "hub", [], [rv])
+            except zenoh.ZError as exc:
+                log.debug("rendezvous %s taken (%s): connecting to it", rv, exc)
+                eph = [_ephemeral_like(rv)]
+                sess = zenoh.open(_config("peer", [rv], eph, listen_strict=False))
+                shared = _SharedSession(sess, key, "peer", [rv], eph)
+                if not _tcp_reachable(rv):
+                    log.warning("zenoh rendezvous %s is taken but not reachable; this bus is isolated "
+                                "until it comes back (give explicit connect=/listen= endpoints)", rv)
+        else:
+            if mode == "router" and not listen:
+                listen = [DEFAULT_RENDEZVOUS]
+            if mode == "client" and not connect:
+                connect = [rendezvous_endpoint()]
+            if mode == "peer" and not listen:
+                listen = [_ephemeral_like(connect[0]) if connect else "tcp/127.0.0.1:0"]
+            if mode == "client":
+                listen = []
+            try:
+                sess = zenoh.open(_config(mode, connect, listen, listen_strict=True))
+            except zenoh.ZError as exc:
+                raise can.CanInitializationError(
+                    f"cannot open zenoh session (mode={mode}, connect={connect}, listen={listen}): {exc}"
+                ) from exc
+            shared = _SharedSession(sess, key, mode, connect, listen)
+        shared.refs = 1
+        _sessions[key] = shared
+        return shared
+
+
+def _release_session(shared: _SharedSession) -> None:
+    with _sessions_lock:
+        shared.refs -= 1
+        if shared.refs > 0:
+            return
+        if _sessions.get(shared.key) is shared:
+            del _sessions[shared.key]
+    try:
+        shared.session.close()
+    except Exception:  # pragma: no cover - closing twice / at interpreter exit
+        log.debug("zenoh session close failed", exc_info=True)
+
+
+def _ephemeral_like(endpoint: str) -> str:
+    """An ephemeral-port listen endpoint on the same host as `endpoint` (loopback by default)."""
+    proto, _, addr = endpoint.partition("/")
+    host = addr.rsplit(":", 1)[0] if ":" in addr else "127.0.0.1"
+    if proto != "tcp" or not host:
+        return "tcp/127.0.0.1:0"
+    return f"tcp/{host}:0"
+
+
+def _tcp_reachable(endpoint: str, timeout: float = 0.3) -> bool:
+    proto, _, addr = endpoint.partition("/")
+    if proto != "tcp" or ":" not in addr:
+        return True  # cannot check; assume fine
+    host, port = addr.rsplit(":", 1)
+    host = host.strip("[]")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def _close_everything() -> None:
+    # zenoh-python runs Python callbacks in non-daemon threads that live as long as the subscriber:
+    # an open bus would make interpreter shutdown wait forever in threading._shutdown(). So shut
+    # every bus down first. threading._register_atexit hooks run *before* non-daemon threads are
+    # joined (plain atexit hooks run after, too late); it is what concurrent.futures uses.
+    for bus in list(_live_buses):
+        try:
+            bus.shutdown()
+        except Exception:  # pragma: no cover
+            pass
+    with _sessions_lock:
+        leftovers = list(_sessions.values())
+        _sessions.clear()
+    for s in leftovers:
+        try:
+            s.session.close()
+        except Exception:  # pragma: no cover
+            pass
+
+
+try:
+    threading._register_atexit(_close_everything)  # type: ignore[attr-defined]
+except (AttributeError, RuntimeError):  # pragma: no cover - other Pythons / already shutting down
+    atexit.register(_close_everything)
+
+
+# --------------------------------------------------------------------------- the bus
+
+_STOP = object()
+
+
+class ZenohBus(BusABC):
+    """python-can bus over Zenoh (see the module docstring for the model and the options).
+
+    :param channel: channel name (a Zenoh key chunk: letters, digits, ``_-.``, optionally ``/``-separated)
+    :param connect: endpoint(s) to connect to, e.g. ``"tcp/127.0.0.1:7447"`` (list or comma string)
+    :param listen: endpoint(s) to listen on
+    :param mode: ``"peer"`` (default), ``"router"`` or ``"client"``
+    :param receive_own_messages: also receive the frames this bus sends (``is_rx=False``)
+    :param rx_queue_size: receive queue bound in frames
+    :param timestamp: ``"receive"`` (arrival time, default) or ``"sender"`` (sender's send time)
+    :param express: send each frame immediately instead of letting Zenoh batch under back-pressure
+    :param key_prefix: Zenoh key prefix (default ``beips/can``)
+    """
+
+    def __init__(
+        self,
+        channel: Any = "default",
+        can_filters: can.typechecking.CanFilters | None = None,
+        receive_own_messages: bool = False,
+        connect: str | Sequence[str] | None = None,
+        listen: str | Sequence[str] | None = None,
+        mode: str = "peer",
+        rx_queue_size: int = 100_000,
+        timestamp: str = "receive",
+        express: bool = False,
+        key_prefix: str = KEY_PREFIX,
+        fd: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        channel = "default" if channel is None else str(channel)
+        from rt.busurl import _CHANNEL_RE  # one definition of a valid channel name
+
+        if not _CHANNEL_RE.match(channel):
+            raise ValueError(f"bad zenoh channel name {channel!r}: use letters, digits, '_', '-', '.'")
+        if mode not in MODES:
+            raise ValueError(f"bad zenoh mode {mode!r}: use one of {', '.join(MODES)}")
+        if timestamp not in ("receive", "sender"):
+            raise ValueError("timestamp must be 'receive' or 'sender'")
+        self.channel = channel
+        self.key_prefix = key_prefix.rstrip("/")
+        self.key = f"{self.key_prefix}/{channel}/frames"
+        self.receive_own_messages = bool(receive_own_messages)
+        self._rx_queue_size = int(rx_queue_size)
+        self._sender_ts = timestamp == "sender"
+        self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
+        self.sender_id = int.from_bytes(os.urandom(8), "little") or 1
+        self.stats = {"sent": 0, "received": 0, "malformed": 0, "lost": 0, "overflow": 0}
+        self._last_seq: dict[int, int] = {}
+        self._seq = 0
+        self._tx_lock = threading.Lock()
+        self._rxq: "queue.SimpleQueue[Any]" = queue.SimpleQueue()
+        self._closed = False
+        self._members: set[int] = set()
+        self._members_cond = threading.Condition()
+
+        self._shared = _open_session(mode, _as_list(connect), _as_list(listen))
+        sess = self._shared.session
+        try:
+            self._sub = sess.declare_subscriber(self.key, self._on_sample)
+            self._pub = sess.declare_publisher(
+                self.key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+                express=bool(express),
+            )
+            members = f"{self.key_prefix}/{channel}/members"
+            self._live_sub = sess.liveliness().declare_subscriber(
+                f"{members}/*", self._on_member, history=True)
+            self._token = sess.liveliness().declare_token(f"{members}/{self.sender_id:016x}")
+        except Exception:
+            _release_session(self._shared)
+            raise
+        self.channel_info = (f"zenoh channel {channel!r} ({self._shared.role}; "
+                             f"connect={self._shared.connect}, listen={self._shared.listen})")
+        _live_buses.add(self)
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    # ----------------------------------------------------------------- zenoh callbacks (never block)
+    def _on_sample(self, sample: "zenoh.Sample") -> None:
+        try:
+            payload = sample.payload.to_bytes()
+            sender, seq, ts, msg = decode_frame(payload)
+        except Exception as exc:  # malformed: count, never raise into zenoh or out of recv
+            self.stats["malformed"] += 1
+            if self.stats["malformed"] == 1:
+                log.warning("zenoh channel %s: dropping malformed payload (%s); further ones counted "
+                            "in stats['malformed']", self.channel, exc)
+            return
+        if sender == self.sender_id:
+            return  # own frame: looped back locally in send() when receive_own_messages
+        last = self._last_seq.get(sender)
+        if last is not None:
+            gap = (seq - last - 1) & 0xFFFFFFFF
+            if gap and gap < 0x80000000:
+                self.stats["lost"] += gap
+        self._last_seq[sender] = seq
+        if self._rxq.qsize() >= self._rx_queue_size:
+            self.stats["overflow"] += 1
+            return
+        if not self._sender_ts:
+            msg.timestamp = time.time()
+        msg.channel = self.channel
+        self.stats["received"] += 1
+        self._rxq.put(msg)
+
+    def _on_member(self, sample: "zenoh.Sample") -> None:
+        try:
+            sid = int(str(sample.key_expr).rsplit("/", 1)[1], 16)
+        except ValueError:
+            return
+        with self._members_cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._members.add(sid)
+            else:
+                self._members.discard(sid)
+            self._members_cond.notify_all()
+
+    # ----------------------------------------------------------------- python-can API
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down")
+        try:
+            item = self._rxq.get(timeout=timeout) if timeout is None or timeout > 0 \
+                else self._rxq.get_nowait()
+        except queue.Empty:
+            return None, False
+        if item is _STOP:
+            self._rxq.put(_STOP)  # wake any other waiting thread too
+            raise CanOperationError("zenoh bus is shut down")
+        return item, False
+
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down: cannot send")
+        with self._tx_lock:
+            seq = self._seq
+            try:
+                payload = encode_frame(msg, self.sender_id, seq)
+            except ValueError as exc:
+                raise CanOperationError(f"cannot send {msg}: {exc}") from exc
+            try:
+                self._pub.put(payload)
+            except zenoh.ZError as exc:
+                raise CanOperationError(f"zenoh put failed: {exc}") from exc
+            self._seq = (seq + 1) & 0xFFFFFFFF
+            self.stats["sent"] += 1
+        if self.receive_own_messages:
+            own = decode_frame(payload)[3]
+            own.is_rx = False
+            own.channel = self.channel
+            if not self._sender_ts:
+                own.timestamp = time.time()
+            self._rxq.put(own)
+
+    def wait_for_peers(self, count: int = 1, timeout: float | None = 10.0) -> bool:
+        """Block until at least `count` other buses are open on this channel; True if they are."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._members_cond:
+            while len(self._members - {self.sender_id}) < count:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return False
+                self._members_cond.wait(left if left is None else min(left, 0.5))
+            return True
+
+    @property
+    def peers(self) -> int:
+        """Number of other buses currently open on this channel."""
+        with self._members_cond:
+            return len(self._members - {self.sender_id})
+
+    @property
+    def state(self) -> BusState:
+        return BusState.ERROR if self._closed else BusState.ACTIVE
+
+    @state.setter
+    def state(self, new_state: BusState) -> None:
+        raise NotImplementedError("the zenoh bus has no controller state to set")
+
+    def flush_tx_buffer(self) -> None:
+        pass  # nothing is buffered on our side: put() hands frames to zenoh immediately
+
+    def shutdown(self) -> None:
+        if self._is_shutdown and self._closed:
+            return
+        super().shutdown()  # stops periodic tasks first, so they cannot send into a closed bus
+        if self._closed:
+            return
+        with self._tx_lock:
+            self._closed = True
+        for ent in ("_token", "_live_sub", "_sub", "_pub"):
+            obj = getattr(self, ent, None)
+            if obj is not None:
+                try:
+                    obj.undeclare()
+                except Exception:
+                    log.debug("undeclare %s failed", ent, exc_info=True)
+        _live_buses.discard(self)
+        _release_session(self._shared)
+        self._rxq.put(_STOP)
+
+    @staticmethod
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
+        """Channels with at least one bus open, found through the zero-config rendezvous."""
+        rv = rendezvous_endpoint()
+        if not _tcp_reachable(rv, timeout=0.2):
+            return []
+        channels: set[str] = set()
+        try:
+            cfg = _config("peer", [rv], [], listen_strict=False)
+            with zenoh.open(cfg) as sess:
+                for reply in sess.liveliness().get(f"{KEY_PREFIX}/**", timeout=1.0):
+                    if reply.ok is None:
+                        continue
+                    head, sep, _ = str(reply.ok.key_expr).rpartition("/members/")
+                    if sep and head.startswith(KEY_PREFIX + "/"):
+                        channels.add(head[len(KEY_PREFIX) + 1:])
+        except Exception:
+            log.debug("zenoh detection failed", exc_info=True)
+            return []
+        return [{"interface": "zenoh", "channel": c} for c in sorted(channels)]
+

@@ -1,0 +1,104 @@
+"""Child process for the cross-process zenoh tests (run with sys.executable; JSON lines on stdout).
+
+    zenoh_peer.py flood    CHANNEL OPTS_JSON N          send N sequenced frames while receiving N
+    zenoh_peer.py periodic CHANNEL OPTS_JSON PERIOD DURATION   python-can send_periodic
+    zenoh_peer.py echo     CHANNEL OPTS_JSON NAME       answer every frame with ID+1; 0x7FE+NAME exits
+    zenoh_peer.py raw      ENDPOINT KEY                 publish malformed payloads with raw zenoh
+OPTS_JSON are the can.Bus keyword arguments ({} = zero-config).
+"""
+import json
+import sys
+import time
+
+import can
+
+
+def out(**kw):
+    print(json.dumps(kw), flush=True)
+
+
+def open_bus(channel, opts):
+    return can.Bus(interface="zenoh", channel=channel, **json.loads(opts))
+
+
+def flood(channel, opts, n):
+    n = int(n)
+    bus = open_bus(channel, opts)
+    out(ready=True, role=bus._shared.role)
+    if not bus.wait_for_peers(1, timeout=15):
+        out(error="no peer")
+        return 1
+    for i in range(n):
+        bus.send(can.Message(arbitration_id=0x123, is_extended_id=False,
+                             data=i.to_bytes(4, "little") + b"\xc1\xc1\xc1\xc1"))
+    got, bad, expect = 0, None, 0
+    deadline = time.monotonic() + 30
+    while got < n and time.monotonic() < deadline:
+        msg = bus.recv(1.0)
+        if msg is None:
+            continue
+        seq = int.from_bytes(msg.data[:4], "little")
+        if seq != expect and bad is None:
+            bad = [expect, seq]
+        expect = seq + 1
+        got += 1
+    out(received=got, first_bad=bad, stats=bus.stats)
+    time.sleep(0.3)  # let our last frames drain to the peer before closing the session
+    bus.shutdown()
+    return 0
+
+
+def periodic(channel, opts, period, duration):
+    bus = open_bus(channel, opts)
+    out(ready=True)
+    if not bus.wait_for_peers(1, timeout=15):
+        out(error="no peer")
+        return 1
+    msg = can.Message(arbitration_id=0x321, is_extended_id=False, data=b"\x00" * 8)
+    task = bus.send_periodic(msg, float(period))
+    time.sleep(float(duration))
+    task.stop()
+    time.sleep(0.2)  # stop() does not wait for a send already in progress in the task thread
+    out(done=True, sent=bus.stats["sent"])
+    bus.shutdown()
+    return 0
+
+
+def echo(channel, opts, name):
+    bus = open_bus(channel, opts)
+    out(ready=True, role=bus._shared.role, name=name)
+    while True:
+        msg = bus.recv(0.5)
+        if msg is None:
+            continue
+        if msg.arbitration_id == 0x7FE:
+            if bytes(msg.data) == name.encode():
+                break
+            continue
+        bus.send(can.Message(arbitration_id=msg.arbitration_id + 1, is_extended_id=False,
+                             data=bytes(msg.data) + name.encode()[:8 - len(msg.data)]))
+    out(bye=True)
+    bus.shutdown()
+    return 0
+
+
+def raw(endpoint, key):
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints", "[]")
+    cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    with zenoh.open(cfg) as s:
+        time.sleep(0.3)
+        for p in (b"", b"\x01garbage", b"\x02" + bytes(40), b"hello world, not a CAN frame at all"):
+            s.put(key, p)
+        time.sleep(0.3)
+    out(done=True)
+    return 0
+
+
+if __name__ == "__main__":
+    cmd, *rest = sys.argv[1:]
+    sys.exit({"flood": flood, "periodic": periodic, "echo": echo, "raw": raw}[cmd](*rest))

@@ -1,0 +1,146 @@
+"""Bus URL parsing and opening (rt/busurl.py)."""
+from __future__ import annotations
+
+import errno
+import socket
+import uuid
+
+import can
+import pytest
+
+from rt import busurl
+from rt.busurl import BusOpenError, BusSpec, BusURLError, open_bus, parse_bus_url
+
+
+@pytest.mark.parametrize("url, interface, channel, bitrate, options", [
+    ("socketcan:vcan0", "socketcan", "vcan0", None, {}),
+    ("socketcan://can1", "socketcan", "can1", None, {}),
+    ("virtual:bench", "virtual", "bench", None, {}),
+    ("virtual:bench?receive_own_messages=true", "virtual", "bench", None, {"receive_own_messages": True}),
+    ("pcan:PCAN_USBBUS1@500000", "pcan", "PCAN_USBBUS1", 500_000, {}),
+    ("PCAN:PCAN_USBBUS1@500k", "pcan", "PCAN_USBBUS1", 500_000, {}),
+    ("slcan:/dev/ttyACM0@1M", "slcan", "/dev/ttyACM0", 1_000_000, {}),
+    ("kvaser:0?bitrate=250000&fd=false&data_bitrate=2000000", "kvaser", "0", 250_000,
+     {"fd": False, "data_bitrate": 2_000_000}),
+    ("zenoh:bench", "zenoh", "bench", None, {}),
+    ("zenoh:ship/daq?connect=tcp/127.0.0.1:7447&listen=tcp/127.0.0.1:7448&mode=peer",
+     "zenoh", "ship/daq", None,
+     {"connect": ["tcp/127.0.0.1:7447"], "listen": ["tcp/127.0.0.1:7448"], "mode": "peer"}),
+    ("zenoh:x?connect=tcp/127.0.0.1:1,tcp/127.0.0.1:2&connect=tcp/127.0.0.1:3&mode=client",
+     "zenoh", "x", None,
+     {"connect": ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2", "tcp/127.0.0.1:3"], "mode": "client"}),
+    ("zenoh:x?mode=router", "zenoh", "x", None, {"mode": "router"}),
+])
+def test_good_urls(url, interface, channel, bitrate, options):
+    spec = parse_bus_url(url)
+    assert (spec.interface, spec.channel, spec.bitrate, spec.options) == (interface, channel, bitrate, options)
+    kw = spec.kwargs()
+    assert kw["interface"] == interface and kw["channel"] == channel
+    assert kw.get("bitrate") == bitrate
+
+
+@pytest.mark.parametrize("url, says", [
+    ("", "empty bus URL"),
+    ("vcan0", "no '<interface>:' prefix"),
+    (":vcan0", "empty interface"),
+    ("socketcan:", "no channel"),
+    ("pcan:PCAN_USBBUS1@fast", "bad bitrate"),
+    ("pcan:PCAN_USBBUS1@0", "bad bitrate"),
+    ("pcan:X@500000?bitrate=250000", "bitrate given twice"),
+    ("nosuch:chan", "unknown CAN interface 'nosuch'"),
+    ("zenoh:a*b", "bad zenoh channel"),
+    ("zenoh:bench@500000", "no bitrate"),
+    ("zenoh:bench?mode=tower", "bad zenoh mode"),
+    ("zenoh:bench?connect=", "empty connect="),
+    ("zenoh:bench?connect=127.0.0.1:7447", "bad zenoh endpoint"),
+    ("virtual:x?channel=y", "conflicts"),
+    ("udp_multicast:239.74.163.2", "non-loopback"),
+])
+def test_bad_urls_name_the_accepted_forms(url, says):
+    with pytest.raises(BusURLError) as ei:
+        parse_bus_url(url)
+    text = str(ei.value)
+    assert says in text
+    assert isinstance(ei.value, ValueError)
+    assert text.count("accepted bus URLs") == 1
+    assert "socketcan:vcan0" in text and "zenoh:CHANNEL" in text and "virtual:NAME" in text
+
+
+def test_unknown_interface_lists_python_can_interfaces():
+    text = str(pytest.raises(BusURLError, parse_bus_url, "nosuch:0").value)
+    for name in ("socketcan", "pcan", "kvaser", "slcan", "vector", "virtual", "zenoh"):
+        assert name in text
+    assert "udp_multicast" not in text.split("python-can knows:")[1].split(";")[0]
+
+
+def test_open_virtual_buses_talk():
+    name = "u" + uuid.uuid4().hex[:8]
+    a = open_bus(f"virtual:{name}")
+    b = open_bus(parse_bus_url(f"virtual:{name}"), receive_own_messages=True)   # kw override
+    try:
+        a.send(can.Message(arbitration_id=0x42, is_extended_id=False, data=b"\x01"))
+        assert b.recv(1.0).arbitration_id == 0x42
+        b.send(can.Message(arbitration_id=0x43, is_extended_id=False))
+        assert a.recv(1.0).arbitration_id == 0x43 and b.recv(1.0).arbitration_id == 0x43  # own
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_open_bus_refuses_udp_multicast_even_from_a_spec():
+    with pytest.raises(BusURLError, match="udp_multicast"):
+        open_bus(BusSpec(url="x", interface="udp_multicast", channel="239.0.0.1"))
+
+
+def test_open_bus_unknown_interface_in_handmade_spec():
+    with pytest.raises(BusURLError, match="python-can knows"):
+        open_bus(BusSpec(url="x", interface="nosuch", channel="0"))
+
+
+def test_socketcan_without_af_can_gets_a_clear_error(monkeypatch):
+    def fake_bus(**kw):
+        raise OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol")
+
+    monkeypatch.setattr(can, "Bus", fake_bus)
+    with pytest.raises(BusOpenError) as ei:
+        open_bus("socketcan:vcan0")
+    assert ei.value.errno == errno.EAFNOSUPPORT and isinstance(ei.value, OSError)
+    assert "AF_CAN" in str(ei.value) and "tools/vcan-vm" in str(ei.value)
+
+
+def test_socketcan_missing_interface_gets_a_clear_error(monkeypatch):
+    def fake_bus(**kw):
+        raise OSError(errno.ENODEV, "No such device")
+
+    monkeypatch.setattr(can, "Bus", fake_bus)
+    with pytest.raises(BusOpenError, match="ip link add dev vcan7 type vcan"):
+        open_bus("socketcan:vcan7")
+
+
+def test_socketcan_on_this_kernel():
+    """Real check: on a kernel without AF_CAN the real python-can error is wrapped."""
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as exc:
+        if exc.errno != errno.EAFNOSUPPORT:
+            pytest.skip(f"AF_CAN socket fails differently here: {exc}")
+        with pytest.raises(BusOpenError, match="tools/vcan-vm"):
+            open_bus("socketcan:vcan0")
+    else:
+        pytest.skip("this kernel has AF_CAN (tests/test_socketcan.py covers it)")
+
+
+def test_zenoh_url_opens_the_zenoh_interface():
+    from helpers_proc import free_port
+
+    bus = open_bus(f"zenoh:u{uuid.uuid4().hex[:8]}?listen=tcp/127.0.0.1:{free_port()}")
+    try:
+        assert type(bus).__name__ == "ZenohBus" and "listen=['tcp/127.0.0.1:" in bus.channel_info
+    finally:
+        bus.shutdown()
+
+
+def test_accepted_text_mentions_every_form():
+    for form in ("socketcan:vcan0", "virtual:NAME", "zenoh:CHANNEL", "connect=", "listen=", "mode=",
+                 "<python-can interface>:<channel>[@bitrate]", "pcan:PCAN_USBBUS1@500000"):
+        assert form in busurl.ACCEPTED

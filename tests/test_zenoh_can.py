@@ -1,0 +1,344 @@
+"""The `zenoh` python-can interface (rt/zenoh_can.py), in-process and across real OS processes."""
+from __future__ import annotations
+
+import json
+import statistics
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from rt import zenoh_can
+from rt.busurl import open_bus
+from rt.zenoh_can import HEADER, MalformedFrame, ZenohBus, decode_frame, encode_frame
+
+from helpers_proc import Child, free_port, port_is_free
+
+PEER = "zenoh_peer.py"
+
+
+def chan() -> str:
+    return "t" + uuid.uuid4().hex[:10]
+
+
+def listen_opts(port: int) -> dict:
+    return {"listen": f"tcp/127.0.0.1:{port}"}
+
+
+def connect_opts(port: int) -> dict:
+    return {"connect": f"tcp/127.0.0.1:{port}"}
+
+
+# ----------------------------------------------------------------------------- wire format
+
+@pytest.mark.parametrize("kw", [
+    dict(arbitration_id=0x7FF, is_extended_id=False, data=b"\x01\x02\x03"),
+    dict(arbitration_id=0x1FFFFFFF, is_extended_id=True, data=bytes(range(8))),
+    dict(arbitration_id=0x100, is_extended_id=False, is_remote_frame=True, dlc=4, data=b""),
+    dict(arbitration_id=0x0, is_extended_id=False, is_error_frame=True, data=b"\xff"),
+    dict(arbitration_id=0x18DAF110, is_extended_id=True, is_fd=True, bitrate_switch=True,
+         error_state_indicator=True, data=bytes(range(64))),
+])
+def test_wire_roundtrip_keeps_every_field(kw):
+    msg = can.Message(**kw)
+    payload = encode_frame(msg, sender=0xDEADBEEF12345678, seq=0xFFFFFFFF, timestamp=1234.5)
+    assert payload[0] == 1 and len(payload) == 28 + len(msg.data)  # version byte, fixed header
+    sender, seq, ts, back = decode_frame(payload)
+    assert (sender, seq, ts) == (0xDEADBEEF12345678, 0xFFFFFFFF, 1234.5)
+    for f in ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd",
+              "bitrate_switch", "error_state_indicator", "dlc"):
+        assert getattr(back, f) == getattr(msg, f), f
+    assert bytes(back.data) == bytes(msg.data)
+
+
+@pytest.mark.parametrize("payload", [
+    b"", b"\x01", b"\x02" + bytes(27),                        # short, wrong version
+    HEADER.pack(1, 0x80, 0, 0, 1, 0, 0x10, 0.0),              # unknown flag
+    HEADER.pack(1, 0, 8, 8, 1, 0, 0x10, 0.0) + b"\x00" * 7,   # truncated data
+    HEADER.pack(1, 0, 0, 0, 1, 0, 0x800, 0.0),                # 12-bit id in a standard frame
+])
+def test_decode_rejects_malformed(payload):
+    with pytest.raises(MalformedFrame):
+        decode_frame(payload)
+
+
+# ----------------------------------------------------------------------------- in-process
+
+def test_entry_point_and_local_semantics():
+    port, ch = free_port(), chan()
+    assert "zenoh" in can.interfaces.VALID_INTERFACES
+    a = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    b = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))            # shares a's session
+    own = can.Bus(interface="zenoh", channel=ch, receive_own_messages=True, **listen_opts(port))
+    other = open_bus(f"zenoh:{ch}x?listen=tcp/127.0.0.1:{port}")                # another channel
+    filt = can.Bus(interface="zenoh", channel=ch, can_filters=[{"can_id": 0x200, "can_mask": 0x7FF}],
+                   **listen_opts(port))
+    try:
+        assert isinstance(a, ZenohBus) and isinstance(other, ZenohBus)
+        assert a._shared is b._shared  # one zenoh session for identical configs
+        assert a.wait_for_peers(3, timeout=5) and a.peers == 3
+        assert a.state == can.BusState.ACTIVE
+        a.send(can.Message(arbitration_id=0x100, is_extended_id=False, data=b"\x11"))
+        a.send(can.Message(arbitration_id=0x200, is_extended_id=False, data=b"\x22"))
+        got_b = [b.recv(2.0), b.recv(2.0)]
+        assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in got_b] == \
+            [(0x100, b"\x11", True), (0x200, b"\x22", True)]
+        assert a.recv(0.2) is None                      # own frames not received back by default
+        assert other.recv(0.2) is None                  # channels are isolated
+        fm = filt.recv(2.0)
+        assert fm.arbitration_id == 0x200 and filt.recv(0.2) is None   # BusABC software filter
+        # receive_own_messages: own frames come back with is_rx False, others' with is_rx True
+        own.send(can.Message(arbitration_id=0x300, is_extended_id=False, data=b"\x33"))
+        seen = sorted((m.arbitration_id, m.is_rx) for m in (own.recv(2.0), own.recv(2.0), own.recv(2.0)))
+        assert seen == [(0x100, True), (0x200, True), (0x300, False)]
+        assert b.recv(2.0).arbitration_id == 0x300
+    finally:
+        for bus in (a, b, own, other, filt):
+            bus.shutdown()
+    assert a._shared.session.is_closed()  # last user closed the shared session
+
+
+def test_send_and_recv_after_shutdown_raise():
+    bus = can.Bus(interface="zenoh", channel=chan(), **listen_opts(free_port()))
+    bus.shutdown()
+    bus.shutdown()  # idempotent
+    with pytest.raises(can.CanOperationError):
+        bus.send(can.Message(arbitration_id=1, is_extended_id=False))
+    with pytest.raises(can.CanOperationError):
+        bus.recv(0.1)
+    assert bus.state == can.BusState.ERROR
+
+
+def test_shutdown_wakes_a_blocked_recv():
+    bus = can.Bus(interface="zenoh", channel=chan(), **listen_opts(free_port()))
+    errors = []
+
+    def reader():
+        try:
+            bus.recv(None)
+        except can.CanOperationError as exc:
+            errors.append(exc)
+
+    t = threading.Thread(target=reader)
+    t.start()
+    time.sleep(0.1)
+    bus.shutdown()
+    t.join(2.0)
+    assert not t.is_alive() and len(errors) == 1
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError):
+        ZenohBus(channel="a*b")
+    with pytest.raises(ValueError):
+        ZenohBus(channel="ok", mode="tower")
+    bus = can.Bus(interface="zenoh", channel=chan(), **listen_opts(free_port()))
+    try:
+        with pytest.raises(can.CanOperationError):
+            bus.send(can.Message(arbitration_id=0x800, is_extended_id=False))  # 12 bits in 11-bit ID
+    finally:
+        bus.shutdown()
+
+
+# ----------------------------------------------------------------------------- across processes
+
+def test_malformed_payload_from_raw_zenoh_is_counted_not_raised():
+    port, ch = free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    try:
+        with Child.script(PEER, "raw", f"tcp/127.0.0.1:{port}", f"beips/can/{ch}/frames") as raw:
+            assert raw.json(key="done")
+        assert bus.recv(0.3) is None
+        assert bus.stats["malformed"] == 4 and bus.stats["received"] == 0
+        # the bus still works afterwards
+        with can.Bus(interface="zenoh", channel=ch, **listen_opts(port)) as other:
+            other.send(can.Message(arbitration_id=0x55, is_extended_id=False, data=b"ok"))
+            assert bytes(bus.recv(2.0).data) == b"ok"
+    finally:
+        bus.shutdown()
+
+
+def test_two_processes_exchange_10000_frames_in_order():
+    n, port, ch = 10_000, free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    try:
+        with Child.script(PEER, "flood", ch, json.dumps(connect_opts(port)), n) as child:
+            assert child.json(key="ready")
+            assert bus.wait_for_peers(1, timeout=15)
+            sender = threading.Thread(target=lambda: [
+                bus.send(can.Message(arbitration_id=0x124, is_extended_id=False,
+                                     data=i.to_bytes(4, "little") + b"\xaa\xaa\xaa\xaa"))
+                for i in range(n)])
+            sender.start()
+            seqs = []
+            deadline = time.monotonic() + 30
+            while len(seqs) < n and time.monotonic() < deadline:
+                msg = bus.recv(1.0)
+                if msg is not None:
+                    assert msg.arbitration_id == 0x123
+                    seqs.append(int.from_bytes(msg.data[:4], "little"))
+            sender.join()
+            report = child.json(timeout=30, key="received")
+            assert child.wait(10) == 0
+        assert seqs == list(range(n)), "frames lost or reordered child -> parent"
+        assert report["received"] == n and report["first_bad"] is None, report
+        assert bus.stats["lost"] == 0 and bus.stats["malformed"] == 0
+        assert bus.recv(0.2) is None  # nothing extra
+    finally:
+        bus.shutdown()
+
+
+def test_notifier_and_send_periodic_across_processes():
+    period, duration = 0.02, 1.5
+    port, ch = free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    stamps: list[float] = []
+    done = threading.Event()
+
+    class Rec(can.Listener):
+        def on_message_received(self, msg):
+            if msg.arbitration_id == 0x321:
+                stamps.append(msg.timestamp)
+
+        def stop(self):
+            done.set()
+
+    notifier = can.Notifier(bus, [Rec()], timeout=0.1)
+    try:
+        with Child.script(PEER, "periodic", ch, json.dumps(connect_opts(port)), period, duration) as c:
+            assert c.json(key="ready")
+            rep = c.json(timeout=20, key="done")
+            time.sleep(0.1)
+            assert c.wait(10) == 0
+    finally:
+        notifier.stop()
+        bus.shutdown()
+    assert done.is_set()
+    n = len(stamps)
+    assert n == rep["sent"], "every periodic frame arrives through the Notifier"
+    assert abs(n - duration / period) <= 0.3 * duration / period, n
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    mean = statistics.fmean(gaps)
+    assert abs(mean - period) <= 0.3 * period, f"mean period {mean * 1e3:.1f} ms vs {period * 1e3} ms"
+
+
+def _rendezvous_env(monkeypatch) -> dict:
+    """Use the real well-known port if it is free, else a private one (the code path is the same)."""
+    if port_is_free(7447):
+        monkeypatch.delenv(zenoh_can.RENDEZVOUS_ENV, raising=False)
+        return {}
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    monkeypatch.setenv(zenoh_can.RENDEZVOUS_ENV, ep)
+    return {zenoh_can.RENDEZVOUS_ENV: ep}
+
+
+def test_zero_config_rendezvous_of_two_processes(monkeypatch):
+    env, ch = _rendezvous_env(monkeypatch), chan()
+    with Child.script(PEER, "echo", ch, "{}", "c1", env=env) as child:
+        first = child.json(key="ready")
+        assert first["role"] == "hub"      # the first process took the well-known port
+        bus = can.Bus(interface="zenoh", channel=ch)   # no settings at all
+        try:
+            assert bus._shared.role == "peer"
+            assert bus.wait_for_peers(1, timeout=10)
+            assert can.detect_available_configs("zenoh") and \
+                {"interface": "zenoh", "channel": ch} in can.detect_available_configs("zenoh")
+            bus.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=b"hi"))
+            reply = bus.recv(5.0)
+            assert reply is not None and reply.arbitration_id == 0x11 and bytes(reply.data) == b"hic1"
+            bus.send(can.Message(arbitration_id=0x7FE, is_extended_id=False, data=b"c1"))
+            assert child.json(key="bye") and child.wait(10) == 0
+        finally:
+            bus.shutdown()
+
+
+def test_rendezvous_survives_the_hub_exiting(monkeypatch):
+    """Hub exits: meshed peers keep talking; the next process becomes hub and the peers find it."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    monkeypatch.setenv(zenoh_can.RENDEZVOUS_ENV, ep)
+    env, ch = {zenoh_can.RENDEZVOUS_ENV: ep}, chan()
+
+    def ping(bus, name, i):
+        bus.send(can.Message(arbitration_id=0x20, is_extended_id=False, data=bytes([i])))
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            m = bus.recv(0.5)
+            if m is not None and m.arbitration_id == 0x21 and bytes(m.data) == bytes([i]) + name:
+                return True
+        return False
+
+    hub = Child.script(PEER, "echo", ch, "{}", "hub", env=env)
+    peer = None
+    bus = None
+    try:
+        assert hub.json(key="ready")["role"] == "hub"
+        bus = can.Bus(interface="zenoh", channel=ch)
+        peer = Child.script(PEER, "echo", ch, "{}", "p2", env=env)
+        assert peer.json(key="ready")["role"] == "peer"
+        assert bus.wait_for_peers(2, timeout=10)
+        bus.send(can.Message(arbitration_id=0x7FE, is_extended_id=False, data=b"hub"))
+        assert hub.json(key="bye") and hub.wait(10) == 0
+        assert ping(bus, b"p2", 1), "peers stay meshed after the hub exits"
+        with Child.script(PEER, "echo", ch, "{}", "new", env=env) as new:
+            assert new.json(key="ready")["role"] == "hub", "the next process takes the free port"
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and bus.peers < 2:
+                time.sleep(0.1)
+            assert bus.peers == 2, "surviving peer reconnects to the new hub"
+            assert ping(bus, b"new", 2)
+            bus.send(can.Message(arbitration_id=0x7FE, is_extended_id=False, data=b"new"))
+            assert new.json(key="bye")
+        bus.send(can.Message(arbitration_id=0x7FE, is_extended_id=False, data=b"p2"))
+        assert peer.json(key="bye")
+    finally:
+        if bus is not None:
+            bus.shutdown()
+        for c in (hub, peer):
+            if c is not None:
+                c.kill()
+
+
+def test_router_and_client_modes():
+    port, ch = free_port(), chan()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = open_bus(f"zenoh:{ch}?mode=router&listen={ep}")
+    client = open_bus(f"zenoh:{ch}?mode=client&connect={ep}")
+    try:
+        assert router._shared.role == "router" and client._shared.role == "client"
+        assert client._shared.listen == []
+        assert client.wait_for_peers(1, timeout=5) and router.wait_for_peers(1, timeout=5)
+        client.send(can.Message(arbitration_id=0x1, is_extended_id=False, data=b"c"))
+        router.send(can.Message(arbitration_id=0x2, is_extended_id=False, data=b"r"))
+        assert bytes(router.recv(2.0).data) == b"c" and bytes(client.recv(2.0).data) == b"r"
+        # an explicit listen endpoint that is taken is an error, not a silent fallback
+        with pytest.raises(can.CanInitializationError, match="cannot open zenoh session"):
+            open_bus(f"zenoh:{ch}?mode=peer&listen={ep}")
+    finally:
+        client.shutdown()
+        router.shutdown()
+
+
+def test_process_exits_promptly_without_explicit_shutdown():
+    code = ("import can; b = can.Bus(interface='zenoh', channel='x', listen='tcp/127.0.0.1:%d'); "
+            "b.send(can.Message(arbitration_id=1, is_extended_id=False)); print('{\"ok\": 1}', flush=True)"
+            % free_port())
+    with Child(["-c", code]) as c:
+        assert c.json(key="ok")
+        assert c.wait(8) == 0, "an open zenoh session must not hang interpreter exit"
+
+
+def test_sequence_gaps_are_counted_and_sender_timestamps_kept():
+    ch = chan()
+    bus = can.Bus(interface="zenoh", channel=ch, timestamp="sender", **listen_opts(free_port()))
+    try:
+        sess, key = bus._shared.session, f"beips/can/{ch}/frames"
+        m = can.Message(arbitration_id=0x10, is_extended_id=False, data=b"x")
+        for seq in (7, 8, 12):                         # 9, 10, 11 missing
+            sess.put(key, encode_frame(m, sender=0xABC, seq=seq, timestamp=100.0 + seq))
+        got = [bus.recv(2.0) for _ in range(3)]
+        assert [g.timestamp for g in got] == [107.0, 108.0, 112.0]
+        assert bus.stats["lost"] == 3 and bus.stats["received"] == 3
+    finally:
+        bus.shutdown()
