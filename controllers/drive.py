@@ -94,6 +94,7 @@ class DriveController:
 
     def reset(self) -> None:
         self.x_i = 0.0           # speed-PI integrator, N m
+        self.active = False      # enabled on the previous step
         self.peak_used = 0.0     # s
         self.derated = False
 
@@ -150,9 +151,16 @@ class DriveController:
         mode = inp.mode if inp.enable else MODE_OFF
         if mode not in (MODE_SPEED, MODE_TORQUE):
             self.x_i = 0.0
+            self.active = False
             self._budget(dt, 0.0)
             return DriveCtrlOut()
         w = inp.speed_rpm * _RPM
+        if not self.active and mode == MODE_SPEED:
+            # flying start (enabled at speed): start from zero torque, not from -kp(b w_ref - w), which with
+            # the set-point weight b < 1 would brake the shaft hard on the first step
+            w_ref0 = max(-self.w_max, min(self.w_max, inp.speed_ref_rpm * _RPM))
+            self.x_i = -self.kp * (self.b * w_ref0 - w)
+        self.active = True
         # torque limits: peak/continuous, power, envelope
         tl = self.T_cont if self.derated else self.T_peak
         hi, lo = tl, -tl

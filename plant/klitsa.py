@@ -117,6 +117,19 @@ class KlitsaPlant:
         self.out = PlantOut(0.0, b0, self.charger.step(0.0, ChargerIn(v_batt=b0.v_term)), self.grid.out,
                             (DriveOut(), DriveOut()), IslandingOut(), self.ship.out, self.energy, 0.0)
 
+    def reset_ship(self, *, motor_speed_rpm=(0.0, 0.0), azimuth_deg=(0.0, 0.0), clutch=(True, True),
+                   u: float = 0.0) -> None:
+        """Start the mechanical side in a given state (e.g. motors at idle, as at push-back); the
+        outputs the controllers see at step 0 reflect it."""
+        self.ship.reset(motor_speed_rpm=motor_speed_rpm, azimuth_deg=azimuth_deg, clutch=clutch, u=u)
+        import math
+        w = tuple(n * math.pi / 30.0 for n in motor_speed_rpm)
+        so = ShipOut(motor_speed_rad_s=w, motor_speed_rpm=tuple(motor_speed_rpm),
+                     prop_speed_rpm=tuple(n / self.ship.drives[k].N for k, n in enumerate(motor_speed_rpm)),
+                     azimuth_deg=tuple(azimuth_deg), u=u, heading_deg=self.ship.out.heading_deg)
+        self.ship.out = so
+        self.out.ship = so
+
     def step(self, dt: float, inp: PlantIn) -> PlantOut:
         prev = self.out
         e = self.energy

@@ -95,7 +95,7 @@ class PlantNode:
         self.profile = load_profile(cfg.profile)
         self.plant = KlitsaPlant(self.params, dynamics=cfg.dynamics, damping=cfg.damping, soc0=cfg.soc0)
         s0 = self.profile.sample(0.0)
-        self.plant.ship.reset(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
+        self.plant.reset_ship(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
                               clutch=s0.clutch, u=s0.surge_u_m_s)
         self.dt = cfg.dt
         self.dt_ms = cfg.dt * 1000.0
@@ -134,6 +134,7 @@ class PlantNode:
         self.loop = None
         self.stopped = False
         self._first_step = 0
+        self.tap = None          # optional callable(t_sim, can.Message) for every frame sent or received
         self._exec_max_win = 0.0
 
     # -- receive -----------------------------------------------------------------------------------
@@ -144,6 +145,8 @@ class PlantNode:
             self.fault_log.append(f"t={self.t:.2f} {ev.kind} {ev.message or hex(ev.frame_id or 0)}: {ev.detail}")
 
     def handle(self, msg: can.Message) -> None:
+        if self.tap is not None:
+            self.tap(self.t, msg)
         if self.recorder:
             self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
         d = self.codec.decode(msg)
@@ -351,6 +354,8 @@ class PlantNode:
         except can.CanError as exc:
             self.fault_log.append(f"t={self.t:.2f} send {name} failed: {exc}")
             return
+        if self.tap is not None:
+            self.tap(self.t, msg)
         if self.recorder:
             self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
 

@@ -75,7 +75,7 @@ class OfflineSim:
         self._last_mode = None
         self._chg_out = None
         s0 = self.profile.sample(0.0)
-        self.plant.ship.reset(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
+        self.plant.reset_ship(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
                               clutch=s0.clutch, u=s0.surge_u_m_s)
         self.k = 0
 

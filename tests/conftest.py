@@ -1,0 +1,58 @@
+"""Shared fixtures: a short stitched load profile and the `bench` fixture (rt/bench.py)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("CI", "true")   # rerun analytics off
+
+
+
+def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -> Path:
+    """A short profile stitched from LP1, sampled every second: the ramp-up into transit (the second
+    converter cuts in at about 71 s and out at about 138 s) and the end of manoeuvring with the berth
+    rapid charge (shore connected about 77 s into the second segment; from SOC 0.8 the CC phase reaches
+    the 630 V cut-off after about a minute)."""
+    from plant.profiles import load_profile
+    prof = load_profile("LP1")
+    cols = ["t_s", "phase", "speed_ref_rpm_1", "speed_ref_rpm_2", "azimuth_ref_deg_1", "azimuth_ref_deg_2",
+            "ship_speed_m_s", "surge_u_m_s", "route_s_m", "hotel_kw", "clutch_1", "clutch_2",
+            "berth_restraint", "shore_connected", "charge_request", "crossing"]
+    out = [",".join(cols)]
+    t_new = 0.0
+    for a, b in segments:
+        t = a
+        while t <= b + 1e-9:
+            s = prof.sample(t)
+            out.append(",".join(str(v) for v in (
+                f"{t_new:.1f}", s.phase, f"{s.speed_ref_rpm[0]:.2f}", f"{s.speed_ref_rpm[1]:.2f}",
+                f"{s.azimuth_ref_deg[0]:.2f}", f"{s.azimuth_ref_deg[1]:.2f}", f"{s.ship_speed_m_s:.4f}",
+                f"{s.surge_u_m_s:.4f}", f"{s.route_s_m:.1f}", f"{s.hotel_kw:.3f}", int(s.clutch[0]),
+                int(s.clutch[1]), int(s.berth), int(s.shore_connected), s.charge_request, s.crossing)))
+            t += 1.0
+            t_new += 1.0
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+@pytest.fixture(scope="session")
+def short_profile(tmp_path_factory) -> Path:
+    return write_short_profile(tmp_path_factory.mktemp("profiles") / "short.csv")
+
+
+@pytest.fixture
+def bench(tmp_path):
+    """A lockstep bench factory: `b = bench(profile=..., soc0=...)`; stopped at teardown."""
+    from rt.bench import Bench
+    made = []
+
+    def make(**kw):
+        kw.setdefault("record_dir", tmp_path / f"bench{len(made)}")
+        b = Bench(**kw).start()
+        made.append(b)
+        return b
+    yield make
+    for b in made:
+        b.stop()

@@ -1,0 +1,174 @@
+"""End-to-end SIL: every node in its own process (the plant in the test process for the bench API),
+lockstep over Zenoh on loopback. The profile is a short excerpt of LP1 (tests/conftest.py) so the suite
+stays within CI's time: the ramp-up that cuts the second converter in and out, and the berth rapid charge."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+import dbc
+from rt.sim import OfflineSim
+
+REPO = Path(__file__).resolve().parents[1]
+SOC0 = 0.8     # so the rapid charge runs a while in CC before the 630 V cut-off
+
+
+@pytest.fixture(scope="module")
+def sil_run(short_profile, tmp_path_factory):
+    from rt.bench import Bench
+    rec = tmp_path_factory.mktemp("sil")
+    b = Bench(profile=str(short_profile), soc0=SOC0, record_dir=rec).start()
+    try:
+        b.run_until()
+        summary = b.summary()
+        data = {name: b.signal(*name.split(".")) for name in (
+            "DcBus_Status.Vdc", "DcBus_Status.ConvActive", "DcBus_Status.LoadPower", "Batt_Status.Vbatt",
+            "Chg_Status.Mode", "Chg_Status.ContactorClosed", "Drv1_Status.CmdTimeout", "Drv2_Status.CmdTimeout")}
+    finally:
+        b.stop()
+    return summary, data, rec
+
+
+def test_bus_voltage_held(sil_run):
+    _, d, _ = sil_run
+    t, v = d["DcBus_Status.Vdc"]
+    assert len(v) > 1000
+    inside = np.abs(v - 750.0) <= 0.02 * 750.0
+    assert inside.mean() > 0.99, f"bus outside 750 V +-2 % for {100 * (1 - inside.mean()):.2f} % of samples"
+
+
+def test_converter_hysteresis(sil_run):
+    """The second converter cuts in only above 270 kW and out only below 250 kW (Tables 23-24)."""
+    _, d, _ = sil_run
+    t, n = d["DcBus_Status.ConvActive"]
+    _, p = d["DcBus_Status.LoadPower"]
+    ups = np.where((n[1:] == 2) & (n[:-1] == 1))[0]
+    downs = np.where((n[1:] == 1) & (n[:-1] == 2))[0]
+    assert len(ups) >= 1 and len(downs) >= 1, "the ramp-up should cut the second converter in and out"
+    for i in ups:      # the load the controller saw one step before the switch
+        assert p[i] > 270.0 - 5.0, f"cut-in at {p[i]:.1f} kW"
+    for i in downs:
+        assert p[i] < 250.0 + 5.0, f"cut-out at {p[i]:.1f} kW"
+    assert len(ups) + len(downs) <= 6, "chattering"
+
+
+def test_charge_cuts_off_at_630V(sil_run):
+    _, d, _ = sil_run
+    t, mode = d["Chg_Status.Mode"]
+    _, vb = d["Batt_Status.Vbatt"]
+    tv, _ = d["Batt_Status.Vbatt"]
+    cc = np.where(mode == 1)[0]
+    assert len(cc) > 0, "the berth charge never entered CC"
+    t_end_cc = t[cc[-1]]
+    v_at = vb[np.searchsorted(tv, t_end_cc) - 1]
+    assert 620.0 <= v_at <= 631.0, f"CC ended at {v_at:.1f} V, not at the 630 V limit"
+    assert vb.max() <= 631.5
+
+
+def test_no_fault_flags(sil_run):
+    s, d, _ = sil_run
+    assert d["Drv1_Status.CmdTimeout"][1].max() == 0
+    assert d["Drv2_Status.CmdTimeout"][1].max() == 0
+    f = s["faults"]
+    assert f["command_timeouts"] == 0 and f["crc_errors"] == 0 and f["counter_errors"] == 0, f
+
+
+def test_energies_match_offline_runner(sil_run, short_profile):
+    s, _, _ = sil_run
+    off = OfflineSim(str(short_profile), dt=0.01, soc0=SOC0).run(progress=False).summary
+    for ph in ("transit", "manoeuvring", "berth"):
+        a, b = s["energy_kwh"][ph], off["energy_kwh"][ph]
+        assert b > 0
+        assert abs(a - b) / b < 0.10, f"{ph}: bench {a:.3f} kWh vs offline {b:.3f} kWh"
+
+
+def test_can_log_readable(sil_run):
+    _, _, rec = sil_run
+    for name in ("can.blf", "can.log"):
+        msgs = list(can.LogReader(str(rec / name)))
+        assert len(msgs) > 10000
+        assert {m.arbitration_id for m in msgs} >= {0x010, 0x020, 0x042}   # SimClock, Drv1_Cmd, DcBus_Status
+
+
+def _beips(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "rt.cli", *args], cwd=REPO, capture_output=True, text=True, **kw)
+
+
+def test_lockstep_runs_are_identical(short_profile, tmp_path):
+    logs = []
+    for i in range(2):
+        rec = tmp_path / f"run{i}"
+        r = _beips("run", "--profile", str(short_profile), "--until", "15", "--record", str(rec),
+                   "--no-telemetry", "--no-progress", timeout=300)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        logs.append((rec / "can.log").read_text().splitlines())
+    assert len(logs[0]) > 5000
+    assert logs[0] == logs[1]
+
+
+def test_external_ecu_plays_drive1(short_profile, tmp_path):
+    from rt.launcher import free_port
+    port = free_port()
+    plant = subprocess.Popen([sys.executable, "-m", "rt.cli", "plant", "--bus",
+                              f"zenoh:ext?listen=tcp/127.0.0.1:{port}", "--profile", str(short_profile),
+                              "--until", "30", "--external", "DRV1_CTRL", "--record", str(tmp_path),
+                              "--no-progress", "--no-summary", "--ack-timeout", "20"], cwd=REPO)
+    conn = f"zenoh:ext?connect=tcp/127.0.0.1:{port}"
+    env = dict(os.environ, PYTHONPATH="")
+    procs = [subprocess.Popen([sys.executable, str(REPO / "tests/procs/external_drv1.py"), str(dbc.DBC_DIR),
+                               f"tcp/127.0.0.1:{port}", "ext"], cwd=tmp_path, env=env)]
+    for a in (["converter"], ["charger"], ["drive", "--drive", "2"]):
+        procs.append(subprocess.Popen([sys.executable, "-m", "rt.cli", "ctrl", *a, "--bus", conn,
+                                       "--mode", "lockstep", "--quiet"], cwd=REPO))
+    try:
+        assert plant.wait(240) == 0
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(20)
+    s = json.loads((tmp_path / "plant_summary.json").read_text())
+    assert s["exit"] == "completed" and s["sim_time_s"] >= 29.9
+    assert s["faults"]["command_timeouts"] == 0
+    assert s["faults"]["lockstep"]["acks"] > 3 * 3000
+
+
+def test_realtime_smoke(tmp_path):
+    """30 s at 1 kHz in real time: completes and publishes self-consistent timing statistics."""
+    r = _beips("run", "--mode", "realtime", "--rate", "1000", "--until", "30", "--record", str(tmp_path),
+               "--no-telemetry", "--no-progress", timeout=240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    tm = s["timing"]
+    assert tm["mode"] == "realtime" and tm["steps"] >= 29990
+    loop = tm["loop"]
+    assert loop["count"] == tm["steps"] or loop["count"] >= 29990
+    assert loop["exec_max_us"] >= loop["exec_p99_us"] >= loop["exec_median_us"] >= 0
+    msgs = [m for m in can.LogReader(str(tmp_path / "can.log")) if m.arbitration_id == 0x080]   # Plant_Timing
+    assert len(msgs) > 250
+
+
+def test_sigterm_leaves_no_process(short_profile, tmp_path):
+    rec = tmp_path / "rec"
+    p = subprocess.Popen([sys.executable, "-m", "rt.cli", "run", "--profile", str(short_profile), "--record",
+                          str(rec), "--no-telemetry", "--no-progress"], cwd=REPO, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not ((rec / "can.log").exists() and (rec / "can.log").stat().st_size > 10000):
+        time.sleep(0.5)
+    time.sleep(2)
+    p.send_signal(signal.SIGTERM)
+    p.wait(60)
+    time.sleep(1)
+    left = subprocess.run(["pgrep", "-f", str(rec)], capture_output=True, text=True).stdout.split()
+    assert left == [], f"processes left behind: {left}"
+    assert len(list(can.LogReader(str(rec / "can.log")))) > 100
