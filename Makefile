@@ -17,7 +17,14 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/beips run --profile LP1 --record runs/make-run
 
-test: $(STAMP)
+# The socketcan-marked tests need a real SocketCAN stack: natively where the kernel has vcan, otherwise
+# inside the qemu micro-VM of tools/vcan-vm (installs qemu/busybox/can-utils from Debian on first use).
+test-vcan: $(STAMP)
+	CI=true VCAN_VM_ACCEL=tcg PYTEST_ARGS="$(VCAN_TESTS)" bash tools/ci-vcan.sh
+
+VCAN_TESTS ?= $(wildcard tests/test_socketcan*.py tests/test_vcan_*.py)
+
+test: $(STAMP) test-vcan
 	CI=true $(PY) -m pytest -q
 
 clean:

@@ -8,6 +8,13 @@ import pytest
 
 os.environ.setdefault("CI", "true")   # rerun analytics off
 
+from hypothesis import settings  # noqa: E402
+
+# inside tools/vcan-vm (TCG emulation, ~20x slower) hypothesis' per-example deadline is meaningless
+settings.register_profile("vcan-vm", deadline=None)
+if os.environ.get("VCAN_VM") == "1":
+    settings.load_profile("vcan-vm")
+
 
 
 def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -> Path:
