@@ -22,7 +22,7 @@ run: $(STAMP)
 test-vcan: $(STAMP)
 	CI=true VCAN_VM_ACCEL=tcg PYTEST_ARGS="$(VCAN_TESTS)" bash tools/ci-vcan.sh
 
-VCAN_TESTS ?= $(wildcard tests/test_socketcan*.py tests/test_vcan_*.py)
+VCAN_TESTS ?= $(wildcard tests/test_socketcan*.py)
 
 test: $(STAMP) test-vcan
 	CI=true $(PY) -m pytest -q

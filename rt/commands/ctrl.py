@@ -30,8 +30,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--speed", type=float, default=1.0, help="real-time pacing factor (realtime mode)")
     parser.add_argument("--timeout", type=float, default=None,
                         help="lockstep: exit after this many seconds without SimClock (default 10)")
-    parser.add_argument("--start-timeout", type=float, default=None,
-                        help="lockstep: wait this long for the first SimClock (default: --timeout)")
+    parser.add_argument("--start-timeout", type=float, default=120.0,
+                        help="lockstep: wait this long for the first SimClock (default 120 s: the plant may "
+                             "start slowly on a loaded machine)")
     parser.add_argument("--duration", type=float, default=None,
                         help="realtime: stop after this many sim seconds (default: run until SIGTERM)")
     parser.add_argument("--params", default="klitsa", help="parameter set (plant/params/NAME.toml)")

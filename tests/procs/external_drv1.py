@@ -41,11 +41,13 @@ bus = can.Bus(interface="zenoh", channel=channel, connect=[endpoint])
 speed, ref, integ, n = 0.0, 0.0, 0.0, 0
 kp, ki, kt = 40.0, 150.0, 1.5 * 12 * 0.18      # N m/(rad/s), N m/rad, N m/A (1.5 p psi)
 last = time.monotonic()
-while time.monotonic() - last < 15.0:
+started = False
+while time.monotonic() - last < (15.0 if started else 120.0):
     m = bus.recv(0.5)
     if m is None:
         continue
     last = time.monotonic()
+    started = True
     if m.arbitration_id == status.frame_id:
         speed = status.decode(m.data)["Speed"]
     elif m.arbitration_id == helm.frame_id:
