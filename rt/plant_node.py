@@ -134,6 +134,7 @@ class PlantNode:
         self.loop = None
         self.stopped = False
         self._first_step = 0
+        self._burst: list = []
         self.tap = None          # optional callable(t_sim, can.Message) for every frame sent or received
         self._exec_max_win = 0.0
 
@@ -314,7 +315,11 @@ class PlantNode:
             return {"AcLoad": o.hotel_ac_w / 1e3, "IslandIdc": o.islanding.i_dc}
         if name == "Plant_Timing":
             # ExecMax: the maximum since the previous Plant_Timing frame (the run maximum is in the summary)
+            # In lockstep the frame carries no wall-clock figures (zeros), so that the bus traffic - and
+            # the recorded log - is deterministic; the measured timing is in the run summary.
             win, self._exec_max_win = self._exec_max_win, 0.0
+            if self.cfg.mode == "lockstep":
+                return {"StepCount": self.k & 0xFFFFFF, "ExecLast": 0, "ExecMax": 0, "Overruns": 0}
             return {"StepCount": self.k & 0xFFFFFF, "ExecLast": self.exec_last_us, "ExecMax": max(win, self.exec_last_us),
                     "Overruns": self.overruns & 0xFFF}
         if name == "Plant_Faults":
@@ -349,6 +354,7 @@ class PlantNode:
 
     def send(self, name: str, signals: dict) -> None:
         msg = self.codec.encode(name, signals, clamp=True, timestamp=self.t)
+        self._burst.append(msg)
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -360,9 +366,19 @@ class PlantNode:
             self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
 
     def send_due(self, k: int) -> None:
+        self._burst = []
         for name in lockstep.messages_due(k, self.dt_ms, self.senders):
             self.send(name, self._signals(name))
         self.send(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, self.dt_ms))
+
+    def resend_burst(self) -> None:
+        """Send the step's frames again, byte for byte (same alive counters), and do not record them:
+        the log then does not depend on when a late controller joined."""
+        for msg in self._burst:
+            try:
+                self.bus.send(msg)
+            except can.CanError as exc:
+                self.fault_log.append(f"t={self.t:.2f} resend failed: {exc}")
 
     # -- the step --------------------------------------------------------------------------------------
     def physics_step(self) -> None:
@@ -397,7 +413,7 @@ class PlantNode:
             elif time.monotonic() >= resend and not self.tracker.complete:
                 # a controller is late (e.g. restarted): repeat the burst; those that already
                 # acknowledged ignore the repeated SimClock
-                self.send_due(k)
+                self.resend_burst()
                 resend = time.monotonic() + self.cfg.resend_s
             self.tracker.raise_if_expired()
         if self.recorder:
@@ -420,10 +436,10 @@ class PlantNode:
                 self.tracker.timeout_s = 0.0
                 self.tracker.raise_if_expired()
             if now >= resend and not self.tracker.complete:
-                if self.recorder:
-                    self.recorder.discard_step()
+                # repeated bursts are not recorded: the log keeps the first burst and every frame received,
+                # so it does not depend on how long the controllers took to join
                 self.tracker._t_expect = now   # noqa: SLF001 - restart the ack timeout
-                self.send_due(k)
+                self.resend_burst()
                 resend = now + self.cfg.resend_s
         self.tracker.timeout_s = self.cfg.ack_timeout_s
 

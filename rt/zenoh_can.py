@@ -162,7 +162,9 @@ def _config(mode: str, connect: list[str], listen: list[str], listen_strict: boo
     cfg = _base_config(mode)
     cfg.insert_json5("connect/endpoints", json.dumps(connect))
     cfg.insert_json5("connect/exit_on_failure", "false")
-    cfg.insert_json5("connect/timeout_ms", "0")
+    # -1: keep retrying the connect endpoints in the background (0 would try once at open and give up,
+    # so a node started before the plant's listener came up would never connect)
+    cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("listen/endpoints", json.dumps(listen))
     cfg.insert_json5("listen/exit_on_failure", "true" if listen_strict else "false")
     return cfg

@@ -37,6 +37,8 @@ def add_arguments(p) -> None:
     p.add_argument("--soc0", type=float, default=1.0)
     p.add_argument("--ack-timeout", type=float, default=5.0,
                    help="lockstep: seconds to wait for a controller's acknowledge before failing (default 5)")
+    p.add_argument("--startup-timeout", type=float, default=120.0,
+                   help="lockstep: seconds to wait at step 0 for every controller to join (default 120)")
     p.add_argument("--overrun", choices=("continue", "skip", "halt"), default="continue",
                    help="realtime overrun policy (default continue)")
     p.add_argument("--record", default=None, metavar="DIR",
@@ -64,6 +66,7 @@ def run(args) -> int:
                           external=tuple(args.external),
                           dynamics="1dof" if args.vessel_dynamics else "prescribed", damping=args.damping,
                           soc0=args.soc0, until=args.until, ack_timeout_s=args.ack_timeout,
+                          startup_timeout_s=args.startup_timeout,
                           record_dir=args.record, overrun_policy=args.overrun, progress=not args.no_progress)
     try:
         bus = open_bus(args.bus)
