@@ -325,6 +325,11 @@ class ControllerNode:
         self._cycle_s = {n: db.get_message_by_name(n).cycle_time / 1000.0 for n in self.inputs}
         self._id_input = {self.codec.frame_id(n): n for n in self.inputs}
         self._clock_id = self.codec.frame_id(lockstep.CLOCK_MESSAGE)
+        if bus is not None:
+            # receive only SimClock and the input messages (kernel filters on SocketCAN, callback-level
+            # filtering on the zenoh interface)
+            bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                             for i in sorted({self._clock_id, *self._id_input})])
         self.latest: dict[str, dict[str, float]] = {}     # message -> signals of the last accepted frame
         self.last_ok: dict[str, float] = {}               # message -> its time (node clock, s)
         self.pending: list[can.Message] = []               # lockstep: frames waiting for the next SimClock
@@ -451,6 +456,14 @@ class ControllerNode:
         return []
 
     def _send(self, frames) -> None:
+        send_many = getattr(self.bus, "send_many", None)
+        if send_many is not None and len(frames) > 1:
+            try:
+                send_many(frames)     # command(s) + ack in one Zenoh sample, in order
+                return
+            except can.CanError:
+                self.stats.tx_errors += 1
+                return
         for f in frames:
             try:
                 self.bus.send(f)

@@ -354,7 +354,6 @@ class PlantNode:
 
     def send(self, name: str, signals: dict) -> None:
         msg = self.codec.encode(name, signals, clamp=True, timestamp=self.t)
-        self._burst.append(msg)
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -366,19 +365,37 @@ class PlantNode:
             self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
 
     def send_due(self, k: int) -> None:
-        self._burst = []
+        """Every message due at step k, then SimClock(k) last - as one burst (one Zenoh sample on the
+        zenoh interface, `send_many`; frame by frame on other buses)."""
+        burst = []
         for name in lockstep.messages_due(k, self.dt_ms, self.senders):
-            self.send(name, self._signals(name))
-        self.send(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, self.dt_ms))
+            burst.append(self.codec.encode(name, self._signals(name), clamp=True, timestamp=self.t))
+        burst.append(self.codec.encode(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, self.dt_ms),
+                                       timestamp=self.t))
+        self._burst = burst
+        self._transmit(burst)
+        tap, rec = self.tap, self.recorder
+        for msg in burst:
+            if tap is not None:
+                tap(self.t, msg)
+            if rec is not None:
+                rec.write(msg, self.t if self.cfg.mode == "lockstep" else None)
+
+    def _transmit(self, msgs: list) -> None:
+        send_many = getattr(self.bus, "send_many", None)
+        try:
+            if send_many is not None:
+                send_many(msgs)
+            else:
+                for m in msgs:
+                    self.bus.send(m)
+        except can.CanError as exc:
+            self.fault_log.append(f"t={self.t:.2f} send failed: {exc}")
 
     def resend_burst(self) -> None:
         """Send the step's frames again, byte for byte (same alive counters), and do not record them:
         the log then does not depend on when a late controller joined."""
-        for msg in self._burst:
-            try:
-                self.bus.send(msg)
-            except can.CanError as exc:
-                self.fault_log.append(f"t={self.t:.2f} resend failed: {exc}")
+        self._transmit(self._burst)
 
     # -- the step --------------------------------------------------------------------------------------
     def physics_step(self) -> None:

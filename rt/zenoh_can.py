@@ -112,6 +112,25 @@ def encode_frame(msg: Message, sender: int, seq: int, timestamp: float | None = 
                        seq & 0xFFFFFFFF, aid, ts) + data
 
 
+def split_frames(payload: bytes) -> list[bytes]:
+    """Split a payload carrying one or more concatenated frames (`ZenohBus.send_many`) into single-frame
+    payloads. Raises MalformedFrame if the lengths do not add up."""
+    out = []
+    off, total = 0, len(payload)
+    while off < total:
+        if total - off < HEADER.size:
+            raise MalformedFrame(f"truncated frame header at byte {off}")
+        n = payload[off + 3]
+        end = off + HEADER.size + n
+        if end > total:
+            raise MalformedFrame(f"frame at byte {off} runs past the payload ({end} > {total})")
+        out.append(payload[off:end])
+        off = end
+    if not out:
+        raise MalformedFrame("empty payload")
+    return out
+
+
 def decode_frame(payload: bytes) -> tuple[int, int, float, Message]:
     """Decode a wire payload -> (sender, seq, sender_timestamp, Message). Raises MalformedFrame."""
     if len(payload) < HEADER.size:
@@ -340,7 +359,8 @@ class ZenohBus(BusABC):
         self._sender_ts = timestamp == "sender"
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         self.sender_id = int.from_bytes(os.urandom(8), "little") or 1
-        self.stats = {"sent": 0, "received": 0, "malformed": 0, "lost": 0, "overflow": 0}
+        self.stats = {"sent": 0, "received": 0, "malformed": 0, "lost": 0, "overflow": 0, "filtered": 0}
+        self._id_whitelist: frozenset | None = None   # exact 11-bit filters, applied in the callback
         self._last_seq: dict[int, int] = {}
         self._seq = 0
         self._tx_lock = threading.Lock()
@@ -372,9 +392,49 @@ class ZenohBus(BusABC):
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
     # ----------------------------------------------------------------- zenoh callbacks (never block)
+    def _apply_filters(self, filters) -> None:
+        """python-can hook: when every filter is an exact standard-ID match, drop other frames already in
+        the zenoh callback (before building a Message), which saves most of the receive cost of a node
+        that listens to a few of the bus's messages. Other filters are applied by BusABC as usual."""
+        ids = set()
+        for f in filters or ():
+            if f.get("can_mask") == 0x7FF and not f.get("extended", False) and 0 <= f.get("can_id", -1) <= 0x7FF:
+                ids.add(int(f["can_id"]))
+            else:
+                self._id_whitelist = None
+                return
+        self._id_whitelist = frozenset(ids) if ids else None
+
     def _on_sample(self, sample: "zenoh.Sample") -> None:
         try:
             payload = sample.payload.to_bytes()
+            if len(payload) > HEADER.size and len(payload) != HEADER.size + payload[3]:
+                parts = split_frames(payload)      # several frames in one sample (send_many)
+            else:
+                parts = (payload,)
+        except Exception as exc:  # malformed: count, never raise into zenoh or out of recv
+            self.stats["malformed"] += 1
+            if self.stats["malformed"] == 1:
+                log.warning("zenoh channel %s: dropping malformed payload (%s); further ones counted "
+                            "in stats['malformed']", self.channel, exc)
+            return
+        for p in parts:
+            self._on_frame(p)
+
+    def _on_frame(self, payload: bytes) -> None:
+        wl = self._id_whitelist
+        try:
+            if wl is not None and len(payload) >= HEADER.size:
+                h = HEADER.unpack_from(payload)
+                if h[0] == WIRE_VERSION and not h[1] & F_EXT and h[6] not in wl and h[4] != self.sender_id:
+                    last = self._last_seq.get(h[4])
+                    if last is not None:
+                        gap = (h[5] - last - 1) & 0xFFFFFFFF
+                        if gap and gap < 0x80000000:
+                            self.stats["lost"] += gap
+                    self._last_seq[h[4]] = h[5]
+                    self.stats["filtered"] += 1
+                    return
             sender, seq, ts, msg = decode_frame(payload)
         except Exception as exc:  # malformed: count, never raise into zenoh or out of recv
             self.stats["malformed"] += 1
@@ -447,6 +507,39 @@ class ZenohBus(BusABC):
             if not self._sender_ts:
                 own.timestamp = time.time()
             self._rxq.put(own)
+
+    def send_many(self, msgs) -> None:
+        """Send several frames in one Zenoh sample (one network message, one callback on each receiver),
+        in order. Receivers see them as separate frames, exactly as if sent one by one: the lockstep
+        plant sends each step's burst this way."""
+        msgs = list(msgs)
+        if not msgs:
+            return
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down: cannot send")
+        with self._tx_lock:
+            seq = self._seq
+            parts = []
+            try:
+                for i, m in enumerate(msgs):
+                    parts.append(encode_frame(m, self.sender_id, seq + i))
+            except ValueError as exc:
+                raise CanOperationError(f"cannot send {m}: {exc}") from exc
+            payload = b"".join(parts)
+            try:
+                self._pub.put(payload)
+            except zenoh.ZError as exc:
+                raise CanOperationError(f"zenoh put failed: {exc}") from exc
+            self._seq = (seq + len(parts)) & 0xFFFFFFFF
+            self.stats["sent"] += len(parts)
+        if self.receive_own_messages:
+            for p in parts:
+                own = decode_frame(p)[3]
+                own.is_rx = False
+                own.channel = self.channel
+                if not self._sender_ts:
+                    own.timestamp = time.time()
+                self._rxq.put(own)
 
     def wait_for_peers(self, count: int = 1, timeout: float | None = 10.0) -> bool:
         """Block until at least `count` other buses are open on this channel; True if they are."""
