@@ -55,7 +55,7 @@ class Launcher:
     def __init__(self, cfg: RunConfig, echo=print):
         self.cfg = cfg
         self.echo = echo
-        self.sup = Supervisor(echo=echo)
+        self.sup = Supervisor(echo=echo, stop_timeout_s=60.0)   # telemetry compacts its .rrd at exit
         self.record = Path(cfg.record or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{cfg.profile}")
         self.record.mkdir(parents=True, exist_ok=True)
         self._stop = False
