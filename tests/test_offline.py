@@ -266,6 +266,19 @@ def test_step_size_independence_short_profile(short_profile):
         assert abs(s["energy_balance_rel_error"]) < 0.005
 
 
+@pytest.mark.slow
+def test_step_size_independence_lp1(cli_lp1):
+    """The issue's figure: LP1 per-phase energies at a 10 ms step within 1 % of a 1 ms run (about 3 CPU
+    minutes for the 1 ms run)."""
+    _, s10, _ = cli_lp1                     # `beips sim --profile LP1` at the default 10 ms
+    s1 = _run("LP1", dt=0.001).summary
+    print("\nLP1 10 ms vs 1 ms: " + "  ".join(
+        f"{ph} {s10['energy_kwh'][ph]:.3f} / {s1['energy_kwh'][ph]:.3f}" for ph in PHASES))
+    for ph in PHASES:
+        assert s10["energy_kwh"][ph] == pytest.approx(s1["energy_kwh"][ph], rel=0.01), ph
+    assert abs(s1["energy_balance_rel_error"]) < 0.005
+
+
 # ----------------------------------------------------------------------------------------- CLI
 def test_cli_summary_and_series(cli_lp1):
     out, s, stdout = cli_lp1
