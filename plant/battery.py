@@ -147,6 +147,26 @@ class Battery:
         self.q_out = 0.0
         self._ocv_now = self.ocv(self.soc)
 
+    def set_parallel_strings(self, n: int) -> None:
+        """Fault hook (rt/faults.py 'string_lost'): `n` of the parallel strings remain. Capacity, the
+        C-rate current limits and the RC capacitances scale with n, the resistances with 1/n (same scaling
+        as __init__); the SOC (fraction of the remaining capacity) and the RC voltages are kept."""
+        n = int(n)
+        if not 1 <= n:
+            raise ValueError(f"battery: need at least one parallel string, got {n}")
+        k = self.np / n                                    # > 1 when strings are lost
+        self.np = n
+        self.capacity_Ah /= k
+        self.capacity_As /= k
+        self.i_1c /= k
+        self.energy_nom_Wh /= k
+        self.i_max_dis_c /= k
+        self.i_max_chg_c /= k
+        self._r0, self._r1, self._r2 = ([x * k for x in t] for t in (self._r0, self._r1, self._r2))
+        self._c1, self._c2 = ([x / k for x in t] for t in (self._c1, self._c2))
+        self._tabs = (self._r0, self._r1, self._c1, self._r2, self._c2)
+        self._slps = tuple(_slopes(self._s, t) for t in self._tabs)
+
     # ---- pure helpers (pack level) -------------------------------------------------------------
     def ocv(self, soc: float) -> float:
         """Pack OCV in V (Table 15 x ns, extrapolated to the Table 18 window)."""

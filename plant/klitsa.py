@@ -30,6 +30,7 @@ from plant.dcbus import DCGrid, DCGridIn, DCGridOut
 from plant.hotel import IslandingConverter, IslandingIn, IslandingOut
 from plant.params import ParameterSet, load
 from plant.pmsm import DriveIn, DriveOut, PMSMDrive
+from plant.protection import Protection, ProtectionIn, ProtectionOut
 from plant.ship import Ship, ShipIn, ShipOut
 
 
@@ -59,6 +60,8 @@ class PlantIn:
     # faults / protections
     battery_contactor: bool = True
     conv_fault: tuple = (False, False)
+    drive_phase_fault: tuple = (False, False)   # injected inverter phase fault: the drive trips (rt/faults.py)
+    azimuth_stuck: tuple = (False, False)       # injected azimuth servo fault: the thruster holds its angle
 
 
 @dataclass(slots=True)
@@ -90,6 +93,7 @@ class PlantOut:
     ship: ShipOut
     energy: PlantEnergy
     hotel_ac_w: float
+    protection: ProtectionOut | None = None   # physical protections (plant/protection.py)
 
 
 class KlitsaPlant:
@@ -105,6 +109,9 @@ class KlitsaPlant:
         self.islanding = IslandingConverter(p.hotel)
         self.drives = (PMSMDrive(p.drive), PMSMDrive(p.drive))
         self.ship = Ship(p, dynamics=dynamics, damping=damping)
+        self.protection = Protection(p.protection, p.battery)
+        self._pin = ProtectionIn()
+        self._az_hold = [None, None]
         self.t = 0.0
         self.energy = PlantEnergy()
         self._gin = DCGridIn()
@@ -115,7 +122,13 @@ class KlitsaPlant:
         self._sin = ShipIn()
         b0 = self.battery.step(0.0, BatteryIn(0.0, True))
         self.out = PlantOut(0.0, b0, self.charger.step(0.0, ChargerIn(v_batt=b0.v_term)), self.grid.out,
-                            (DriveOut(), DriveOut()), IslandingOut(), self.ship.out, self.energy, 0.0)
+                            (DriveOut(), DriveOut()), IslandingOut(), self.ship.out, self.energy, 0.0,
+                            self.protection.out)
+
+    def lose_battery_strings(self, n_lost: int) -> None:
+        """Fault hook: `n_lost` parallel battery strings drop out (capacity and current limits scale by
+        the remaining fraction, e.g. 19/20 for one string)."""
+        self.battery.set_parallel_strings(self.battery.np - int(n_lost))
 
     def reset_ship(self, *, motor_speed_rpm=(0.0, 0.0), azimuth_deg=(0.0, 0.0), clutch=(True, True),
                    u: float = 0.0) -> None:
@@ -135,13 +148,14 @@ class KlitsaPlant:
         e = self.energy
         v_bus = self.grid.v_bus
         omega = self.ship.out.motor_speed_rad_s
+        pr = self.protection.out          # latched trips of the previous step act on this step
         # 1. drives
         douts = []
         for k in (0, 1):
             di = self._din[k]
             di.id_ref = inp.id_ref[k]
             di.iq_ref = inp.iq_ref[k]
-            di.enable = bool(inp.drive_enable[k])
+            di.enable = bool(inp.drive_enable[k]) and not pr.drive_trip[k] and not inp.drive_phase_fault[k]
             di.v_dc = v_bus
             di.omega_m = omega[k]
             d = self.drives[k].step(dt, di)
@@ -160,7 +174,8 @@ class KlitsaPlant:
         # 3. DC grid
         gi = self._gin
         gi.enable1, gi.enable2 = bool(inp.conv_enable[0]), bool(inp.conv_enable[1])
-        gi.fault1, gi.fault2 = bool(inp.conv_fault[0]), bool(inp.conv_fault[1])
+        gi.fault1 = bool(inp.conv_fault[0]) or pr.conv_trip
+        gi.fault2 = bool(inp.conv_fault[1]) or pr.conv_trip
         gi.v_set = inp.v_set
         gi.p_drive1, gi.p_drive2 = douts[0].p_dc, douts[1].p_dc
         gi.p_hotel_dc = io.p_dc
@@ -175,7 +190,7 @@ class KlitsaPlant:
         # 4. charger at the battery node
         ci = self._cin
         ci.shore_connected = bool(inp.shore_connected)
-        ci.contactor_req = bool(inp.charger_contactor_req)
+        ci.contactor_req = bool(inp.charger_contactor_req) and not pr.charger_trip
         ci.i_ref = inp.charger_i_ref
         ci.v_limit = inp.charger_v_limit
         ci.i_load = go.i_batt_side
@@ -184,7 +199,7 @@ class KlitsaPlant:
         # 5. battery
         bi = self._bin
         bi.current = go.i_batt_side - co.i_out
-        bi.contactor_cmd = bool(inp.battery_contactor)
+        bi.contactor_cmd = bool(inp.battery_contactor) and not pr.battery_trip
         e0_out, e0_loss = prev.battery.energy_out_J, prev.battery.energy_loss_J
         bo = self.battery.step(dt, bi)
         e.battery_out += bo.energy_out_J - e0_out
@@ -194,13 +209,34 @@ class KlitsaPlant:
         # 6. ship
         si = self._sin
         si.motor_torque = (douts[0].torque, douts[1].torque)
-        si.azimuth_ref_deg = inp.azimuth_ref_deg
+        az = inp.azimuth_ref_deg
+        if inp.azimuth_stuck[0] or inp.azimuth_stuck[1]:
+            az = list(az)
+            for k in (0, 1):
+                if inp.azimuth_stuck[k]:
+                    if self._az_hold[k] is None:
+                        self._az_hold[k] = self.ship.out.azimuth_deg[k]
+                    az[k] = self._az_hold[k]
+                else:
+                    self._az_hold[k] = None
+            az = (az[0], az[1])
+        else:
+            self._az_hold = [None, None]
+        si.azimuth_ref_deg = az
         si.clutch = inp.clutch
         si.prescribed_speed = inp.prescribed_speed
         si.berth = inp.berth
         so = self.ship.step(dt, si)
+        # 7. protections (plant/protection.py), acting from the next step on
+        pi = self._pin
+        pi.v_batt, pi.i_batt, pi.batt_closed = bo.v_term, bo.current, bo.contactor_closed
+        pi.v_bus = go.v_bus
+        pi.speed_rpm = so.motor_speed_rpm
+        pi.i_charger = co.i_out
+        pi.charger_req = bool(inp.charger_contactor_req)
+        po = self.protection.step(dt, pi)
         self.t += dt
-        out = self.out = PlantOut(self.t, bo, co, go, (douts[0], douts[1]), io, so, e, inp.hotel_ac_w)
+        out = self.out = PlantOut(self.t, bo, co, go, (douts[0], douts[1]), io, so, e, inp.hotel_ac_w, po)
         return out
 
     def energy_residual(self) -> tuple[float, float]:

@@ -99,6 +99,18 @@ class Launcher:
             self.sup.start(node, beips_argv("ctrl", *a, "--bus", node_url, "--mode", cfg.mode,
                                             "--speed", str(cfg.speed), "--quiet"),
                            log_path=str(logs / f"{node.lower()}.log"))
+        self.write_pids()
+        if cfg.bus is None:
+            ep = plant_url.split("listen=", 1)[1]
+            self.echo(f"[launcher] fault control: beips fault --bus-control {ep} --channel bench inject KIND ...")
+
+    def write_pids(self) -> None:
+        """pids.json in the record directory: the plant's process-fault hook (`beips fault inject kill`)
+        reads it to kill a controller (rt/faults.py)."""
+        pids = {p.name: p.popen.pid for p in self.sup.procs.values() if p.popen is not None}
+        tmp = self.record / "pids.json.tmp"
+        tmp.write_text(json.dumps(pids))
+        tmp.replace(self.record / "pids.json")
 
     def supervise(self) -> int:
         old_int = signal.signal(signal.SIGINT, self._on_signal)
@@ -123,6 +135,7 @@ class Launcher:
                         if self.cfg.restart and p.essential:
                             self.echo(f"[launcher] restarting {p.name}")
                             self.sup.restart(p.name)
+                            self.write_pids()
                         elif p.essential:
                             rc = 1
                 if plant_done:

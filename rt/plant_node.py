@@ -17,6 +17,13 @@ Every step it
     wind from the scenario), plus the helm commands from the profile (built-in HELM node) unless HELM is
     external.
 
+Fault injection (rt/faults.py): an optional FaultInjector (`fault_injector()`, cfg.faults scenario file,
+the Zenoh control key beips/control/<channel>/faults answered on zenoh buses) is consulted every step:
+update() in drain(), rx() on every received frame, signals()/tx() in the send burst, apply_plant() after
+the commands. The plant's physical protections (plant/protection.py) appear in the status messages
+(Batt_Limits.ContactorState FAULT, ConvNMode FAULT, DrvN_Status.Fault, Chg_Status.Fault) and in the
+summary's faults; a monitor flags a stuck azimuth servo.
+
 Lockstep (rt/lockstep.py): status frames due at step k, then SimClock(k); wait for the acknowledges of
 the controllers due at k; apply the commands; advance the physics to t_{k+1}. Real time: the same step
 body on a FixedStepLoop (rt/loop.py) with absolute deadlines; controllers run on their own clocks.
@@ -84,6 +91,10 @@ class PlantNodeConfig:
     progress: bool = True
     startup_timeout_s: float = 60.0        # lockstep: time for the controllers to join at step 0
     resend_s: float = 1.0                  # lockstep: re-send the first step's burst this often
+    faults: str | None = None              # fault scenario file (rt/faults.py), timed events
+    control: bool | None = None            # answer `beips fault` on the Zenoh control key (None: on zenoh buses)
+    az_stuck_s: float = 2.0                # azimuth monitor: servo not moving with an error > az_stuck_deg
+    az_stuck_deg: float = 5.0
 
 
 class PlantNode:
@@ -137,6 +148,37 @@ class PlantNode:
         self._burst: list = []
         self.tap = None          # optional callable(t_sim, can.Message) for every frame sent or received
         self._exec_max_win = 0.0
+        # fault injection (rt/faults.py) and the plant-side monitors
+        self.injector = None
+        self.control = None
+        self.faults.update({"azimuth_stuck": 0, "protection_trips": 0})
+        self.ctrl_fault_acks: dict[str, int] = {}
+        self._az_mon = [[None, 0.0, False], [None, 0.0, False]]   # last actual, time not moving, flagged
+        self._prot_trips_seen = 0
+        self._prot_causes_seen = 0
+        if cfg.faults:
+            self.fault_injector().load(cfg.faults)
+        if cfg.control or (cfg.control is None and hasattr(bus, "_shared")):
+            self.enable_control()
+
+    def enable_control(self):
+        """Answer `beips fault` commands on beips/control/<channel>/faults (Zenoh buses only)."""
+        if self.control is not None or not hasattr(self.bus, "_shared"):
+            return self.control
+        from rt.faults import ControlServer
+        self.control = ControlServer(self.bus, self.fault_injector())
+        return self.control
+
+    def fault_injector(self):
+        """The node's FaultInjector (created on first use). Under `beips run` its process hook kills a
+        controller named in the record directory's pids.json."""
+        if self.injector is None:
+            from rt.faults import FaultInjector
+            self.injector = FaultInjector()
+        if self.injector.process_hook is None and self.cfg.record_dir:
+            from rt.faults import pidfile_killer
+            self.injector.process_hook = pidfile_killer(Path(self.cfg.record_dir) / "pids.json")
+        return self.injector
 
     # -- receive -----------------------------------------------------------------------------------
     def _on_codec_event(self, ev) -> None:
@@ -146,6 +188,13 @@ class PlantNode:
             self.fault_log.append(f"t={self.t:.2f} {ev.kind} {ev.message or hex(ev.frame_id or 0)}: {ev.detail}")
 
     def handle(self, msg: can.Message) -> None:
+        if self.injector is not None:
+            for m in self.injector.rx(self.t, msg):
+                self._handle(m)
+            return
+        self._handle(msg)
+
+    def _handle(self, msg: can.Message) -> None:
         if self.tap is not None:
             self.tap(self.t, msg)
         if self.recorder:
@@ -153,7 +202,11 @@ class PlantNode:
         d = self.codec.decode(msg)
         if d is None:
             return
-        if self.tracker.on_decoded(d):
+        if d.name in lockstep.ACK_NODE:
+            # acknowledges only matter in lockstep (in real time the tracker never expects a step, and
+            # feeding it would keep every acknowledge as 'early' - unbounded memory)
+            if self.cfg.mode == "lockstep":
+                self.tracker.on_decoded(d)
             return
         st = self.cmds.get(d.name) or (self.helm.get(d.name) if not self.helm_internal else None)
         if st is None:
@@ -169,6 +222,10 @@ class PlantNode:
             self.fault_log.append(f"t={self.t:.2f} {d.name}: valid again")
 
     def drain(self) -> None:
+        if self.injector is not None:
+            self.injector.update(self.t, self.plant)
+            for m in self.injector.rx_due(self.t):
+                self._handle(m)
         recv = self.bus.recv
         while True:
             m = recv(0.0)
@@ -263,6 +320,9 @@ class PlantNode:
                 inp.clutch = (bool(h["Clutch1"]), bool(h["Clutch2"]))
             sh = self._fresh("Helm_ShoreCmd", self.helm)
             inp.shore_connected = bool(sh["ShoreConnReq"]) if sh is not None else False
+        if self.injector is not None:
+            self.injector.reset_plant_inputs(inp)
+            self.injector.apply_plant(self.t, inp, self.plant)
 
     # -- helm (built-in HELM node: the profile) --------------------------------------------------------
     def _helm_signals(self) -> dict:
@@ -287,8 +347,10 @@ class PlantNode:
             j = 0 if name == "Drv1_Status" else 1
             d = o.drives[j]
             cmd = "Drv1_Cmd" if j == 0 else "Drv2_Cmd"
+            pr = o.protection
+            fault = bool(d.fault & 3) or (pr is not None and pr.drive_trip[j]) or bool(self.inp.drive_phase_fault[j])
             return {"Speed": sh.motor_speed_rpm[j], "Torque": d.torque, "Id": d.id, "Iq": d.iq, "Idc": d.i_dc,
-                    "Fault": int(bool(d.fault & 3)), "CmdTimeout": int(self.cmds[cmd].timed_out)}
+                    "Fault": int(fault), "CmdTimeout": int(self.cmds[cmd].timed_out)}
         if name == "DcBus_Status":
             return {"Vdc": g.v_bus, "ConvPower": g.p_conv / 1e3, "ConvActive": g.n_active,
                     "Conv1Mode": g.conv1.mode, "Conv2Mode": g.conv2.mode, "LoadPower": g.p_load / 1e3}
@@ -296,13 +358,15 @@ class PlantNode:
             return {"Vbatt": b.v_term, "Ibatt": b.current, "SOC": b.soc, "Temp": b.temp_c}
         if name == "Batt_Limits":
             return {"IChgMax": b.i_max_charge, "IDisMax": b.i_max_discharge, "VMax": b.v_max, "VMin": b.v_min,
-                    "ContactorState": 2 if b.contactor_closed else 0}
+                    "ContactorState": 3 if (o.protection is not None and o.protection.battery_trip)
+                    else (2 if b.contactor_closed else 0)}
         if name in ("Conv1_Status", "Conv2_Status"):
             c = g.conv1 if name == "Conv1_Status" else g.conv2
             return {"Power": c.p_out / 1e3, "ILow": c.i_in, "Mode": c.mode}
         if name == "Chg_Status":
             return {"ShoreConnected": int(ch.connected), "ContactorClosed": int(ch.contactor_closed),
-                    "Fault": int(ch.fault), "Mode": self._chg_mode, "IOut": ch.i_out, "VOut": ch.v_out,
+                    "Fault": int(ch.fault or (o.protection is not None and o.protection.charger_trip)),
+                    "Mode": self._chg_mode, "IOut": ch.i_out, "VOut": ch.v_out,
                     "ShorePower": ch.p_out / 1e3}
         if name == "Vessel_Status":
             return {"SpeedThroughWater": sh.u, "Heading": sh.heading_deg % 360.0, "PosNorth": sh.north,
@@ -353,7 +417,14 @@ class PlantNode:
         raise KeyError(name)
 
     def send(self, name: str, signals: dict) -> None:
+        if self.injector is not None:
+            signals = self.injector.signals(self.t, name, signals, self.codec)
         msg = self.codec.encode(name, signals, clamp=True, timestamp=self.t)
+        if self.injector is not None:
+            msgs = self.injector.tx(self.t, [msg])
+            if not msgs:
+                return
+            msg = msgs[0]
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -368,8 +439,19 @@ class PlantNode:
         """Every message due at step k, then SimClock(k) last - as one burst (one Zenoh sample on the
         zenoh interface, `send_many`; frame by frame on other buses)."""
         burst = []
+        inj = self.injector
         for name in lockstep.messages_due(k, self.dt_ms, self.senders):
-            burst.append(self.codec.encode(name, self._signals(name), clamp=True, timestamp=self.t))
+            sig = self._signals(name)
+            if inj is not None:
+                sig = inj.signals(self.t, name, sig, self.codec)
+            try:
+                burst.append(self.codec.encode(name, sig, clamp=True, timestamp=self.t))
+            except ValueError as exc:        # NaN from the physics or a signal fault: skip the frame, count it
+                self.faults["encode_errors"] = self.faults.get("encode_errors", 0) + 1
+                if len(self.fault_log) < 5000:
+                    self.fault_log.append(f"t={self.t:.2f} {name} not sent: {exc}")
+        if inj is not None:
+            burst = inj.tx(self.t, burst) + inj.tx_due(self.t)
         burst.append(self.codec.encode(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, self.dt_ms),
                                        timestamp=self.t))
         self._burst = burst
@@ -408,12 +490,47 @@ class PlantNode:
         self.k += 1
         self.t = self.k * self.dt
         self.sample = self.profile.sample(self.t)
+        self._monitors(o)
         us = (time.perf_counter() - t0) * 1e6
         self.exec_last_us = us
         if us > self.exec_max_us:
             self.exec_max_us = us
         if us > self._exec_max_win:
             self._exec_max_win = us
+
+    def _monitors(self, o) -> None:
+        """Plant-side monitors: protection trips into the fault counters/log; a stuck azimuth servo
+        (error > az_stuck_deg and the thruster not moving for az_stuck_s)."""
+        pr = o.protection
+        if pr is not None:
+            n = sum(pr.trips.values())
+            if n != self._prot_trips_seen:
+                self.faults["protection_trips"] += n - self._prot_trips_seen
+                self._prot_trips_seen = n
+            new = pr.n_causes - self._prot_causes_seen
+            if new > 0:
+                for tt, text in pr.causes[-min(new, len(pr.causes)):]:
+                    if len(self.fault_log) < 5000:
+                        self.fault_log.append(f"t={tt:.2f} protection: {text}")
+                self._prot_causes_seen = pr.n_causes
+        az_act, az_ref = o.ship.azimuth_deg, self.inp.azimuth_ref_deg
+        for j in (0, 1):
+            m = self._az_mon[j]
+            err = abs(_wrap180(az_ref[j] - az_act[j]))
+            moving = m[0] is not None and abs(_wrap180(az_act[j] - m[0])) > 1e-6
+            m[0] = az_act[j]
+            m[1] = m[1] + self.dt if (err > self.cfg.az_stuck_deg and not moving) else 0.0
+            if m[1] >= self.cfg.az_stuck_s and not m[2]:
+                m[2] = True
+                self.faults["azimuth_stuck"] += 1
+                self.fault_log.append(f"t={self.t:.2f} thruster {j + 1} azimuth stuck at {az_act[j]:.1f} deg "
+                                      f"(reference {az_ref[j]:.1f} deg)")
+            elif m[1] == 0.0 and m[2] and err <= self.cfg.az_stuck_deg:
+                m[2] = False
+                self.fault_log.append(f"t={self.t:.2f} thruster {j + 1} azimuth following again")
+
+    def azimuth_stuck_flags(self) -> tuple[bool, bool]:
+        return (self._az_mon[0][2], self._az_mon[1][2])
 
     def lockstep_step(self) -> None:
         k = self.k
@@ -435,6 +552,9 @@ class PlantNode:
             self.tracker.raise_if_expired()
         if self.recorder:
             self.recorder.end_step()
+        for node, f in self.tracker.faults.items():
+            if f:
+                self.ctrl_fault_acks[node] = self.ctrl_fault_acks.get(node, 0) + 1
         self.apply_commands()
         self.physics_step()
 
@@ -516,6 +636,9 @@ class PlantNode:
             self.loop.stop()
 
     def close(self) -> None:
+        if self.control is not None:
+            self.control.close()
+            self.control = None
         if self.recorder:
             self.recorder.close()
 
@@ -534,7 +657,17 @@ class PlantNode:
                 "counter_errors": st.counter_errors, "dlc_errors": st.wrong_dlc, "unknown_ids": st.unknown_id,
                 "out_of_range": st.out_of_range, "clamped_on_send": st.clamped,
                 "drive_cmd_timeout_flags": [self.cmds["Drv1_Cmd"].timeouts, self.cmds["Drv2_Cmd"].timeouts],
-                "lockstep": dict(self.tracker.stats), "log": self.fault_log[-50:]}
+                "lockstep": dict(self.tracker.stats), "controller_fault_acks": dict(self.ctrl_fault_acks),
+                "protection": self._protection_summary(), "azimuth_stuck": self.faults["azimuth_stuck"],
+                "injection": self.injector.summary() if self.injector is not None else None,
+                "log": self.fault_log[-50:]}
+
+    def _protection_summary(self) -> dict:
+        pr = self.plant.out.protection
+        if pr is None:
+            return {}
+        return {"trips": dict(pr.trips), "battery_open": pr.battery_trip, "converters_tripped": pr.conv_trip,
+                "drives_tripped": list(pr.drive_trip), "charger_tripped": pr.charger_trip}
 
     def summary(self) -> dict:
         self.acc.switches = self.plant.grid.conv1.switches if hasattr(self.plant.grid.conv1, "switches") else self.acc.switches

@@ -385,7 +385,8 @@ class TelemetryLogger:
 
     # ------------------------------------------------------------------ events
     def _on_codec_event(self, ev: CodecEvent) -> None:
-        w = ev.timestamp if ev.timestamp and ev.timestamp > 1e8 else (self._last_wall or time.time())
+        w = ev.timestamp if ev.timestamp and math.isfinite(ev.timestamp) and 1e8 < ev.timestamp < 1e10 \
+            else (self._last_wall or time.time())
         # unknown/extended IDs and bad frame types aggregate per kind (a flood of random IDs is one key)
         key = f"{ev.kind} {ev.message}" if ev.message else ev.kind
         if ev.signal and ev.kind in ("out_of_range", "nan"):
@@ -398,7 +399,9 @@ class TelemetryLogger:
         st = self.stats
         st.frames += 1
         ts = msg.timestamp
-        wall = ts if ts and ts > 1e8 else time.time()
+        # a frame's own timestamp only when it is a plausible finite epoch time (inf/NaN would make Rerun
+        # reject the whole chunk)
+        wall = ts if ts and math.isfinite(ts) and 1e8 < ts < 1e10 else time.time()
         self._last_wall = wall
         self._last_mono = time.monotonic()
         d = self.codec.decode(msg)

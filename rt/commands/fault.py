@@ -1,0 +1,88 @@
+"""`beips fault`: inject/clear/list faults on a running plant over the Zenoh control key."""
+from __future__ import annotations
+
+import json
+import sys
+
+HELP = "inject, clear or list faults on a running plant (Zenoh control key)"
+DESCRIPTION = """\
+Send fault-injection commands to a running plant node over Zenoh (key beips/control/<channel>/faults,
+answered by the plant on the endpoint its bus listens on). Kinds (see rt/faults.py):
+
+  bus:     drop delay duplicate corrupt bad_crc stop (--message)   bus_off (--node)
+  signal:  stuck offset noise (--message --signal --value)   frozen_counter (--message)
+  plant:   conv_fail drive_phase azimuth_stuck (--index 1|2)   shore_lost   string_lost [--value N]
+  process: kill (--node; the plant process kills it when run by `beips run`)
+
+examples:
+  beips fault --bus-control tcp/127.0.0.1:7447 --channel bench inject stop --message Drv1_Cmd --duration 2
+  beips fault --bus-control tcp/127.0.0.1:7447 inject conv_fail --index 1
+  beips fault --bus-control tcp/127.0.0.1:7447 clear --all
+"""
+
+
+def add_arguments(p) -> None:
+    from rt.faults import KINDS
+    p.add_argument("--bus-control", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                   help="the plant's Zenoh endpoint (tcp/127.0.0.1:PORT; `beips run` prints it)")
+    p.add_argument("--channel", default="bench", help="bus channel name (default bench)")
+    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the plant's answer")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow a non-loopback endpoint (a bench spread over machines; see the README on TLS)")
+    sub = p.add_subparsers(dest="op", metavar="OP", required=True)
+    i = sub.add_parser("inject", help="inject a fault")
+    i.add_argument("kind", choices=KINDS, metavar="KIND", help=f"one of: {', '.join(KINDS)}")
+    i.add_argument("--message")
+    i.add_argument("--signal")
+    i.add_argument("--node")
+    i.add_argument("--index", type=int)
+    i.add_argument("--value", type=float)
+    i.add_argument("--prob", type=float)
+    i.add_argument("--seed", type=int)
+    i.add_argument("--bit", type=int)
+    i.add_argument("--start", type=float, help="sim time to start (default: now)")
+    i.add_argument("--duration", type=float, help="seconds (default: until cleared)")
+    c = sub.add_parser("clear", help="end a fault (by id) or all")
+    g = c.add_mutually_exclusive_group(required=True)
+    g.add_argument("--id", type=int)
+    g.add_argument("--all", action="store_true")
+    sub.add_parser("list", help="list the faults the plant holds")
+
+
+def _loopback(endpoint: str) -> bool:
+    hostport = endpoint.split("/", 1)[-1]
+    host = hostport.rsplit(":", 1)[0].strip("[]")
+    return host in ("127.0.0.1", "localhost", "::1") or host.startswith("127.")
+
+
+def run(args) -> int:
+    from rt.faults import send_control
+    ep = args.bus_control
+    if "/" not in ep or ":" not in ep:
+        print(f"beips fault: --bus-control {ep!r}: expected an endpoint like tcp/127.0.0.1:7447", file=sys.stderr)
+        return 2
+    if not _loopback(ep) and not args.allow_remote:
+        print(f"beips fault: --bus-control {ep}: not a loopback endpoint (the bench listens on loopback only; "
+              "pass --allow-remote for a TLS bench spread over machines)", file=sys.stderr)
+        return 2
+    if args.op == "inject":
+        cmd = {"op": "inject", "kind": args.kind}
+        for k in ("message", "signal", "node", "index", "value", "prob", "seed", "bit", "start", "duration"):
+            v = getattr(args, k)
+            if v is not None:
+                cmd[k] = v
+    elif args.op == "clear":
+        cmd = {"op": "clear", "id": None if args.all else args.id}
+    else:
+        cmd = {"op": "list"}
+    res = send_control(ep, args.channel, cmd, timeout_s=args.timeout)
+    if not res.get("ok"):
+        print(f"beips fault: {res.get('error', res)}", file=sys.stderr)
+        return 1
+    if args.op == "inject":
+        print(f"injected #{res['id']}: {res['fault']}")
+    elif args.op == "clear":
+        print(f"cleared {res['cleared']} fault(s)")
+    else:
+        print(json.dumps(res, indent=2, default=str))
+    return 0
