@@ -67,7 +67,14 @@ def run(args) -> int:
         return 2
     node = ControllerNode(adapter, bus, ack_in_realtime=not args.no_ack)
 
+    signalled = []
+
     def _on_signal(signum, frame):  # noqa: ARG001
+        # a second signal (e.g. SIGTERM from the launcher and PR_SET_PDEATHSIG) arriving while the first
+        # handler holds the Event's lock would deadlock the process in Event.set: handle only the first
+        if signalled:
+            return
+        signalled.append(signum)
         node.stop()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}

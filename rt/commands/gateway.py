@@ -49,7 +49,12 @@ def run(args) -> int:
 
     stop = threading.Event()
 
+    signalled = []
+
     def on_signal(signum, frame):  # noqa: ARG001
+        if signalled:        # re-entrant Event.set from a second signal would deadlock
+            return
+        signalled.append(signum)
         stop.set()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -75,7 +75,12 @@ def run(args) -> int:
 
     stop = threading.Event()
 
+    signalled = []
+
     def _on_signal(signum, _frame):
+        if signalled:        # re-entrant Event.set from a second signal would deadlock
+            return
+        signalled.append(signum)
         stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
