@@ -486,27 +486,9 @@ class ZenohBus(BusABC):
         return item, False
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
-        if self._closed:
-            raise CanOperationError("zenoh bus is shut down: cannot send")
-        with self._tx_lock:
-            seq = self._seq
-            try:
-                payload = encode_frame(msg, self.sender_id, seq)
-            except ValueError as exc:
-                raise CanOperationError(f"cannot send {msg}: {exc}") from exc
-            try:
-                self._pub.put(payload)
-            except zenoh.ZError as exc:
-                raise CanOperationError(f"zenoh put failed: {exc}") from exc
-            self._seq = (seq + 1) & 0xFFFFFFFF
-            self.stats["sent"] += 1
-        if self.receive_own_messages:
-            own = decode_frame(payload)[3]
-            own.is_rx = False
-            own.channel = self.channel
-            if not self._sender_ts:
-                own.timestamp = time.time()
-            self._rxq.put(own)
+        """python-can send: one frame (the `timeout` is not used; a send blocks only while Zenoh's
+        transmit queue is full)."""
+        self.send_many((msg,))
 
     def send_many(self, msgs) -> None:
         """Send several frames in one Zenoh sample (one network message, one callback on each receiver),

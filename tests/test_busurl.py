@@ -54,7 +54,7 @@ def test_good_urls(url, interface, channel, bitrate, options):
     ("zenoh:bench?connect=", "empty connect="),
     ("zenoh:bench?connect=127.0.0.1:7447", "bad zenoh endpoint"),
     ("virtual:x?channel=y", "conflicts"),
-    ("udp_multicast:239.74.163.2", "non-loopback"),
+    ("udp_multicast:bench", "non-loopback"),
 ])
 def test_bad_urls_name_the_accepted_forms(url, says):
     with pytest.raises(BusURLError) as ei:
