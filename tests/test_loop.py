@@ -212,7 +212,8 @@ def test_policies_with_sleep_slow_step_real_clock():
     d = np.diff(rs["slot"])
     assert (d >= 1).all() and rs["slot"][0] == 0
     assert (rs["overrun"][:-1][d > 1]).all()           # slots are only dropped after an overrun
-    assert rs["slot"][-1] == 39 + ls.skipped
+    # slots dropped after the final step (it overran) are counted in `skipped` too
+    assert 39 + ls.skipped - 1 <= rs["slot"][-1] <= 39 + ls.skipped
     assert np.array_equal(rs["deadline_ns"], ls.t0_ns + rs["slot"] * 2 * MS)
 
     lh = mk("halt", halt_grace_steps=5, halt_max_overruns=0)

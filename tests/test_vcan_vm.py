@@ -104,10 +104,16 @@ GUEST = textwrap.dedent(r"""
 """)
 
 
+def _share_for(tmp_path: Path) -> Path:
+    """The guest hides the host's /tmp: a checkout under /tmp must itself be the share to be visible."""
+    return ROOT if str(ROOT).startswith(("/tmp/", "/run/", "/dev/shm/")) else tmp_path
+
+
 @needs_vm
 @pytest.mark.slow
 def test_vcan_round_trip_status_and_share(tmp_path):
-    r = _vm(["--", sys.executable, "-c", GUEST], share=tmp_path)
+    share = _share_for(tmp_path)
+    r = _vm(["--", sys.executable, "-c", GUEST], share=share)
     msg = f"rc={r.returncode}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr}"
     assert r.returncode == 42, msg                         # a failing command's status comes back
     assert "RX 1a5 1122334455 vcan0" in r.stdout, msg     # the frame went round the kernel's vcan0
@@ -116,15 +122,17 @@ def test_vcan_round_trip_status_and_share(tmp_path):
     assert f"cwd {ROOT}" in r.stdout, msg                  # same working directory inside
     assert "to-stderr" in r.stderr and "to-stderr" not in r.stdout, msg
     assert "@@VCANVM" not in r.stdout, msg                 # console markers stay out of the output
-    written = (tmp_path / "from-vm.txt").read_text()
+    written = (share / "from-vm.txt").read_text()
+    (share / "from-vm.txt").unlink()
     assert written == "1a5 1122334455 VCAN_VM=1 HOME=/tmp/home\n"
-    assert _qemu_pids_mentioning(str(tmp_path)) == []      # qemu is gone
+    assert _qemu_pids_mentioning(str(share)) == []         # qemu is gone
 
 
 @needs_vm
 @pytest.mark.slow
 def test_timeout_kills_the_vm(tmp_path):
-    r = _vm(["--timeout", "4", "--", "sleep", "600"], share=tmp_path, timeout=120)
+    share = _share_for(tmp_path)
+    r = _vm(["--timeout", "4", "--", "sleep", "600"], share=share, timeout=120)
     assert r.returncode == 124, (r.returncode, r.stderr)
     assert "timeout" in r.stderr
-    assert _qemu_pids_mentioning(str(tmp_path)) == []
+    assert _qemu_pids_mentioning(str(share)) == []
