@@ -7,13 +7,16 @@ Accepted forms::
     zenoh:CHANNEL                                the `zenoh` interface (rt/zenoh_can.py), zero-config
                                                  loopback rendezvous on tcp/127.0.0.1:7447
     zenoh:CHANNEL?connect=tcp/127.0.0.1:7447&listen=tcp/127.0.0.1:7448&mode=peer|router|client
+    zenoh:CHANNEL?...&tag=DRV1_CTRL&accept_from=PLANT
+                                                 source tags: publish under a tag / receive only from
+                                                 buses with those tags (rt/zenoh_can.py)
     <python-can interface>:<channel>[@bitrate]   anything else python-can supports, e.g.
                                                  pcan:PCAN_USBBUS1@500000, slcan:/dev/ttyACM0@500000,
                                                  kvaser:0@500k
 
 Every form takes optional `?key=value&...` options, passed to the python-can bus constructor as keyword
-arguments ("true"/"false" become booleans, integers become ints; for zenoh, `connect` and `listen` may be
-repeated or comma-separated). `@bitrate` accepts a plain number or a k/M suffix (500k, 1M).
+arguments ("true"/"false" become booleans, integers become ints; for zenoh, `connect`, `listen` and `accept_from` may
+be repeated or comma-separated). `@bitrate` accepts a plain number or a k/M suffix (500k, 1M).
 
 python-can's `udp_multicast` interface is refused: it sends to a multicast group on the real network,
 and the bench is loopback-only; use `zenoh:` to join processes instead.
@@ -193,6 +196,11 @@ def _parse_zenoh(url: str, channel: str, bitrate: int | None, pairs: list[tuple[
                         f"e.g. tcp/127.0.0.1:7447"
                     )
             options.setdefault(k, []).extend(eps)
+        elif k == "accept_from":
+            tags = [t.strip() for t in v.split(",") if t.strip()]
+            if not tags:
+                raise BusURLError(f"empty accept_from= in {url!r}; e.g. accept_from=PLANT")
+            options.setdefault(k, []).extend(tags)
         elif k == "mode":
             if v not in ZENOH_MODES:
                 raise BusURLError(f"bad zenoh mode {v!r} in {url!r}: use one of {', '.join(ZENOH_MODES)}")

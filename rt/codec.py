@@ -185,6 +185,7 @@ class _Sig:
     integral: bool       # scale 1, offset 0: decoded values stay ints
     choices: dict[str, int]
     unit: str
+    tol: float = 0.0     # encode range tolerance (float rounding of values at the limits)
 
 
 @dataclass(slots=True)
@@ -202,13 +203,18 @@ class _Msg:
     crc: str | None
     crc_byte: int | None
     cmsg: Any                    # the cantools Message
+    # (signal, start bit, mask, sign bit or 0) of every signal when all are unmultiplexed integer Intel
+    # (little-endian) signals - the whole DBC set - so a frame packs/unpacks as one little-endian integer;
+    # None: use cantools' encode/decode (the layout itself always comes from cantools' parse of the DBC)
+    fields: tuple[tuple[str, int, int, int], ...] | None = None
 
 
 def _build_sig(s) -> _Sig:
     if s.is_float:
         lo = -math.inf if s.minimum is None else float(s.minimum)
         hi = math.inf if s.maximum is None else float(s.maximum)
-        return _Sig(s.name, 1.0, 0.0, True, lo, hi, lo, hi, False, {}, s.unit or "")
+        tol = 1e-9 * max(1.0, abs(lo), abs(hi)) if math.isfinite(lo) and math.isfinite(hi) else 0.0
+        return _Sig(s.name, 1.0, 0.0, True, lo, hi, lo, hi, False, {}, s.unit or "", tol)
     if s.is_signed:
         bit_lo, bit_hi = -(1 << (s.length - 1)), (1 << (s.length - 1)) - 1
     else:
@@ -226,7 +232,21 @@ def _build_sig(s) -> _Sig:
     raw_lo, raw_hi = max(bit_lo, math.ceil(r_a - eps)), min(bit_hi, math.floor(r_b + eps))
     choices = {str(v): k for k, v in (s.choices or {}).items()}
     integral = scale == 1 and offset == 0
-    return _Sig(s.name, scale, offset, False, lo, hi, raw_lo, raw_hi, integral, choices, s.unit or "")
+    return _Sig(s.name, scale, offset, False, lo, hi, raw_lo, raw_hi, integral, choices, s.unit or "",
+                1e-9 * max(1.0, abs(lo), abs(hi)))
+
+
+def _int_layout(m) -> tuple[tuple[str, int, int, int], ...] | None:
+    """Bit layout for the integer fast path, or None if a signal needs cantools (float, big-endian,
+    multiplexed). Intel signals: `start` is the LSB's bit number, bits counted LSB-first from byte 0."""
+    if m.is_multiplexed():
+        return None
+    out = []
+    for s in m.signals:
+        if s.is_float or s.byte_order != "little_endian" or s.start + s.length > 8 * m.length:
+            return None
+        out.append((s.name, s.start, (1 << s.length) - 1, (1 << (s.length - 1)) if s.is_signed else 0))
+    return tuple(out)
 
 
 def _build_msg(m) -> _Msg:
@@ -248,7 +268,7 @@ def _build_msg(m) -> _Msg:
         sender=m.senders[0] if m.senders else None, cycle_s=dbcutil.cycle_time_s(m), sigs=sigs,
         user=tuple(s.name for s in m.signals if s.name not in special),
         counter=None if cnt is None else cnt.name, counter_mod=1 if cnt is None else 1 << cnt.length,
-        crc=None if crc is None else crc.name, crc_byte=crc_byte, cmsg=m,
+        crc=None if crc is None else crc.name, crc_byte=crc_byte, cmsg=m, fields=_int_layout(m),
     )
 
 
@@ -358,8 +378,9 @@ class Codec:
         if missing:
             raise ValueError(f"{name}: missing signal(s) {missing}")
         raw: dict[str, int | float] = {}
+        sigs = info.sigs
         for sname in info.user:
-            raw[sname] = self._to_raw(info, info.sigs[sname], signals[sname], clamp)
+            raw[sname] = self._to_raw(info, sigs[sname], signals[sname], clamp)
         if info.counter is not None:
             if info.counter in signals:
                 c = int(signals[info.counter])
@@ -371,7 +392,14 @@ class Codec:
             raw[info.counter] = c
         if info.crc is not None:
             raw[info.crc] = 0
-        data = bytearray(info.cmsg.encode(raw, scaling=False, padding=False, strict=False))
+        fields = info.fields
+        if fields is not None:
+            x = 0
+            for sname, start, mask, _ in fields:
+                x |= (raw[sname] & mask) << start     # & mask: two's complement of signed values
+            data = bytearray(x.to_bytes(info.length, "little"))
+        else:
+            data = bytearray(info.cmsg.encode(raw, scaling=False, padding=False, strict=False))
         if info.crc is not None:
             if info.crc in signals:
                 data[info.crc_byte] = int(signals[info.crc]) & 0xFF
@@ -384,19 +412,23 @@ class Codec:
                            dlc=len(data), timestamp=timestamp, channel=channel)
 
     def _to_raw(self, info: _Msg, s: _Sig, value: Any, clamp: bool) -> int | float:
-        if isinstance(value, str):
-            if value not in s.choices:
-                raise ValueError(f"{info.name}.{s.name}: {value!r} is not one of {list(s.choices)}")
-            value = s.choices[value]
-        elif hasattr(value, "value") and not isinstance(value, (int, float)):  # NamedSignalValue
-            value = value.value
-        try:
+        t = type(value)
+        if t is float or t is int:              # the common case first
             v = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{info.name}.{s.name}: {value!r} is not a number") from None
-        if math.isnan(v):
+        else:
+            if isinstance(value, str):
+                if value not in s.choices:
+                    raise ValueError(f"{info.name}.{s.name}: {value!r} is not one of {list(s.choices)}")
+                value = s.choices[value]
+            elif hasattr(value, "value") and not isinstance(value, (int, float)):  # NamedSignalValue
+                value = value.value
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{info.name}.{s.name}: {value!r} is not a number") from None
+        if v != v:
             raise ValueError(f"{info.name}.{s.name}: NaN")
-        tol = 1e-9 * max(1.0, abs(s.lo), abs(s.hi))
+        tol = s.tol
         if v < s.lo - tol or v > s.hi + tol:
             if not clamp:
                 unit = f" {s.unit}" if s.unit else ""
@@ -460,7 +492,15 @@ class Codec:
                             ch, ts, info.crc, got)
                 return None
         try:
-            raw = info.cmsg.decode(bytes(data), decode_choices=False, scaling=False)
+            fields = info.fields
+            if fields is not None:
+                x = int.from_bytes(data, "little")
+                raw = {}
+                for sname, start, mask, sign in fields:
+                    r = (x >> start) & mask
+                    raw[sname] = r - (mask + 1) if sign and r & sign else r
+            else:
+                raw = info.cmsg.decode(bytes(data), decode_choices=False, scaling=False)
         except Exception as exc:
             self._event("decode_error", info, fid, f"{info.name}: {exc}", ch, ts)
             return None

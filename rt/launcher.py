@@ -43,12 +43,29 @@ class RunConfig:
     extra_plant_args: list = field(default_factory=list)
 
 
+PLANT_TAG = "PLANT"
+
+
 def bus_urls(bus: str | None) -> tuple[str, str]:
-    """(plant URL, others URL). Default: Zenoh on a free loopback port, the plant listening."""
+    """(plant URL, others URL). Default: Zenoh on a free loopback port, the plant listening and publishing
+    under the source tag PLANT (see `controller_url`)."""
     if bus is None:
         port = free_port()
-        return (f"zenoh:bench?listen=tcp/127.0.0.1:{port}", f"zenoh:bench?connect=tcp/127.0.0.1:{port}")
+        return (f"zenoh:bench?listen=tcp/127.0.0.1:{port}&tag={PLANT_TAG}",
+                f"zenoh:bench?connect=tcp/127.0.0.1:{port}")
     return bus, bus
+
+
+def controller_url(node_url: str, node: str, *, private_bus: bool, external: tuple = ()) -> str:
+    """The bus URL of a built-in controller. On the launcher's private Zenoh bus (`private_bus`) each
+    controller publishes under its node name and receives only from the plant process (tag PLANT: status
+    frames, SimClock and, unless HELM is external, the helm commands), so it never pays the receive cost
+    of the other controllers' commands and acknowledges (rt/zenoh_can.py, source tags). A bus URL the
+    user gave is used as it is."""
+    if not private_bus:
+        return node_url
+    url = f"{node_url}&tag={node}"
+    return url if "HELM" in external else f"{url}&accept_from={PLANT_TAG}"
 
 
 class Launcher:
@@ -96,12 +113,13 @@ class Launcher:
         for node, a in CONTROLLER_ARGS.items():
             if node in cfg.external:
                 continue
-            self.sup.start(node, beips_argv("ctrl", *a, "--bus", node_url, "--mode", cfg.mode,
+            url = controller_url(node_url, node, private_bus=cfg.bus is None, external=tuple(cfg.external))
+            self.sup.start(node, beips_argv("ctrl", *a, "--bus", url, "--mode", cfg.mode,
                                             "--speed", str(cfg.speed), "--quiet"),
                            log_path=str(logs / f"{node.lower()}.log"))
         self.write_pids()
         if cfg.bus is None:
-            ep = plant_url.split("listen=", 1)[1]
+            ep = plant_url.split("listen=", 1)[1].split("&", 1)[0]
             self.echo(f"[launcher] fault control: beips fault --bus-control {ep} --channel bench inject KIND ...")
 
     def write_pids(self) -> None:

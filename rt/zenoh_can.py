@@ -6,7 +6,8 @@ built on python-can (Notifier, send_periodic, can.logger, the gateway) works on 
 Model
 -----
 A *channel* is one virtual CAN segment. Every frame sent on channel X is published on the Zenoh key
-``beips/can/X/frames`` and received by every other bus open on X, in this or any other process
+``beips/can/X/frames`` (or ``beips/can/X/frames/<tag>``, see *source tags*) and received by every other
+bus open on X, in this or any other process
 (own frames come back only with ``receive_own_messages=True``, as with SocketCAN). Frames from one
 sender keep their order: the publisher is RELIABLE with BLOCK congestion control, so a slow receiver
 slows the sender down instead of losing frames. Each bus also holds a liveliness token
@@ -44,6 +45,16 @@ mesh with each other. Endpoints default to loopback:
 Buses with identical configuration in one process share one Zenoh session (reference counted), which
 keeps socket counts low; they still see each other's frames (filtered by sender id, not session).
 
+Source tags (``tag=``, ``accept_from=``): a bus given ``tag="PLANT"`` publishes under
+``beips/can/X/frames/PLANT``; a bus given ``accept_from=["PLANT"]`` subscribes to exactly those tags
+instead of ``beips/can/X/frames/**`` (everything, the default, which includes untagged and tagged
+senders). Zenoh routes by key on the *sending* side, so frames from other sources never reach such a bus
+at all - unlike `set_filters`, which still pays the transport's receive cost (~50 us of Rust plus ~50 us
+of Python per sample on a 2-core VM) for every frame it then discards. The lockstep SIL uses it so that
+each controller receives the plant's frames but not the other controllers' (rt/launcher.py `bus_urls`).
+A tag is a bus property, like a CAN node's transmit wiring: a bus that accepts only "PLANT" does not see
+a frame that some other, differently tagged bus sends, even with a matching ID.
+
 Receive path: the Zenoh subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
 blocks); `_recv_internal` pops. The queue is bounded by `rx_queue_size` frames (default 100000);
 overflow drops the newest frame and counts `stats["overflow"]`, like a CAN controller's rx FIFO.
@@ -58,6 +69,7 @@ import json
 import logging
 import os
 import queue
+import re
 import socket
 import struct
 import threading
@@ -78,6 +90,7 @@ KEY_PREFIX = "beips/can"
 DEFAULT_RENDEZVOUS = "tcp/127.0.0.1:7447"
 RENDEZVOUS_ENV = "BEIPS_ZENOH_RENDEZVOUS"
 MODES = ("peer", "router", "client")
+_TAG_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 F_EXT, F_RTR, F_ERR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
 _KNOWN_FLAGS = F_EXT | F_RTR | F_ERR | F_FD | F_BRS | F_ESI
@@ -325,6 +338,8 @@ class ZenohBus(BusABC):
     :param timestamp: ``"receive"`` (arrival time, default) or ``"sender"`` (sender's send time)
     :param express: send each frame immediately instead of letting Zenoh batch under back-pressure
     :param key_prefix: Zenoh key prefix (default ``beips/can``)
+    :param tag: source tag this bus publishes under (a key chunk: letters, digits, ``_-.``); default none
+    :param accept_from: receive only from buses with these tags (list or comma string); default: all
     """
 
     def __init__(
@@ -340,6 +355,8 @@ class ZenohBus(BusABC):
         express: bool = False,
         key_prefix: str = KEY_PREFIX,
         fd: bool = False,
+        tag: str | None = None,
+        accept_from: str | Sequence[str] | None = None,
         **kwargs: Any,
     ) -> None:
         channel = "default" if channel is None else str(channel)
@@ -353,7 +370,15 @@ class ZenohBus(BusABC):
             raise ValueError("timestamp must be 'receive' or 'sender'")
         self.channel = channel
         self.key_prefix = key_prefix.rstrip("/")
-        self.key = f"{self.key_prefix}/{channel}/frames"
+        frames_key = f"{self.key_prefix}/{channel}/frames"
+        self.tag = None if tag in (None, "") else str(tag)
+        self.accept_from = tuple(_as_list(accept_from)) or None
+        for t in ((self.tag,) if self.tag else ()) + (self.accept_from or ()):
+            if not _TAG_RE.match(t):
+                raise ValueError(f"bad zenoh source tag {t!r}: use letters, digits, '_', '-', '.'")
+        self.key = f"{frames_key}/{self.tag}" if self.tag else frames_key
+        self._rx_keys = ([f"{frames_key}/{t}" for t in self.accept_from] if self.accept_from
+                         else [f"{frames_key}/**"])       # '**' also matches the untagged key itself
         self.receive_own_messages = bool(receive_own_messages)
         self._rx_queue_size = int(rx_queue_size)
         self._sender_ts = timestamp == "sender"
@@ -372,7 +397,7 @@ class ZenohBus(BusABC):
         self._shared = _open_session(mode, _as_list(connect), _as_list(listen))
         sess = self._shared.session
         try:
-            self._sub = sess.declare_subscriber(self.key, self._on_sample)
+            self._subs = [sess.declare_subscriber(k, self._on_sample) for k in self._rx_keys]
             self._pub = sess.declare_publisher(
                 self.key,
                 congestion_control=zenoh.CongestionControl.BLOCK,
@@ -559,8 +584,9 @@ class ZenohBus(BusABC):
             return
         with self._tx_lock:
             self._closed = True
-        for ent in ("_token", "_live_sub", "_sub", "_pub"):
-            obj = getattr(self, ent, None)
+        entities = [("_token", getattr(self, "_token", None)), ("_live_sub", getattr(self, "_live_sub", None))]
+        entities += [("_sub", o) for o in getattr(self, "_subs", ())] + [("_pub", getattr(self, "_pub", None))]
+        for ent, obj in entities:
             if obj is not None:
                 try:
                     obj.undeclare()

@@ -30,6 +30,8 @@ from rt.busurl import BusOpenError, BusSpec, BusURLError, open_bus, parse_bus_ur
      "zenoh", "x", None,
      {"connect": ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2", "tcp/127.0.0.1:3"], "mode": "client"}),
     ("zenoh:x?mode=router", "zenoh", "x", None, {"mode": "router"}),
+    ("zenoh:x?tag=DRV1_CTRL&accept_from=PLANT,HELM&accept_from=GW", "zenoh", "x", None,
+     {"tag": "DRV1_CTRL", "accept_from": ["PLANT", "HELM", "GW"]}),
 ])
 def test_good_urls(url, interface, channel, bitrate, options):
     spec = parse_bus_url(url)
@@ -144,3 +146,17 @@ def test_accepted_text_mentions_every_form():
     for form in ("socketcan:vcan0", "virtual:NAME", "zenoh:CHANNEL", "connect=", "listen=", "mode=",
                  "<python-can interface>:<channel>[@bitrate]", "pcan:PCAN_USBBUS1@500000"):
         assert form in busurl.ACCEPTED
+
+
+def test_launcher_tags_only_its_private_bus():
+    from rt.launcher import bus_urls, controller_url
+    plant, node = bus_urls(None)
+    assert parse_bus_url(plant).options["tag"] == "PLANT"
+    c = parse_bus_url(controller_url(node, "DRV1_CTRL", private_bus=True))
+    assert c.options["tag"] == "DRV1_CTRL" and c.options["accept_from"] == ["PLANT"]
+    # an external helm sends on its own bus: the controllers must hear it, so they accept every source
+    c = parse_bus_url(controller_url(node, "DRV1_CTRL", private_bus=True, external=("HELM",)))
+    assert c.options["tag"] == "DRV1_CTRL" and "accept_from" not in c.options
+    # a bus URL the user gave is left as it is
+    assert controller_url("zenoh:mine", "DRV1_CTRL", private_bus=False) == "zenoh:mine"
+    assert bus_urls("socketcan:vcan0") == ("socketcan:vcan0", "socketcan:vcan0")

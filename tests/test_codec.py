@@ -315,3 +315,51 @@ def test_stats_dict():
     assert d["by_sender"]["PLANT"]["tx"] == 1
     c.reset(stats=True)
     assert c.stats.rx_frames == 0
+
+
+# ---------------------------------------------------------------------------------------------------
+# the integer fast path (one little-endian int per frame) against cantools' own encode/decode
+def _raw_strategy(m):
+    parts = {}
+    for s in m.signals:
+        lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1)
+        parts[s.name] = st.integers(lo, hi)
+    return st.fixed_dictionaries(parts)
+
+
+_DB = Codec().db
+_MSGS = [m for m in _DB.messages]
+
+
+def test_every_dbc_message_uses_the_fast_path():
+    """The layout check accepts the whole DBC set (all integer Intel signals, no multiplexing): otherwise
+    the cantools fallback runs - still right, but the lockstep budget assumes the fast path."""
+    c = Codec()
+    slow = [m.name for m in _DB.messages if c._info(m.name).fields is None]  # noqa: SLF001
+    assert not slow
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_fast_pack_and_unpack_match_cantools(data):
+    m = data.draw(st.sampled_from(_MSGS))
+    raw = data.draw(_raw_strategy(m))
+    want = m.encode(raw, scaling=False, padding=False, strict=False)
+    info = Codec()._info(m.name)  # noqa: SLF001
+    x = 0
+    for name, start, mask, _ in info.fields:
+        x |= (raw[name] & mask) << start
+    assert x.to_bytes(m.length, "little") == want
+    # decode through the codec (raw values come back scaled; compare against cantools' scaled decode)
+    c = Codec()
+    frame = bytearray(want)
+    if info.crc is not None:     # a right CRC so that the codec decodes the frame
+        frame[info.crc_byte] = crc8_sae_j1850(bytes(frame[:info.crc_byte]) + bytes(frame[info.crc_byte + 1:]))
+    msg = can.Message(arbitration_id=m.frame_id, is_extended_id=m.is_extended_frame, data=bytes(frame),
+                      dlc=m.length)
+    d = c._decode(msg)  # noqa: SLF001
+    assert d is not None
+    ref = m.decode(bytes(frame), decode_choices=False, scaling=True)
+    assert set(ref) == set(d.signals)
+    for k, v in ref.items():
+        assert d.signals[k] == pytest.approx(v, rel=1e-12, abs=1e-12), (m.name, k)

@@ -342,3 +342,39 @@ def test_sequence_gaps_are_counted_and_sender_timestamps_kept():
         assert bus.stats["lost"] == 3 and bus.stats["received"] == 3
     finally:
         bus.shutdown()
+
+
+def test_source_tags_route_on_the_sending_side_across_processes():
+    """A bus with accept_from=["PLANT"] receives the PLANT-tagged bus's frames and nothing from other
+    sources; an untagged bus still receives everything (tagged and untagged)."""
+    port, ch = free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, tag="PLANT", **listen_opts(port))
+    a_opts = json.dumps({**connect_opts(port), "tag": "A", "accept_from": "PLANT"})
+    try:
+        with Child.script(PEER, "echo", ch, a_opts, "A") as a, \
+                Child.script(PEER, "echo", ch, json.dumps(connect_opts(port)), "B") as b:
+            assert a.json(key="ready") and b.json(key="ready")
+            assert bus.wait_for_peers(2, timeout=15)
+            time.sleep(0.5)
+            bus.send(can.Message(arbitration_id=0x100, is_extended_id=False, data=b"P"))
+            got = set()
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and len(got) < 3:
+                m = bus.recv(0.2)
+                if m is not None:
+                    got.add((m.arbitration_id, bytes(m.data)))
+            assert bus.recv(0.5) is None
+            # A echoes the plant's frame; B (accepts all) echoes the plant's and A's; A never sees B's
+            assert got == {(0x101, b"PA"), (0x101, b"PB"), (0x102, b"PAB")}, got
+            for name in (b"A", b"B"):
+                bus.send(can.Message(arbitration_id=0x7FE, is_extended_id=False, data=name))
+            assert a.json(key="bye", timeout=10) and b.json(key="bye", timeout=10)
+    finally:
+        bus.shutdown()
+
+
+def test_bad_source_tags_are_refused():
+    with pytest.raises(ValueError, match="source tag"):
+        ZenohBus(chan(), tag="a/b", listen=f"tcp/127.0.0.1:{free_port()}")
+    with pytest.raises(ValueError, match="source tag"):
+        ZenohBus(chan(), accept_from="PLANT,*", listen=f"tcp/127.0.0.1:{free_port()}")

@@ -6,6 +6,7 @@ see an exposed bench."""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -94,7 +95,7 @@ def test_default_bench_refuses_other_hosts(netns):
     ns, host_ip = netns
     plant_url, _ = bus_urls(None)
     assert "listen=tcp/127.0.0.1:" in plant_url
-    port = int(plant_url.rsplit(":", 1)[1])
+    port = int(re.search(r"listen=tcp/127\.0\.0\.1:(\d+)", plant_url).group(1))
     bus = open_bus(plant_url)
     try:
         probe = _probe(ns, host_ip, port, "bench")

@@ -26,6 +26,9 @@ Figures (row | ours | baseline | ratio = ours / baseline):
   lockstep_zenoh   lockstep LP1, plant + 4 controller processes on Zenoh loopback (the topology of
                    `beips run --no-telemetry`), wall time and real-time factor; where the plant's wall time
                    goes (physics, status/clock send, waiting for acknowledges). Baseline: the 10x target.
+  lockstep_zenoh_untagged
+                   the same without Zenoh source tags (every process receives every frame, as before
+                   the launcher tagged its private bus). Baseline row: tagged vs untagged.
   lockstep_virtual the same with python-can's in-process `virtual` bus: plant and 4 ControllerNodes as
                    threads in one process (the transport floor). Baseline: the Zenoh figure.
                    Both lockstep figures stop after --budget s of wall time and extrapolate (said so).
@@ -65,7 +68,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 TOOLS = ROOT / "tools"
 
-PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_virtual",
+PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
+          "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
 
 # durations per mode
@@ -433,19 +437,33 @@ def _lockstep_result(run: dict, node, acc: _Acc, profile_dur: float, t_end: floa
 
 
 def ph_lockstep_zenoh(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True)
+
+
+def ph_lockstep_zenoh_untagged(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=False)
+
+
+def _lockstep_zenoh(cfg, tagged: bool) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
+    from rt.launcher import PLANT_TAG, controller_url
     from rt.plant_node import PlantNode, PlantNodeConfig
     from rt.procs import Supervisor
     dur = load_profile("LP1").duration
     t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     purl, nurl = zenoh_urls("benchls")
+    if tagged:      # the topology of `beips run`: source tags on the private bus (rt/launcher.py)
+        purl += f"&tag={PLANT_TAG}"
     w_start = time.perf_counter()
     bus = open_bus(purl)
     sup = Supervisor(echo=lambda *a: None)
     with tempfile.TemporaryDirectory(prefix="bench_ls_") as td:
         try:
             for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120")).items():
+                if tagged:
+                    i = argv.index("--bus") + 1
+                    argv[i] = controller_url(argv[i], node_name, private_bus=True)
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
             node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
                                                   progress=False, ack_timeout_s=30.0), echo=lambda *a: None)
@@ -460,7 +478,9 @@ def ph_lockstep_zenoh(cfg) -> dict:
             out = _lockstep_result(run, node, acc, dur, t_end, startup)
             out["controllers_cpu_s"] = {k: (None if cpu1.get(k) is None or cpu0.get(k) is None else cpu1[k] - cpu0[k])
                                         for k in cpu1}
-            out["transport"] = "zenoh tcp/127.0.0.1, plant in this process + 4 `beips ctrl --mode lockstep` processes"
+            out["transport"] = ("zenoh tcp/127.0.0.1, plant in this process + 4 `beips ctrl --mode lockstep` processes"
+                                + (", source tags (controllers receive only the plant's frames)" if tagged
+                                   else ", no source tags (every process receives every frame)"))
             for p in sup.poll():
                 out.setdefault("controller_exits", {})[p.name] = p.returncode
             return out
@@ -738,7 +758,8 @@ def ph_telemetry(cfg) -> dict:
 
 
 PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_offline, "rt_loop": ph_rt_loop,
-            "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh, "lockstep_virtual": ph_lockstep_virtual,
+            "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh,
+            "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
 
 
@@ -836,8 +857,8 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
         add(f"{L}: overruns", f"{d['overruns']} ({d['overrun_pct']:.3f} %)", f"< {OVERRUN_TARGET_PCT:g} % (target)",
             _ratio(d["overrun_pct"], OVERRUN_TARGET_PCT))
     # lockstep
-    lz, lv = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {})
-    for d, lab in ((lz, "Zenoh, 5 processes"), (lv, "virtual bus, 1 process")):
+    lz, lv, lu = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {}), R.get("lockstep_zenoh_untagged", {})
+    for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (lv, "virtual bus, 1 process")):
         if "real_time_factor" not in d:
             na(f"lockstep LP1 {lab}", d)
             continue
@@ -848,6 +869,9 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
             + " (10x target)", _ratio(wall, d["target_sim_s"] / LOCKSTEP_RTF_TARGET))
         add(f"lockstep LP1{part} {lab}: real-time factor", f"{_f(d['real_time_factor'])}x",
             f"{LOCKSTEP_RTF_TARGET:g}x (target)", _ratio(d["real_time_factor"], LOCKSTEP_RTF_TARGET))
+    if "real_time_factor" in lz and "real_time_factor" in lu:
+        add("lockstep RTF: Zenoh with vs without source tags", f"{_f(lz['real_time_factor'])}x",
+            f"{_f(lu['real_time_factor'])}x", _ratio(lz["real_time_factor"], lu["real_time_factor"]))
     if "real_time_factor" in lz and "real_time_factor" in lv:
         add("lockstep RTF: Zenoh vs virtual-bus floor", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lv['real_time_factor'])}x", _ratio(lz["real_time_factor"], lv["real_time_factor"]))
