@@ -21,6 +21,14 @@ off, zero current) and the Fault bit of the node's acknowledge is set. Codec eve
 timeouts via `Codec.check_timeouts`) are counted in `node.codec.stats`; the node's own counters are in
 `node.stats`.
 
+Plausibility (rt/plausibility.py, rules in rt/plausibility.toml; on by default, `plausibility=False`
+or `beips ctrl --no-plausibility` turns it off): every accepted input sample is also checked against physical rate limits,
+analytical redundancy with a second message and stuck detection. A message with a violation within the
+last `recover_s` (0.5 s) counts as an invalid input (safe output, Fault in the ack, counted in
+`stats.invalid_inputs` per step and `stats.implausible[message][rule]` per violation). Redundant partner
+messages that are not required inputs (e.g. the DAQ rest-bus Eng1_Signals for Drv1_Status.Speed) are
+received too but never time the node out; without them those rules do not run.
+
 Threads: in lockstep one thread receives and processes frames strictly in arrival order (no Notifier),
 so a run is deterministic. Status frames are buffered and applied, stamped with the sim time t_k, when
 SimClock(k) arrives. In real-time mode a receive thread stamps frames with the node's clock (wall time
@@ -292,11 +300,14 @@ class NodeStats:
     tx_errors: int = 0
     compute_errors: int = 0        # controller/encode raised: safe output sent instead
     overruns: int = 0              # real-time steps that missed their deadline
-    invalid_inputs: dict[str, int] = field(default_factory=dict)   # message -> steps it was missing
+    invalid_inputs: dict[str, int] = field(default_factory=dict)   # message -> steps it was missing/implausible
+    implausible: dict[str, dict[str, int]] = field(default_factory=dict)   # message -> rule -> violations
+    redundant_frames: int = 0      # accepted frames of optional (plausibility partner) messages
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
         d["invalid_inputs"] = dict(self.invalid_inputs)
+        d["implausible"] = {m: dict(c) for m, c in self.implausible.items()}
         return d
 
 
@@ -307,10 +318,12 @@ class ControllerNode:
     bus              a python-can bus (may be None for unit use of `handle` / `on_clock` / `step`)
     codec            an `rt.codec.Codec` (default: a new one on the default database)
     timeout_factor   input timeout in DBC cycle times (3)
+    plausibility     True (default: rules of rt/plausibility.toml for this node's inputs), False (off), a
+                     path to a rule file, or an rt.plausibility.PlausibilityMonitor
     """
 
     def __init__(self, adapter: Adapter, bus: can.BusABC | None = None, *, codec: Codec | None = None,
-                 timeout_factor: float = 3.0, ack_in_realtime: bool = True):
+                 timeout_factor: float = 3.0, ack_in_realtime: bool = True, plausibility=True):
         self.adapter = adapter
         self.node = adapter.node
         self.bus = bus
@@ -324,6 +337,15 @@ class ControllerNode:
         self.inputs = tuple(adapter.inputs)
         self._cycle_s = {n: db.get_message_by_name(n).cycle_time / 1000.0 for n in self.inputs}
         self._id_input = {self.codec.frame_id(n): n for n in self.inputs}
+        self.plausibility = None
+        self._optional: frozenset[str] = frozenset()
+        if plausibility is not False and plausibility is not None:
+            from rt.plausibility import PlausibilityMonitor
+            mon = plausibility if isinstance(plausibility, PlausibilityMonitor) else PlausibilityMonitor.for_inputs(
+                self.inputs, path=None if plausibility is True else plausibility)
+            self.plausibility = mon
+            self._optional = frozenset(m for m in mon.extra_messages if m not in self._cycle_s)
+            self._id_input.update({self.codec.frame_id(n): n for n in self._optional})
         self._clock_id = self.codec.frame_id(lockstep.CLOCK_MESSAGE)
         if bus is not None:
             # receive only SimClock and the input messages (kernel filters on SocketCAN, callback-level
@@ -335,6 +357,8 @@ class ControllerNode:
         self.pending: list[can.Message] = []               # lockstep: frames waiting for the next SimClock
         self._rxq: collections.deque = collections.deque()  # real-time: frames from the receive thread
         self.stats = NodeStats()
+        if self.plausibility is not None:
+            self.stats.implausible = self.plausibility.counts   # the monitor's dict: message -> rule -> n
         self.last_step: int | None = None
         self.last_clock: int | None = None
         self.last_fault = False
@@ -354,6 +378,7 @@ class ControllerNode:
         """Decode frames in order and hold the accepted values. `now` overrides their timestamps."""
         codec = self.codec
         st = self.stats
+        mon = self.plausibility
         for msg in frames:
             if now is not None:
                 msg.timestamp = now
@@ -361,23 +386,35 @@ class ControllerNode:
             if d is None:
                 st.dropped += 1
                 continue
-            if d.name not in self._cycle_s:
-                st.ignored += 1
+            name = d.name
+            if name not in self._cycle_s:
+                if name in self._optional and not (d.events and _REJECT_EVENTS.intersection(d.events)):
+                    st.redundant_frames += 1
+                    mon.observe(name, d.signals, msg.timestamp)      # redundant partner: never required
+                else:
+                    st.ignored += 1
                 continue
             if d.events and _REJECT_EVENTS.intersection(d.events):
                 st.rejected += 1
                 continue
-            self.latest[d.name] = d.signals
-            self.last_ok[d.name] = msg.timestamp
+            self.latest[name] = d.signals
+            self.last_ok[name] = msg.timestamp
+            if mon is not None:
+                mon.observe(name, d.signals, msg.timestamp)
 
     def invalid_inputs(self, now: float) -> list[str]:
-        """Required inputs never accepted or older than timeout_factor x cycle at `now`."""
+        """Required inputs never accepted or older than timeout_factor x cycle at `now`, then those the
+        plausibility monitor flags at `now`."""
         out = []
         f = self.timeout_factor
         for n in self.inputs:
             t = self.last_ok.get(n)
             if t is None or now - t > f * self._cycle_s[n] + _TIME_EPS:
                 out.append(n)
+        if self.plausibility is not None:
+            for n in self.plausibility.implausible(now):
+                if n not in out:
+                    out.append(n)
         return out
 
     # ------------------------------------------------------------------ one controller step
@@ -559,6 +596,8 @@ class ControllerNode:
                    "rx_frames", "rx_ok", "tx_frames", "bad_crc", "wrong_dlc", "unknown_id", "timeout",
                    "counter_repeated", "counter_skipped", "counter_stale", "frames_lost", "out_of_range",
                    "nan", "clamped")}}
+        if self.plausibility is not None:
+            out["plausibility"] = self.plausibility.summary()
         if self._loop is not None:
             out["timing"] = self._loop.stats().to_dict()
         return out

@@ -38,6 +38,12 @@ Detection (what the tests and tools/soak.py check):
     duplicate                        codec counter_repeated                                 frame rejected
     corrupt / bad_crc (CRC message)  Plant_Faults.CrcErrors                                 frame dropped
     bus faults on status frames      controller input timeouts: Fault in its acknowledge   controller safe output
+    stuck / offset / noise on a      controller plausibility (rt/plausibility.py, nodes     controller safe output,
+      supervised status signal       built with plausibility=True): stats.implausible        recovers 0.5 s after the
+      (DrvN_Status.Speed, Batt_Status  [message][rule] - rate (noise, offset onset), pair     last violation
+      Vbatt/Ibatt/SOC)               with the DAQ EngN_Speed / Chg VOut (offset, noise,
+                                     stuck once it moves), stuck; Fault in the ack
+    stuck / offset / noise elsewhere only their effect (tests/test_faults.py)               -
     frozen_counter                   receiver's codec counter_repeated (-> Fault in ack)    frame rejected
     conv_fail                        ConvNMode = FAULT; load sharing runs on the other      limp home
     shore_lost                       Chg_Status.ShoreConnected = 0, contactors open         charger off

@@ -199,6 +199,8 @@ class AckTracker:
     ``faults`` maps the nodes that acknowledged the current step to their Fault flag.
     """
 
+    MAX_EARLY = 256          # acknowledges of future steps kept at most
+
     def __init__(self, timeout_s: float = DEFAULT_ACK_TIMEOUT_S, clock: Callable[[], float] = time.monotonic):
         self.timeout_s = float(timeout_s)
         self._clock = clock
@@ -208,8 +210,8 @@ class AckTracker:
         self.faults: dict[str, bool] = {}
         self._early: dict[tuple[str, int], bool] = {}
         self._t_expect = 0.0
-        self.stats = {"steps": 0, "acks": 0, "late": 0, "early": 0, "duplicate": 0, "unexpected": 0,
-                      "fault_acks": 0}
+        self.stats = {"steps": 0, "acks": 0, "late": 0, "early": 0, "early_dropped": 0, "duplicate": 0,
+                      "unexpected": 0, "fault_acks": 0}
 
     def expect(self, step: int, nodes: Iterable[str], now: float | None = None) -> None:
         """Start waiting for the acknowledges of `step` from `nodes` (the timeout starts now)."""
@@ -229,6 +231,11 @@ class AckTracker:
         """Record an acknowledge; True if it was one of the current step's awaited acknowledges."""
         step = int(step)
         if self.step is None or step > self.step:
+            # kept for the next expect(); bounded: a node (or a corrupted StepIndex) flooding future steps
+            # must not grow memory - beyond MAX_EARLY entries the oldest-inserted one is dropped (counted)
+            if len(self._early) >= self.MAX_EARLY and (node, step) not in self._early:
+                del self._early[next(iter(self._early))]
+                self.stats["early_dropped"] += 1
             self._early[(node, step)] = bool(fault)
             self.stats["early"] += 1
             return False

@@ -532,13 +532,26 @@ class PlantNode:
     def azimuth_stuck_flags(self) -> tuple[bool, bool]:
         return (self._az_mon[0][2], self._az_mon[1][2])
 
+    def step_interrupted(self) -> bool:
+        """Lockstep: did the acknowledge wait of the current step end in an exception (LockstepTimeout,
+        Ctrl-C)? Then the next `lockstep_step` resumes that step instead of starting it again."""
+        tr = self.tracker
+        return self.cfg.mode == "lockstep" and tr.step is not None and tr.step == self.k and not tr.complete
+
     def lockstep_step(self) -> None:
         k = self.k
-        self.drain()
-        self.tracker.expect(k, lockstep.nodes_due(k, self.dt_ms, self.controllers))
-        self.send_due(k)
-        if k == self._first_step:
-            self._startup(k)
+        if self.step_interrupted():
+            # resume: the controllers that acknowledged step k will not do it again (they ignore a
+            # repeated SimClock), so waiting anew would time out naming them; re-send the burst (not
+            # recorded) for the missing ones (e.g. a restarted controller) with a fresh ack timeout
+            self.tracker._t_expect = time.monotonic()   # noqa: SLF001 - restart the ack timeout
+            self.resend_burst()
+        else:
+            self.drain()
+            self.tracker.expect(k, lockstep.nodes_due(k, self.dt_ms, self.controllers))
+            self.send_due(k)
+            if k == self._first_step:
+                self._startup(k)
         resend = time.monotonic() + self.cfg.resend_s
         while not self.tracker.complete:
             m = self.bus.recv(min(0.2, max(self.tracker.remaining(), 1e-3)))

@@ -42,6 +42,14 @@ mesh with each other. Endpoints default to loopback:
 * ``mode="router"``: a Python session acting as Zenoh router (there is no zenohd here); default listen
   ``tcp/127.0.0.1:7447``. ``mode="client"``: default connect ``tcp/127.0.0.1:7447``, no listen.
 
+Security (TLS, user/password) for a bench spread over machines: ``tls_root_ca=``, ``tls_cert=``,
+``tls_key=`` (PEM files; the certificate serves both listening on and connecting to ``tls/host:port``
+endpoints, its SAN must name the host or IP the peers use), ``tls_mtls=true`` (peers must present a
+certificate too), ``auth_user=`` + ``auth_password_file=`` (Zenoh usrpwd authentication; the password is
+read from the file, so it never shows in a bus URL, argv or log) and ``auth_dictionary_file=``
+(``user:password`` lines accepted from peers). Mapped onto the zenoh 1.x keys ``transport/link/tls/*``
+and ``transport/auth/usrpwd/*``; tests/test_zenoh_tls.py runs it across processes.
+
 Buses with identical configuration in one process share one Zenoh session (reference counted), which
 keeps socket counts low; they still see each other's frames (filtered by sender id, not session).
 
@@ -190,8 +198,60 @@ def _base_config(mode: str) -> "zenoh.Config":
     return cfg
 
 
-def _config(mode: str, connect: list[str], listen: list[str], listen_strict: bool) -> "zenoh.Config":
+# security options of the bus (kwargs / URL options) -> zenoh 1.x config keys
+_SECURITY_KEYS = {
+    "tls_root_ca": "transport/link/tls/root_ca_certificate",
+    "tls_cert": ("transport/link/tls/listen_certificate", "transport/link/tls/connect_certificate"),
+    "tls_key": ("transport/link/tls/listen_private_key", "transport/link/tls/connect_private_key"),
+    "tls_mtls": "transport/link/tls/enable_mtls",
+    "auth_user": "transport/auth/usrpwd/user",
+    "auth_password_file": "transport/auth/usrpwd/password",
+    "auth_dictionary_file": "transport/auth/usrpwd/dictionary_file",
+}
+_SECURITY_FILES = ("tls_root_ca", "tls_cert", "tls_key", "auth_password_file", "auth_dictionary_file")
+
+
+def _security(opts: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
+    """Validate the security options; returns them as a hashable, sorted tuple (part of the session key).
+    Files must exist (a clear error naming the option now, not a TLS handshake failure later)."""
+    out = []
+    for k, v in opts.items():
+        if v is None or v == "":
+            continue
+        if k not in _SECURITY_KEYS:
+            raise ValueError(f"unknown zenoh security option {k!r}; known: {', '.join(_SECURITY_KEYS)}")
+        if k in _SECURITY_FILES:
+            if not os.path.isfile(str(v)):
+                raise ValueError(f"zenoh {k}: no such file {v!r}")
+            v = os.path.abspath(str(v))
+        elif k == "tls_mtls":
+            v = v if isinstance(v, bool) else str(v).lower() in ("1", "true", "yes")
+        else:
+            v = str(v)
+        out.append((k, v))
+    d = dict(out)
+    if ("auth_user" in d) != ("auth_password_file" in d):
+        raise ValueError("zenoh user/password authentication needs both auth_user and auth_password_file")
+    if ("tls_cert" in d) != ("tls_key" in d):
+        raise ValueError("zenoh TLS needs both tls_cert and tls_key (or neither, for a connect-only client "
+                         "that checks the server against tls_root_ca)")
+    return tuple(sorted(out))
+
+
+def _apply_security(cfg: "zenoh.Config", security: tuple[tuple[str, Any], ...]) -> None:
+    for k, v in security:
+        if k == "auth_password_file":
+            with open(v, encoding="utf-8") as f:
+                v = f.read().strip()            # the password itself never appears in a URL or argv
+        keys = _SECURITY_KEYS[k]
+        for key in (keys if isinstance(keys, tuple) else (keys,)):
+            cfg.insert_json5(key, json.dumps(v))
+
+
+def _config(mode: str, connect: list[str], listen: list[str], listen_strict: bool,
+            security: tuple[tuple[str, Any], ...] = ()) -> "zenoh.Config":
     cfg = _base_config(mode)
+    _apply_security(cfg, security)
     cfg.insert_json5("connect/endpoints", json.dumps(connect))
     cfg.insert_json5("connect/exit_on_failure", "false")
     # -1: keep retrying the connect endpoints in the background (0 would try once at open and give up,
@@ -217,10 +277,14 @@ _sessions_lock = threading.Lock()
 _live_buses: "weakref.WeakSet[ZenohBus]" = weakref.WeakSet()
 
 
-def _open_session(mode: str, connect: list[str], listen: list[str]) -> _SharedSession:
+def _open_session(mode: str, connect: list[str], listen: list[str],
+                  security: tuple[tuple[str, Any], ...] = ()) -> _SharedSession:
     """Open (or share) the Zenoh session for a configuration; see the module docstring."""
     zero_config = mode == "peer" and not connect and not listen
-    key = (mode, tuple(connect), tuple(listen), rendezvous_endpoint() if zero_config else None)
+    if zero_config and security:
+        raise ValueError("zenoh TLS/authentication options need explicit connect=/listen= endpoints "
+                         "(e.g. listen=tls/127.0.0.1:7448), not the zero-config rendezvous")
+    key = (mode, tuple(connect), tuple(listen), rendezvous_endpoint() if zero_config else None, security)
     with _sessions_lock:
         shared = _sessions.get(key)
         if shared is not None and not shared.session.is_closed():
@@ -249,7 +313,7 @@ def _open_session(mode: str, connect: list[str], listen: list[str]) -> _SharedSe
             if mode == "client":
                 listen = []
             try:
-                sess = zenoh.open(_config(mode, connect, listen, listen_strict=True))
+                sess = zenoh.open(_config(mode, connect, listen, listen_strict=True, security=security))
             except zenoh.ZError as exc:
                 raise can.CanInitializationError(
                     f"cannot open zenoh session (mode={mode}, connect={connect}, listen={listen}): {exc}"
@@ -340,6 +404,13 @@ class ZenohBus(BusABC):
     :param key_prefix: Zenoh key prefix (default ``beips/can``)
     :param tag: source tag this bus publishes under (a key chunk: letters, digits, ``_-.``); default none
     :param accept_from: receive only from buses with these tags (list or comma string); default: all
+    :param tls_root_ca: CA certificate (PEM file) that signed the TLS peers' certificates (``tls/`` endpoints)
+    :param tls_cert: this bus's certificate (PEM), used when listening on and connecting to ``tls/``
+    :param tls_key: its private key (PEM)
+    :param tls_mtls: mutual TLS: also require a certificate from connecting peers
+    :param auth_user: Zenoh user/password authentication: this session's user name
+    :param auth_password_file: a file holding its password (never the password itself in a URL)
+    :param auth_dictionary_file: ``user:password`` lines accepted from connecting peers
     """
 
     def __init__(
@@ -357,6 +428,13 @@ class ZenohBus(BusABC):
         fd: bool = False,
         tag: str | None = None,
         accept_from: str | Sequence[str] | None = None,
+        tls_root_ca: str | None = None,
+        tls_cert: str | None = None,
+        tls_key: str | None = None,
+        tls_mtls: bool = False,
+        auth_user: str | None = None,
+        auth_password_file: str | None = None,
+        auth_dictionary_file: str | None = None,
         **kwargs: Any,
     ) -> None:
         channel = "default" if channel is None else str(channel)
@@ -394,7 +472,11 @@ class ZenohBus(BusABC):
         self._members: set[int] = set()
         self._members_cond = threading.Condition()
 
-        self._shared = _open_session(mode, _as_list(connect), _as_list(listen))
+        security = _security({"tls_root_ca": tls_root_ca, "tls_cert": tls_cert, "tls_key": tls_key,
+                              "tls_mtls": tls_mtls or None, "auth_user": auth_user,
+                              "auth_password_file": auth_password_file,
+                              "auth_dictionary_file": auth_dictionary_file})
+        self._shared = _open_session(mode, _as_list(connect), _as_list(listen), security)
         sess = self._shared.session
         try:
             self._subs = [sess.declare_subscriber(k, self._on_sample) for k in self._rx_keys]

@@ -120,7 +120,7 @@ def bench(kind: str, drive: int = 1):
     ch = f"ctrl_test_{os.getpid()}_{next(_chan)}"
     nbus = open_bus(f"virtual:{ch}")
     pbus = open_bus(f"virtual:{ch}")
-    node = ControllerNode(make_adapter(kind, drive), nbus)
+    node = ControllerNode(make_adapter(kind, drive), nbus, plausibility=False)   # the toy plant is not physical
     th = threading.Thread(target=node.run_lockstep, kwargs={"idle_timeout": 10.0}, daemon=True)
     th.start()
     plant = FakePlant(pbus, [node.node])
@@ -181,6 +181,22 @@ def test_ack_tracker():
     assert ei.value.step == 3 and ei.value.missing == ["DRV1_CTRL"]
     tr.on_ack("DRV1_CTRL", 4)        # early: kept for the next step
     tr.expect(4, ["DRV1_CTRL"])
+    assert tr.complete
+
+
+def test_ack_tracker_bounds_acks_of_future_steps():
+    """A flood of acknowledges for future steps (a broken node, corrupted StepIndex) keeps at most
+    MAX_EARLY of them; the most recent survive and are still applied when their step comes."""
+    tr = lockstep.AckTracker(timeout_s=5.0, clock=lambda: 0.0)
+    tr.expect(0, ["DRV1_CTRL"])
+    n = 10 * tr.MAX_EARLY
+    for k in range(1, n + 1):
+        tr.on_ack("DRV1_CTRL", k)
+    assert len(tr._early) == tr.MAX_EARLY            # noqa: SLF001
+    assert tr.stats["early"] == n and tr.stats["early_dropped"] == n - tr.MAX_EARLY
+    tr.expect(1, ["DRV1_CTRL"])                      # an old one was dropped
+    assert not tr.complete
+    tr.expect(n, ["DRV1_CTRL"])                      # the newest one was kept
     assert tr.complete
 
 
@@ -413,7 +429,7 @@ def test_lockstep_is_deterministic():
 def test_realtime_node_steps_on_its_own_clock():
     ch = f"ctrl_rt_{os.getpid()}"
     nbus, pbus = open_bus(f"virtual:{ch}"), open_bus(f"virtual:{ch}")
-    node = ControllerNode(make_adapter("drive", 1), nbus)
+    node = ControllerNode(make_adapter("drive", 1), nbus, plausibility=False)
     th = threading.Thread(target=node.run_realtime, kwargs={"speed": 1.0, "duration": 0.8}, daemon=True)
     codec = Codec()
     th.start()

@@ -56,6 +56,25 @@ def catalogue(realtime: bool):
     if not realtime:
         cat.append(({"kind": "frozen_counter", "message": "Helm_Cmd"},
                     lambda n, a, b: b["ctrl_repeated"] > a["ctrl_repeated"]))
+        # signal faults on supervised status signals: the controllers' plausibility counters
+        # (rt/plausibility.py; the in-process rig's nodes are built with plausibility=True below)
+        def implaus(msg, rule):
+            return lambda n, a, b: b["implausible"].get((msg, rule), 0) > a["implausible"].get((msg, rule), 0)
+        for i in (1, 2):
+            m = f"Drv{i}_Status"
+            pair = f"pair:Speed~Eng{i}_Signals.Eng{i}_Speed"
+            cat.append(({"kind": "offset", "message": m, "signal": "Speed", "value": 40.0}, implaus(m, pair)))
+            cat.append(({"kind": "noise", "message": m, "signal": "Speed", "value": 20.0}, implaus(m, pair)))
+            # stuck at 0 rpm: the pair rule (the shaft turns) or, at standstill, nothing to see - any rule
+            cat.append(({"kind": "stuck", "message": m, "signal": "Speed", "value": 0.0},
+                        lambda n, a, b, m=m: b["implausible_msg"].get(m, 0) > a["implausible_msg"].get(m, 0)
+                        or b["drv_speed_at_rest"][m]))
+        cat.append(({"kind": "offset", "message": "Batt_Status", "signal": "Vbatt", "value": 10.0},
+                    implaus("Batt_Status", "rate:Vbatt+Ibatt")))
+        cat.append(({"kind": "noise", "message": "Batt_Status", "signal": "Ibatt", "value": 100.0},
+                    implaus("Batt_Status", "rate:Vbatt+Ibatt")))
+        cat.append(({"kind": "stuck", "message": "Batt_Status", "signal": "SOC", "value": 0.05},
+                    implaus("Batt_Status", "rate:SOC")))
     return cat
 
 
@@ -64,6 +83,16 @@ def snapshot(node, ctrls=None) -> dict:
     d = {"timeouts": node.faults["timeouts"], "bad_crc": s.bad_crc, "repeated": s.counter_repeated,
          "lost": s.frames_lost, "cap": node.plant.battery.capacity_Ah}
     d["ctrl_repeated"] = sum(cn.codec.stats.counter_repeated for cn, _ in (ctrls or {}).values())
+    imp: dict = {}
+    per_msg: dict = {}
+    for cn, _ in (ctrls or {}).values():
+        for m, c in getattr(cn.stats, "implausible", {}).items():
+            for r, k in c.items():
+                imp[(m, r)] = imp.get((m, r), 0) + k
+                per_msg[m] = per_msg.get(m, 0) + k
+    d["implausible"], d["implausible_msg"] = imp, per_msg
+    # a stuck-at-0 speed while the motor really is (nearly) at rest is not observable
+    d["drv_speed_at_rest"] = {f"Drv{j + 1}_Status": abs(node.plant.out.ship.motor_speed_rpm[j]) < 1.0 for j in (0, 1)}
     return d
 
 

@@ -40,6 +40,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--wait-peers", type=float, default=0.0,
                         help="zenoh: wait up to this many seconds for another bus on the channel first")
     parser.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
+    parser.add_argument("--no-plausibility", action="store_true",
+                        help="do not check inputs against the physical plausibility rules of rt/plausibility.toml "
+                             "(rate limits, redundant signals, stuck values)")
 
 
 def run(args) -> int:
@@ -65,7 +68,7 @@ def run(args) -> int:
     except (BusURLError, BusOpenError, OSError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
-    node = ControllerNode(adapter, bus, ack_in_realtime=not args.no_ack)
+    node = ControllerNode(adapter, bus, ack_in_realtime=not args.no_ack, plausibility=not args.no_plausibility)
 
     signalled = []
 
