@@ -207,6 +207,11 @@ class PlantNode:
             # feeding it would keep every acknowledge as 'early' - unbounded memory)
             if self.cfg.mode == "lockstep":
                 self.tracker.on_decoded(d)
+            elif d.ok and d.signals.get("Fault"):
+                # real time: count the acknowledges that report a fault (input timeout or implausible
+                # input, rt/ctrl_node.py), as the lockstep path does from the tracker
+                node = lockstep.ACK_NODE[d.name]
+                self.ctrl_fault_acks[node] = self.ctrl_fault_acks.get(node, 0) + 1
             return
         st = self.cmds.get(d.name) or (self.helm.get(d.name) if not self.helm_internal else None)
         if st is None:

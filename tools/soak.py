@@ -53,6 +53,20 @@ def catalogue(realtime: bool):
         cat.append(({"kind": "drive_phase", "index": i}, lambda n, a, b, i=i: b[f"drv{i}_fault_seen"]))
     cat.append(({"kind": "string_lost", "value": 1}, lambda n, a, b: b["cap_min"] < a["cap"] - 1.0))
     cat.append(({"kind": "shore_lost"}, lambda n, a, b: b["shore_off_seen"]))
+    if realtime:
+        # controllers are processes: their plausibility detections reach the plant as Fault acknowledges
+        def fault_acks(node_name):
+            return lambda n, a, b: b["fault_acks"].get(node_name, 0) > a["fault_acks"].get(node_name, 0)
+        for i in (1, 2):
+            m = f"Drv{i}_Status"
+            cat.append(({"kind": "offset", "message": m, "signal": "Speed", "value": 40.0}, fault_acks(f"DRV{i}_CTRL")))
+            cat.append(({"kind": "noise", "message": m, "signal": "Speed", "value": 20.0}, fault_acks(f"DRV{i}_CTRL")))
+        cat.append(({"kind": "offset", "message": "Batt_Status", "signal": "Vbatt", "value": 10.0},
+                    fault_acks("CONV_CTRL")))
+        # process fault: the controller is killed, the plant's command timeout is the detection, the soak
+        # restarts it (Bench.restart) when the hold ends
+        cat.append(({"kind": "kill", "node": "DRV1_CTRL"}, lambda n, a, b: b["timeouts"] > a["timeouts"]))
+        cat.append(({"kind": "kill", "node": "CONV_CTRL"}, lambda n, a, b: b["timeouts"] > a["timeouts"]))
     if not realtime:
         cat.append(({"kind": "frozen_counter", "message": "Helm_Cmd"},
                     lambda n, a, b: b["ctrl_repeated"] > a["ctrl_repeated"]))
@@ -91,6 +105,7 @@ def snapshot(node, ctrls=None) -> dict:
                 imp[(m, r)] = imp.get((m, r), 0) + k
                 per_msg[m] = per_msg.get(m, 0) + k
     d["implausible"], d["implausible_msg"] = imp, per_msg
+    d["fault_acks"] = dict(node.ctrl_fault_acks)
     # a stuck-at-0 speed while the motor really is (nearly) at rest is not observable
     d["drv_speed_at_rest"] = {f"Drv{j + 1}_Status": abs(node.plant.out.ship.motor_speed_rpm[j]) < 1.0 for j in (0, 1)}
     return d
@@ -152,6 +167,7 @@ def main(argv=None) -> int:
         from rt.bench import Bench
         bench = Bench(profile=a.profile, mode="realtime", soc0=0.8).start()
         node, ctrls = bench.plant, {}
+        _ = bench.injector                  # wires the plant injector's kill hook to bench.kill
         node.tap = None            # Bench keeps every frame for bench.signal(): not for an hour-long run
         node.run(until=60.0, condition=lambda: node.t > 2.0 and all(
             st.signals is not None and not st.timed_out for st in node.cmds.values()))
@@ -183,6 +199,8 @@ def main(argv=None) -> int:
         advance(a.hold + 0.5, dur.sample)
         after = {**snapshot(node, ctrls), **dur.d}
         ok_detect = bool(detect(node, before, after))
+        if spec["kind"] == "kill":
+            bench.restart(spec["node"])             # the recovery under test: a restarted ECU rejoins
         advance(a.settle)
         problems = healthy(node)
         results.append({"t": round(f.t_on or 0, 2), "fault": f.describe(), "detected": ok_detect,
@@ -206,6 +224,9 @@ def main(argv=None) -> int:
         "safe_states_recovered": sum(r["recovered"] for r in results),
         "by_kind": {}, "rss_mb_start": round(rss0, 1), "rss_mb_end": round(rss1, 1),
         "rss_growth_mb_per_sim_h": round((rss1 - rss0) / max(node.t / 3600.0, 1e-9), 2),
+        # growth after warm-up (first sample after 10 faults: imports, caches and the first allocations done)
+        "rss_growth_mb_per_sim_h_after_warmup": (
+            round((rss1 - mem[1][1]) / max((node.t - mem[1][0]) / 3600.0, 1e-9), 2) if len(mem) > 2 else None),
         "memory_samples": mem, "overruns": timing.get("overruns"), "exec_max_us": timing.get("exec_max_us"),
         "protection_trips": summary["protection"]["trips"], "command_timeouts": summary["command_timeouts"],
         "failures": [r for r in results if not (r["detected"] and r["recovered"])],
