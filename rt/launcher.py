@@ -107,7 +107,10 @@ class Launcher:
             except ModuleNotFoundError:
                 pass
             else:
-                self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", node_url, "--save",
+                # on the private bus the telemetry node reads the plant's batched log stream (the same
+                # frames in the same order, rt/zenoh_can.py `stream="log"`) instead of every Zenoh sample
+                tel_url = f"{node_url}&stream=log" if cfg.bus is None else node_url
+                self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save",
                                                        str(self.record / "telemetry.rrd")),
                                essential=False, log_path=str(logs / "telemetry.log"))
         for node, a in CONTROLLER_ARGS.items():

@@ -132,6 +132,12 @@ class PlantNode:
         self.sample = s0
         self.helm_override: dict = {}
         self.recorder = CanRecorder(cfg.record_dir, canonical=cfg.mode == "lockstep") if cfg.record_dir else None
+        # the log stream (zenoh interface, `stream="log"` buses, e.g. the launcher's telemetry node): every
+        # frame this node sends or receives, in that order, with its wall time, published in batches
+        self._log_publish = getattr(bus, "publish_log", None)
+        self._log_buf: list = []
+        self._log_last = time.monotonic()
+        self.log_errors = 0
         self.exec_last_us = 0.0
         self.exec_max_us = 0.0
         self.overruns = 0
@@ -199,6 +205,8 @@ class PlantNode:
             self.tap(self.t, msg)
         if self.recorder:
             self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
+        if self._log_publish is not None:
+            self._log_buf.append((msg, msg.timestamp))      # arrival (wall) time
         d = self.codec.decode(msg)
         if d is None:
             return
@@ -439,6 +447,8 @@ class PlantNode:
             self.tap(self.t, msg)
         if self.recorder:
             self.recorder.write(msg, self.t if self.cfg.mode == "lockstep" else None)
+        if self._log_publish is not None:
+            self._log_buf.append((msg, time.time()))
 
     def send_due(self, k: int) -> None:
         """Every message due at step k, then SimClock(k) last - as one burst (one Zenoh sample on the
@@ -467,6 +477,23 @@ class PlantNode:
                 tap(self.t, msg)
             if rec is not None:
                 rec.write(msg, self.t if self.cfg.mode == "lockstep" else None)
+        if self._log_publish is not None:
+            now = time.time()
+            self._log_buf.extend((m, now) for m in burst)
+
+    def publish_log(self, force: bool = False) -> None:
+        """Publish the buffered frames on the log stream every 128 frames or 50 ms of wall time."""
+        buf = self._log_buf
+        if not buf or (not force and len(buf) < 128 and time.monotonic() - self._log_last < 0.05):
+            return
+        self._log_buf = []
+        self._log_last = time.monotonic()
+        try:
+            self._log_publish(buf)
+        except Exception as exc:  # noqa: BLE001 - the log stream must never stop the plant
+            self.log_errors += 1
+            if self.log_errors == 1:
+                self.fault_log.append(f"t={self.t:.2f} log stream publish failed: {exc}")
 
     def _transmit(self, msgs: list) -> None:
         send_many = getattr(self.bus, "send_many", None)
@@ -575,6 +602,8 @@ class PlantNode:
                 self.ctrl_fault_acks[node] = self.ctrl_fault_acks.get(node, 0) + 1
         self.apply_commands()
         self.physics_step()
+        if self._log_publish is not None:
+            self.publish_log()
 
     def _startup(self, k: int) -> None:
         """First lockstep step: controllers may still be connecting. Re-send the step's burst every
@@ -604,6 +633,8 @@ class PlantNode:
         self.apply_commands()
         self.physics_step()
         self.send_due(self.k)
+        if self._log_publish is not None:
+            self.publish_log()
         self.exec_last_us = us = (time.perf_counter() - t0) * 1e6
         if us > self.exec_max_us:
             self.exec_max_us = us
@@ -654,6 +685,8 @@ class PlantNode:
             self.loop.stop()
 
     def close(self) -> None:
+        if self._log_publish is not None:
+            self.publish_log(force=True)
         if self.control is not None:
             self.control.close()
             self.control = None

@@ -63,6 +63,15 @@ each controller receives the plant's frames but not the other controllers' (rt/l
 A tag is a bus property, like a CAN node's transmit wiring: a bus that accepts only "PLANT" does not see
 a frame that some other, differently tagged bus sends, even with a matching ID.
 
+Log stream (``stream="log"``): a process that sees every frame of the segment (the plant node, which
+receives everything and records the CAN log) can republish them in batches with `publish_log(frames)`
+on ``beips/can/X/log``, each frame with the wall time at which that process sent or received it. A bus
+opened with ``stream="log"`` is receive-only and reads that stream instead of the segment: the same
+frames in the same order, timestamps = the publisher's (not the arrival time), ~100 frames per Zenoh
+sample instead of ~4. The launcher's telemetry node uses it (rt/launcher.py): at ~100-150 us of CPU per
+received Zenoh sample on a 2-core VM, sniffing the lockstep segment directly cost the telemetry node
+about 1 ms per plant step. `publish_log` is a no-op (no encoding) while nobody subscribes.
+
 Receive path: the Zenoh subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
 blocks); `_recv_internal` pops. The queue is bounded by `rx_queue_size` frames (default 100000);
 overflow drops the newest frame and counts `stats["overflow"]`, like a CAN controller's rx FIFO.
@@ -404,6 +413,8 @@ class ZenohBus(BusABC):
     :param key_prefix: Zenoh key prefix (default ``beips/can``)
     :param tag: source tag this bus publishes under (a key chunk: letters, digits, ``_-.``); default none
     :param accept_from: receive only from buses with these tags (list or comma string); default: all
+    :param stream: ``"frames"`` (the segment, default) or ``"log"`` (receive-only: the batched log stream
+        republished by `publish_log`)
     :param tls_root_ca: CA certificate (PEM file) that signed the TLS peers' certificates (``tls/`` endpoints)
     :param tls_cert: this bus's certificate (PEM), used when listening on and connecting to ``tls/``
     :param tls_key: its private key (PEM)
@@ -428,6 +439,7 @@ class ZenohBus(BusABC):
         fd: bool = False,
         tag: str | None = None,
         accept_from: str | Sequence[str] | None = None,
+        stream: str = "frames",
         tls_root_ca: str | None = None,
         tls_cert: str | None = None,
         tls_key: str | None = None,
@@ -446,6 +458,8 @@ class ZenohBus(BusABC):
             raise ValueError(f"bad zenoh mode {mode!r}: use one of {', '.join(MODES)}")
         if timestamp not in ("receive", "sender"):
             raise ValueError("timestamp must be 'receive' or 'sender'")
+        if stream == "log":
+            timestamp = "sender"
         self.channel = channel
         self.key_prefix = key_prefix.rstrip("/")
         frames_key = f"{self.key_prefix}/{channel}/frames"
@@ -457,6 +471,17 @@ class ZenohBus(BusABC):
         self.key = f"{frames_key}/{self.tag}" if self.tag else frames_key
         self._rx_keys = ([f"{frames_key}/{t}" for t in self.accept_from] if self.accept_from
                          else [f"{frames_key}/**"])       # '**' also matches the untagged key itself
+        if stream not in ("frames", "log"):
+            raise ValueError(f"bad zenoh stream {stream!r}: use 'frames' or 'log'")
+        self.stream = stream
+        self.log_key = f"{self.key_prefix}/{channel}/log"
+        if stream == "log":
+            if self.accept_from or self.tag:
+                raise ValueError("a stream='log' bus is receive-only: no tag/accept_from")
+            self._rx_keys = [self.log_key]
+        self._log_pub = None
+        self._log_seq = 0
+        self._log_sender = int.from_bytes(os.urandom(8), "little") or 1
         self.receive_own_messages = bool(receive_own_messages)
         self._rx_queue_size = int(rx_queue_size)
         self._sender_ts = timestamp == "sender"
@@ -597,6 +622,27 @@ class ZenohBus(BusABC):
         transmit queue is full)."""
         self.send_many((msg,))
 
+    def publish_log(self, frames) -> int:
+        """Republish frames seen on this segment on the log stream (see the module docstring), as one
+        sample: `frames` is a sequence of (Message, wall time) pairs. Returns the number published (0 while
+        no `stream="log"` bus subscribes - nothing is encoded then)."""
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down: cannot publish")
+        if self._log_pub is None:
+            self._log_pub = self._shared.session.declare_publisher(
+                self.log_key, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+        if not frames or not self._log_pub.matching_status.matching:
+            return 0
+        seq, sender = self._log_seq, self._log_sender
+        payload = b"".join(encode_frame(m, sender, seq + i, ts) for i, (m, ts) in enumerate(frames))
+        try:
+            self._log_pub.put(payload)
+        except zenoh.ZError as exc:
+            raise CanOperationError(f"zenoh put failed: {exc}") from exc
+        self._log_seq = (seq + len(frames)) & 0xFFFFFFFF
+        return len(frames)
+
     def send_many(self, msgs) -> None:
         """Send several frames in one Zenoh sample (one network message, one callback on each receiver),
         in order. Receivers see them as separate frames, exactly as if sent one by one: the lockstep
@@ -606,6 +652,8 @@ class ZenohBus(BusABC):
             return
         if self._closed:
             raise CanOperationError("zenoh bus is shut down: cannot send")
+        if self.stream == "log":
+            raise CanOperationError("a stream='log' zenoh bus is receive-only")
         with self._tx_lock:
             seq = self._seq
             parts = []
@@ -667,7 +715,8 @@ class ZenohBus(BusABC):
         with self._tx_lock:
             self._closed = True
         entities = [("_token", getattr(self, "_token", None)), ("_live_sub", getattr(self, "_live_sub", None))]
-        entities += [("_sub", o) for o in getattr(self, "_subs", ())] + [("_pub", getattr(self, "_pub", None))]
+        entities += [("_sub", o) for o in getattr(self, "_subs", ())] + [("_pub", getattr(self, "_pub", None)),
+                                                                         ("_log_pub", getattr(self, "_log_pub", None))]
         for ent, obj in entities:
             if obj is not None:
                 try:

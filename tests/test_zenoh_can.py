@@ -378,3 +378,31 @@ def test_bad_source_tags_are_refused():
         ZenohBus(chan(), tag="a/b", listen=f"tcp/127.0.0.1:{free_port()}")
     with pytest.raises(ValueError, match="source tag"):
         ZenohBus(chan(), accept_from="PLANT,*", listen=f"tcp/127.0.0.1:{free_port()}")
+
+
+def test_log_stream_across_processes():
+    """publish_log republishes (frame, wall time) pairs in order; a stream='log' bus in another process
+    reads exactly those, with the publisher's timestamps, and refuses to send; the segment itself does not
+    carry them; nothing is encoded while nobody subscribes."""
+    port, ch = free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    seg = can.Bus(interface="zenoh", channel=ch, **connect_opts(port))     # an ordinary bus on the segment
+    frames = [(can.Message(arbitration_id=0x40 + i % 7, is_extended_id=False, data=bytes([i % 256, 7])),
+               1.7e9 + 0.001 * i) for i in range(300)]
+    try:
+        assert bus.publish_log(frames[:5]) == 0          # no log subscriber yet: nothing published
+        with Child.script(PEER, "logread", ch, json.dumps(connect_opts(port)), len(frames)) as c:
+            assert c.json(key="ready")
+            deadline = time.monotonic() + 10
+            while not bus._log_pub.matching_status.matching and time.monotonic() < deadline:   # noqa: SLF001
+                time.sleep(0.05)
+            for i in range(0, len(frames), 100):
+                assert bus.publish_log(frames[i:i + 100]) == 100
+            rep = c.json(key="frames", timeout=30)
+        want = [[m.arbitration_id, m.data.hex(), ts] for m, ts in frames]
+        assert rep["frames"] == want
+        assert rep["send_refused"] and rep["stats"]["lost"] == 0
+        assert seg.recv(0.3) is None                      # the log is not on the segment
+    finally:
+        seg.shutdown()
+        bus.shutdown()

@@ -4,6 +4,7 @@
     zenoh_peer.py periodic CHANNEL OPTS_JSON PERIOD DURATION   python-can send_periodic
     zenoh_peer.py echo     CHANNEL OPTS_JSON NAME       answer every frame with ID+1; 0x7FE+NAME exits
     zenoh_peer.py raw      ENDPOINT KEY                 publish malformed payloads with raw zenoh
+    zenoh_peer.py logread  CHANNEL OPTS_JSON N          read N frames from the log stream (stream="log")
 OPTS_JSON are the can.Bus keyword arguments ({} = zero-config).
 """
 import json
@@ -99,6 +100,25 @@ def raw(endpoint, key):
     return 0
 
 
+def logread(channel, opts, n):
+    bus = open_bus(channel, json.dumps(dict(json.loads(opts), stream="log")))
+    out(ready=True)
+    got = []
+    deadline = time.monotonic() + 30
+    while len(got) < int(n) and time.monotonic() < deadline:
+        m = bus.recv(0.5)
+        if m is not None:
+            got.append([m.arbitration_id, m.data.hex(), m.timestamp])
+    try:
+        bus.send(can.Message(arbitration_id=1, is_extended_id=False))
+        send_refused = False
+    except can.CanError:
+        send_refused = True
+    out(frames=got, send_refused=send_refused, stats=bus.stats)
+    bus.shutdown()
+    return 0
+
+
 if __name__ == "__main__":
     cmd, *rest = sys.argv[1:]
-    sys.exit({"flood": flood, "periodic": periodic, "echo": echo, "raw": raw}[cmd](*rest))
+    sys.exit({"flood": flood, "periodic": periodic, "echo": echo, "raw": raw, "logread": logread}[cmd](*rest))
