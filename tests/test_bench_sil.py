@@ -1,6 +1,7 @@
-"""End-to-end SIL: every node in its own process (the plant in the test process for the bench API),
-lockstep over Zenoh on loopback. The profile is a short excerpt of LP1 (tests/conftest.py) so the suite
-stays within CI's time: the ramp-up that cuts the second converter in and out, and the berth rapid charge."""
+"""End-to-end SIL: every node in its own process (the plant in the test process for the bench API, the four
+controllers as `beips ctrl` processes), lockstep over Zenoh on loopback, the whole LP1 crossing and its
+berth rapid charge (~2500 s of sim time; ~5-6 min of wall time on a 2-core box). The determinism,
+external-ECU, real-time and shutdown tests below use the short LP1 excerpt of tests/conftest.py."""
 from __future__ import annotations
 
 import json
@@ -19,36 +20,53 @@ import dbc
 from rt.sim import OfflineSim
 
 REPO = Path(__file__).resolve().parents[1]
-SOC0 = 0.8     # so the rapid charge runs a while in CC before the 630 V cut-off
+SOC0 = 0.8     # so the berth rapid charge runs a few minutes in CC before the 630 V cut-off
+SIL_PROFILE = "LP1"
 
 
 @pytest.fixture(scope="module")
-def sil_run(short_profile, tmp_path_factory):
+def sil_run(tmp_path_factory):
     from rt.bench import Bench
     rec = tmp_path_factory.mktemp("sil")
-    b = Bench(profile=str(short_profile), soc0=SOC0, record_dir=rec).start()
+    b = Bench(profile=SIL_PROFILE, soc0=SOC0, record_dir=rec).start()
     try:
         b.run_until()
         summary = b.summary()
         data = {name: b.signal(*name.split(".")) for name in (
             "DcBus_Status.Vdc", "DcBus_Status.ConvActive", "DcBus_Status.LoadPower", "Batt_Status.Vbatt",
             "Chg_Status.Mode", "Chg_Status.ContactorClosed", "Drv1_Status.CmdTimeout", "Drv2_Status.CmdTimeout")}
+        t_end = b.t
     finally:
         b.stop()
-    return summary, data, rec
+    b.frames.clear()          # ~3 million frames: free them for the rest of the session
+    return summary, data, rec, t_end
+
+
+@pytest.fixture(scope="module")
+def offline_run():
+    """The same profile through the offline runner (no bus, controllers called in-process)."""
+    return OfflineSim(SIL_PROFILE, dt=0.01, soc0=SOC0).run(progress=False).summary
+
+
+def test_the_whole_crossing_ran(sil_run):
+    from plant.profiles import load_profile
+    s, _, _, t_end = sil_run
+    assert t_end == pytest.approx(load_profile(SIL_PROFILE).duration, abs=0.011)
+    assert all(s["energy_kwh"][ph] > 0 for ph in ("transit", "manoeuvring", "berth")), s["energy_kwh"]
 
 
 def test_bus_voltage_held(sil_run):
-    _, d, _ = sil_run
+    _, d, _, _ = sil_run
     t, v = d["DcBus_Status.Vdc"]
     assert len(v) > 1000
     inside = np.abs(v - 750.0) <= 0.02 * 750.0
     assert inside.mean() > 0.99, f"bus outside 750 V +-2 % for {100 * (1 - inside.mean()):.2f} % of samples"
 
 
-def test_converter_hysteresis(sil_run):
-    """The second converter cuts in only above 270 kW and out only below 250 kW (Tables 23-24)."""
-    _, d, _ = sil_run
+def test_converter_hysteresis(sil_run, offline_run):
+    """The second converter cuts in only above 270 kW and out only below 250 kW (Tables 23-24), as often
+    as in the offline run of the same profile."""
+    _, d, _, _ = sil_run
     t, n = d["DcBus_Status.ConvActive"]
     _, p = d["DcBus_Status.LoadPower"]
     ups = np.where((n[1:] == 2) & (n[:-1] == 1))[0]
@@ -58,11 +76,12 @@ def test_converter_hysteresis(sil_run):
         assert p[i] > 270.0 - 5.0, f"cut-in at {p[i]:.1f} kW"
     for i in downs:
         assert p[i] < 250.0 + 5.0, f"cut-out at {p[i]:.1f} kW"
-    assert len(ups) + len(downs) <= 6, "chattering"
+    assert abs(len(ups) + len(downs) - offline_run["converter_switches"]) <= 1, (
+        len(ups), len(downs), offline_run["converter_switches"])
 
 
 def test_charge_cuts_off_at_630V(sil_run):
-    _, d, _ = sil_run
+    _, d, _, _ = sil_run
     t, mode = d["Chg_Status.Mode"]
     _, vb = d["Batt_Status.Vbatt"]
     tv, _ = d["Batt_Status.Vbatt"]
@@ -75,16 +94,16 @@ def test_charge_cuts_off_at_630V(sil_run):
 
 
 def test_no_fault_flags(sil_run):
-    s, d, _ = sil_run
+    s, d, _, _ = sil_run
     assert d["Drv1_Status.CmdTimeout"][1].max() == 0
     assert d["Drv2_Status.CmdTimeout"][1].max() == 0
     f = s["faults"]
     assert f["command_timeouts"] == 0 and f["crc_errors"] == 0 and f["counter_errors"] == 0, f
 
 
-def test_energies_match_offline_runner(sil_run, short_profile):
-    s, _, _ = sil_run
-    off = OfflineSim(str(short_profile), dt=0.01, soc0=SOC0).run(progress=False).summary
+def test_energies_match_offline_runner(sil_run, offline_run):
+    s, _, _, _ = sil_run
+    off = offline_run
     for ph in ("transit", "manoeuvring", "berth"):
         a, b = s["energy_kwh"][ph], off["energy_kwh"][ph]
         assert b > 0
@@ -92,11 +111,15 @@ def test_energies_match_offline_runner(sil_run, short_profile):
 
 
 def test_can_log_readable(sil_run):
-    _, _, rec = sil_run
-    for name in ("can.blf", "can.log"):
-        msgs = list(can.LogReader(str(rec / name)))
-        assert len(msgs) > 10000
-        assert {m.arbitration_id for m in msgs} >= {0x010, 0x020, 0x042}   # SimClock, Drv1_Cmd, DcBus_Status
+    _, _, rec, _ = sil_run
+    for name in ("can.blf", "can.log"):       # the first 20000 frames (reading all ~3 million takes a minute)
+        ids = set()
+        for i, m in enumerate(can.LogReader(str(rec / name))):
+            ids.add(m.arbitration_id)
+            if i >= 20000:
+                break
+        assert i >= 20000
+        assert ids >= {0x010, 0x020, 0x042}   # SimClock, Drv1_Cmd, DcBus_Status
 
 
 def _beips(*args, **kw):

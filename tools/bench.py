@@ -29,6 +29,9 @@ Figures (row | ours | baseline | ratio = ours / baseline):
   lockstep_zenoh_untagged
                    the same without Zenoh source tags (every process receives every frame, as before
                    the launcher tagged its private bus). Baseline row: tagged vs untagged.
+  lockstep_zenoh_telemetry
+                   the same plus the telemetry node (`beips telemetry`, reading the plant's log stream):
+                   the topology of `make run`.
   lockstep_virtual the same with python-can's in-process `virtual` bus: plant and 4 ControllerNodes as
                    threads in one process (the transport floor). Baseline: the Zenoh figure.
                    Both lockstep figures stop after --budget s of wall time and extrapolate (said so).
@@ -69,7 +72,7 @@ if str(ROOT) not in sys.path:
 TOOLS = ROOT / "tools"
 
 PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
-          "lockstep_virtual",
+          "lockstep_zenoh_telemetry", "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
 
 # durations per mode
@@ -305,17 +308,22 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path) -
     from rt.busurl import open_bus
     from rt.plant_node import PlantNode, PlantNodeConfig
     from rt.procs import Supervisor, beips_argv
+    from rt.launcher import PLANT_TAG, controller_url
     purl, nurl = zenoh_urls("benchrt")
+    purl += f"&tag={PLANT_TAG}"          # the topology of `beips run` (rt/launcher.py)
     bus = open_bus(purl)
     sup = Supervisor(echo=lambda *a: None)
     peers = 0
     try:
         if with_tel:
-            sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl, "--save", str(tmp / "tel.rrd")),
+            sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
+                                              str(tmp / "tel.rrd")),
                       essential=False, log_path=str(tmp / "telemetry.log"))
             peers += 1
         if with_ctrl:
             for node, argv in _ctrl_argvs(nurl, "realtime").items():
+                i = argv.index("--bus") + 1
+                argv[i] = controller_url(argv[i], node, private_bus=True)
                 sup.start(node, argv, log_path=str(tmp / f"{node}.log"))
                 peers += 1
         joined = _wait_peers(bus, peers, 60.0) if peers else True
@@ -444,7 +452,11 @@ def ph_lockstep_zenoh_untagged(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=False)
 
 
-def _lockstep_zenoh(cfg, tagged: bool) -> dict:
+def ph_lockstep_zenoh_telemetry(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, telemetry=True)
+
+
+def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
     from rt.launcher import PLANT_TAG, controller_url
@@ -460,6 +472,11 @@ def _lockstep_zenoh(cfg, tagged: bool) -> dict:
     sup = Supervisor(echo=lambda *a: None)
     with tempfile.TemporaryDirectory(prefix="bench_ls_") as td:
         try:
+            if telemetry:      # as `beips run`: the telemetry node reads the plant's log stream
+                from rt.procs import beips_argv
+                sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
+                                                  str(Path(td) / "tel.rrd")),
+                          essential=False, log_path=str(Path(td) / "telemetry.log"))
             for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120")).items():
                 if tagged:
                     i = argv.index("--bus") + 1
@@ -759,7 +776,8 @@ def ph_telemetry(cfg) -> dict:
 
 PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_offline, "rt_loop": ph_rt_loop,
             "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh,
-            "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged, "lockstep_virtual": ph_lockstep_virtual,
+            "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged,
+            "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
 
 
@@ -858,7 +876,9 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
             _ratio(d["overrun_pct"], OVERRUN_TARGET_PCT))
     # lockstep
     lz, lv, lu = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {}), R.get("lockstep_zenoh_untagged", {})
-    for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (lv, "virtual bus, 1 process")):
+    lt = R.get("lockstep_zenoh_telemetry", {})
+    for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"),
+                   (lt, "Zenoh + telemetry (make run)"), (lv, "virtual bus, 1 process")):
         if "real_time_factor" not in d:
             na(f"lockstep LP1 {lab}", d)
             continue
