@@ -110,6 +110,9 @@ class PlantNode:
                               clutch=s0.clutch, u=s0.surge_u_m_s)
         self.dt = cfg.dt
         self.dt_ms = cfg.dt * 1000.0
+        self._p_rated = float(self.params.drive.P_max)                 # W, thesis Table 25/27
+        self._n_max_rpm = float(self.params.drive.n_max_rpm)           # rpm, thesis Table 25
+        self._n_prop_max_rpm = float(self.params.drivetrain.n_prop_max_rpm)  # rpm, thesis ch. 3.3.1.1
         self.codec = Codec(on_event=self._on_codec_event)
         self.external = tuple(cfg.external)
         self.helm_internal = "HELM" not in self.external
@@ -412,16 +415,16 @@ class PlantNode:
             j = 0 if name == "Eng1_Signals" else 1
             n = "Eng1_" if j == 0 else "Eng2_"
             d = o.drives[j]
-            rated = float(self.params.drive.P_rated) if "P_rated" in self.params.drive else 250e3
-            return {n + "Speed": max(sh.motor_speed_rpm[j], 0.0), n + "Load": max(d.p_mech, 0.0) / rated * 100.0,
+            # DAQ percentages of the drive ratings: power of thesis Table 25/27, speed range of Table 25
+            return {n + "Speed": max(sh.motor_speed_rpm[j], 0.0), n + "Load": max(d.p_mech, 0.0) / self._p_rated * 100.0,
                     n + "Trq": max(d.torque, 0.0) * NM_TO_FTLB,
-                    n + "Throt": max(self.sample.speed_ref_rpm[j], 0.0) / 2250.0 * 100.0}
+                    n + "Throt": max(self.sample.speed_ref_rpm[j], 0.0) / self._n_max_rpm * 100.0}
         if name in ("Thrust1_Signals", "Thrust2_Signals"):
             j = 0 if name == "Thrust1_Signals" else 1
             return {"Thrst_Pos_Ref": self.sample.azimuth_ref_deg[j] % 360.0,
                     "Thrst_Pos_Act": sh.azimuth_deg[j] % 360.0,
-                    "Thrst_Per": max(self.sample.speed_ref_rpm[j], 0.0) / 2250.0 * 100.0,
-                    "Prop_Spd": abs(sh.prop_speed_rpm[j]) / 464.0 * 100.0,
+                    "Thrst_Per": max(self.sample.speed_ref_rpm[j], 0.0) / self._n_max_rpm * 100.0,
+                    "Prop_Spd": abs(sh.prop_speed_rpm[j]) / self._n_prop_max_rpm * 100.0,
                     "Clutch_Ena": int(self.inp.clutch[j])}
         if name == "ElecPower_Signals":
             return {"Elec_Pwr_Act": o.hotel_ac_w / 1e3}

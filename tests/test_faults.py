@@ -344,3 +344,22 @@ def test_make_fault_validation():
     with pytest.raises(FaultSpecError, match="'value'"):
         make_fault({"kind": "stuck", "message": "Helm_Cmd", "signal": "Az1Ref", "value": float("nan")})
     assert FaultInjector().submit({"op": "warp"})["ok"] is False
+
+
+def test_daq_rest_bus_percentages_use_the_drive_ratings():
+    """The thesis DAQ messages on the rest bus (engines = the two motors, thrusters = azimuth units): load in %
+    of the 250 kW rating (Table 25/27), throttle/thrust in % of the 0-2250 rpm range (Table 25), propeller
+    speed in % of its 464 rpm maximum (ch. 3.3.1.1), as decoded from the frames the plant sends."""
+    r = Rig(profile="LP1", soc0=0.9)
+    try:
+        r.run(30.0)
+        o, s = r.out, r.node.sample
+        eng = r.status("Eng1_Signals")
+        thr = r.status("Thrust2_Signals")
+        assert eng["Eng1_Load"] == pytest.approx(max(o.drives[0].p_mech, 0.0) / 250e3 * 100.0, abs=0.5)
+        assert eng["Eng1_Throt"] == pytest.approx(s.speed_ref_rpm[0] / 2250.0 * 100.0, abs=0.4)
+        assert thr["Thrst_Per"] == pytest.approx(s.speed_ref_rpm[1] / 2250.0 * 100.0, abs=1.0)
+        assert thr["Prop_Spd"] == pytest.approx(abs(o.ship.prop_speed_rpm[1]) / 464.0 * 100.0, abs=1.0)
+        assert eng["Eng1_Load"] > 10.0          # transit: a real load, not a zero that matches anything
+    finally:
+        r.close()
