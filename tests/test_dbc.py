@@ -140,7 +140,9 @@ def test_hil_nodes_and_required_messages():
         acks = [m for m in HIL_DB.messages if m.name.endswith("_Ack") and m.senders == [node]]
         assert len(acks) == 1, node
         assert acks[0].get_signal_by_name("StepIndex").length == width
-        assert acks[0].cycle_time == HIL_DB.get_message_by_name("SimClock").cycle_time
+        # a controller acknowledges the steps on which it is due: at the period of its command message
+        cmd = [m for m in HIL_DB.messages if m.name.endswith("_Cmd") and m.senders == [node]]
+        assert acks[0].cycle_time == min(m.cycle_time for m in cmd), node
     assert HIL_DB.get_message_by_name("SimClock").senders == ["PLANT"]
 
 
