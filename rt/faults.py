@@ -575,6 +575,8 @@ def for_bench(bench) -> FaultInjector:
     """The fault injector of a started Bench's plant, with the process hook wired to its supervisor:
     `inj = faults.for_bench(bench); inj.add("stop", message="Drv1_Cmd", duration=1); inj.add("kill",
     node="DRV1_CTRL")`."""
+    if hasattr(bench, "injector"):        # rt.bench.Bench: its kill hook marks the kill as deliberate
+        return bench.injector
     inj = bench.plant.fault_injector()
     inj.process_hook = bench_killer(bench)
     return inj
