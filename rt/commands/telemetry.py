@@ -23,7 +23,10 @@ Rerun analytics are switched off for the viewer/server processes (see rt.telemet
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--bus", required=True, help="bus URL, e.g. zenoh:bench, socketcan:vcan0, virtual:x")
+    parser.add_argument("--bus", required=True,
+                        help="bus URL, e.g. zenoh:bench, socketcan:vcan0, virtual:x; on a bench's zenoh bus, "
+                             "'&stream=log' reads the plant's batched log stream (the same frames, far fewer "
+                             "Zenoh samples; what `beips run` does)")
     parser.add_argument("--save", metavar="FILE.rrd", help="save the recording to this .rrd file")
     parser.add_argument("--spawn", action="store_true", help="spawn the desktop Rerun viewer")
     parser.add_argument("--connect", metavar="URL", help="connect to a running viewer (rerun+http://HOST:PORT/proxy)")
