@@ -9,8 +9,12 @@ that every safe state recovered.
 
 Every `--every` sim seconds (default 20) one fault is drawn (seeded) from the catalogue below, held for
 `--hold` s, then cleared; `--settle` s later the bench must be back in normal operation (no command
-timed out, no protection latched, converters/drives not in FAULT, bus within 5 % of 750 V). Exit status
-1 if a fault went undetected or a safe state did not recover.
+timed out, no protection latched, converters/drives not in FAULT, bus within 5 % of 750 V). If it is not,
+the check is repeated every 0.5 s for up to `--grace` s more (real time on a loaded 2-core box: a
+restarted controller process can need more than the settle time to import and join, and a loop that
+catches up after a stall makes every command look stale for a moment); the extra time is reported per
+fault (`late_s`) and as a maximum. Exit status 1 if a fault went undetected or a safe state did not
+recover within settle + grace.
 """
 from __future__ import annotations
 
@@ -154,6 +158,8 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=float, default=20.0, help="sim s between faults")
     ap.add_argument("--hold", type=float, default=2.0, help="fault duration, sim s")
     ap.add_argument("--settle", type=float, default=5.0, help="sim s after clearing before the health check")
+    ap.add_argument("--grace", type=float, default=10.0,
+                    help="sim s more the health check may wait for a late recovery (reported)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", default=None, help="write the report here too")
     a = ap.parse_args(argv)
@@ -203,11 +209,17 @@ def main(argv=None) -> int:
             bench.restart(spec["node"])             # the recovery under test: a restarted ECU rejoins
         advance(a.settle)
         problems = healthy(node)
+        late = 0.0
+        while problems and late < a.grace - 1e-9:
+            advance(0.5)
+            late += 0.5
+            problems = healthy(node)
         results.append({"t": round(f.t_on or 0, 2), "fault": f.describe(), "detected": ok_detect,
-                        "recovered": not problems, "problems": problems})
-        if not ok_detect or problems:
-            print(f"[soak] t={node.t:.0f}s {f.describe()}: detected={ok_detect} problems={problems}", flush=True)
-        rest = a.every - a.hold - 0.5 - a.settle
+                        "recovered": not problems, "problems": problems, "late_s": late})
+        if not ok_detect or problems or late:
+            print(f"[soak] t={node.t:.0f}s {f.describe()}: detected={ok_detect} late={late:.1f}s "
+                  f"problems={problems}", flush=True)
+        rest = a.every - a.hold - 0.5 - a.settle - late
         if rest > 0:
             advance(rest)
         if len(results) % 10 == 0:
@@ -230,6 +242,8 @@ def main(argv=None) -> int:
         "memory_samples": mem, "overruns": timing.get("overruns"), "exec_max_us": timing.get("exec_max_us"),
         "protection_trips": summary["protection"]["trips"], "command_timeouts": summary["command_timeouts"],
         "failures": [r for r in results if not (r["detected"] and r["recovered"])],
+        "recovered_late": [r for r in results if r["recovered"] and r["late_s"] > 0],
+        "max_late_s": max((r["late_s"] for r in results), default=0.0),
     }
     for r in results:
         k = r["fault"].split()[0]
