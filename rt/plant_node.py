@@ -137,6 +137,7 @@ class PlantNode:
         self.recorder = CanRecorder(cfg.record_dir, canonical=cfg.mode == "lockstep") if cfg.record_dir else None
         # the log stream (zenoh interface, `stream="log"` buses, e.g. the launcher's telemetry node): every
         # frame this node sends or receives, in that order, with its wall time, published in batches
+        self._n_active = None                   # converters active at the previous step (switch count)
         self._log_publish = getattr(bus, "publish_log", None)
         self._log_buf: list = []
         self._log_last = time.monotonic()
@@ -520,6 +521,10 @@ class PlantNode:
         ocv0 = self.plant.out.battery.energy_ocv_J
         o = self.plant.step(self.dt, self.inp)
         accumulate(self.acc, self.sample.phase, self.dt, o, ocv0)
+        n = o.grid.n_active
+        if (n, self._n_active) in ((1, 2), (2, 1)):      # a cut-in or cut-out of the second converter
+            self.acc.switches += 1
+        self._n_active = n
         if self.k % 10 == 0:
             self.acc.v_bus.append(o.grid.v_bus)
         self.k += 1
@@ -724,7 +729,6 @@ class PlantNode:
                 "drives_tripped": list(pr.drive_trip), "charger_tripped": pr.charger_trip}
 
     def summary(self) -> dict:
-        self.acc.switches = self.plant.grid.conv1.switches if hasattr(self.plant.grid.conv1, "switches") else self.acc.switches
         return build_summary(self.acc, profile=self.profile.name, dt=self.dt, damping=self.cfg.damping,
                              dynamics=self.cfg.dynamics, extra={"faults": self.fault_summary(),
                                                                 "timing": self.timing(),

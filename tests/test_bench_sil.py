@@ -65,8 +65,9 @@ def test_bus_voltage_held(sil_run):
 
 def test_converter_hysteresis(sil_run, offline_run):
     """The second converter cuts in only above 270 kW and out only below 250 kW (Tables 23-24), as often
-    as in the offline run of the same profile."""
-    _, d, _, _ = sil_run
+    as in the offline run of the same profile (seen on the bus, and in the run summary)."""
+    s, d, _, _ = sil_run
+    assert abs(s["converter_switches"] - offline_run["converter_switches"]) <= 1, s["converter_switches"]
     t, n = d["DcBus_Status.ConvActive"]
     _, p = d["DcBus_Status.LoadPower"]
     ups = np.where((n[1:] == 2) & (n[:-1] == 1))[0]

@@ -363,3 +363,20 @@ def test_daq_rest_bus_percentages_use_the_drive_ratings():
         assert eng["Eng1_Load"] > 10.0          # transit: a real load, not a zero that matches anything
     finally:
         r.close()
+
+
+def test_summary_counts_converter_switches():
+    """The run summary's converter_switches counts the cut-ins and cut-outs of the second converter (the
+    offline runner's definition), here seen independently in the grid outputs step by step."""
+    r = Rig(profile="LP1", soc0=1.0)
+    try:
+        seen, prev = 0, None
+        for _ in range(int(150.0 / r.node.dt)):
+            r.step()
+            n = r.out.grid.n_active
+            seen += prev is not None and {n, prev} == {1, 2}
+            prev = n
+        assert seen >= 2                    # LP1's ramp-up cuts the second converter in and out
+        assert r.node.summary()["converter_switches"] == seen
+    finally:
+        r.close()
