@@ -147,11 +147,14 @@ class _Rule:
 class RateRule(_Rule):
     kind = "rate"
     __slots__ = ("max_rate", "quant", "comp", "gain", "gain_tol", "relax", "relax_value", "relax_s",
-                 "relax_extra", "_x", "_y", "_t", "_relax_t")
+                 "relax_extra", "min_dt", "_x", "_y", "_t", "_relax_t")
 
     def __init__(self, message, signal, max_rate, quant, comp=None, gain=0.0, gain_tol=0.0,
-                 relax=None, relax_value=0.0, relax_s=0.0, relax_extra=0.0):
+                 relax=None, relax_value=0.0, relax_s=0.0, relax_extra=0.0, min_dt=0.0):
         self.message, self.signal = message, signal
+        # the sender samples the signal once per cycle: two frames that arrive closer together than that
+        # (bunched by the transport or the scheduler in real time) are still one cycle apart at the source
+        self.min_dt = float(min_dt)
         self.max_rate, self.quant = float(max_rate), float(quant)
         self.comp, self.gain, self.gain_tol = comp, float(gain), float(gain_tol)
         self.relax = relax                  # (message, signal) or None
@@ -179,8 +182,8 @@ class RateRule(_Rule):
         if px is None:
             return None
         dt = t - pt
-        if dt < 0.0:
-            dt = 0.0
+        if dt < self.min_dt:
+            dt = self.min_dt
         dy = y - py
         lim = self.max_rate * dt + self.quant + self.gain_tol * abs(dy)
         if t - self._relax_t <= self.relax_s + _EPS:
@@ -307,8 +310,15 @@ def _ref(s, where):
     return tuple(s.split("."))
 
 
+def _cycle_s(message: str) -> float:
+    """DBC cycle time of a message in s (0 if it has none)."""
+    from rt import dbcutil
+    m = dbcutil.default_database().get_message_by_name(message)
+    return (m.cycle_time or 0) / 1000.0
+
+
 def load_rules(path: str | Path | None = None, params=None):
-    """(rules, recover_s, provenance) from a rule file; provenance: rule id -> {limit: (value, unit, source)}."""
+    """(rules, recover_s) from a rule file (each rule keeps its limits with value, unit and source)."""
     path = Path(path) if path is not None else DEFAULT_RULES
     if params is None or isinstance(params, str):
         from plant.params import load
@@ -340,7 +350,8 @@ def load_rules(path: str | Path | None = None, params=None):
                             gain=L("gain", 0.0) if comp else 0.0, gain_tol=L("gain_tol", 0.0) if comp else 0.0,
                             relax=relax, relax_value=float(r.get("relax_value", 0)),
                             relax_s=L("relax_s", 0.0) if relax else 0.0,
-                            relax_extra=L("relax_extra", 0.0) if relax else 0.0)
+                            relax_extra=L("relax_extra", 0.0) if relax else 0.0,
+                            min_dt=_cycle_s(msg))
         elif kind == "pair":
             pm, ps = _ref(r.get("partner"), where)
             cond = r.get("when")

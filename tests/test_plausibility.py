@@ -324,3 +324,17 @@ def test_drive_speed_fault_detected_safe_and_recovered(rig, kind, value, t0, rul
     assert not cn.last_fault and cn.last_commands["Drv1_Cmd"]["Enable"] == "ENABLE"
     assert rig.node.inp.drive_enable[0]
     assert "Drv1_Status" not in cn.plausibility.implausible(rig.node.t)
+
+
+def test_rate_rule_uses_the_sender_cycle_for_bunched_frames():
+    """Real time: frames of a 10 ms message can arrive bunched (same receive time after a scheduler
+    stall); the change between them is still one sender cycle's worth, so a physically possible step must
+    not be flagged - while a step beyond one cycle's physics still is."""
+    from rt.plausibility import load_rules
+    rules = load_rules()[0]
+    r = next(x for x in rules if x.kind == "rate" and x.message == "Drv1_Status" and x.signal == "Speed")
+    assert r.min_dt == pytest.approx(0.010)             # Drv1_Status GenMsgCycleTime 10 ms (DBC)
+    max_step = r.max_rate * 0.010                       # what one 10 ms cycle can do physically
+    assert r.on("Drv1_Status", {"Speed": 1000.0}, 5.000) is None
+    assert r.on("Drv1_Status", {"Speed": 1000.0 + 0.5 * max_step}, 5.000) is None    # same arrival time
+    assert r.on("Drv1_Status", {"Speed": 1000.0 + 0.5 * max_step + 3 * max_step}, 5.0001) is not None
