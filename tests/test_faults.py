@@ -380,3 +380,20 @@ def test_summary_counts_converter_switches():
         assert r.node.summary()["converter_switches"] == seen
     finally:
         r.close()
+
+
+def test_converter_trip_under_load_recovers_when_commands_return():
+    """Conv_Cmd lost for 3 s at full transit load (both converters on): the converters hold the bus, trip
+    after the 1 s converter timeout (the bus collapses), and when the same controller's commands come
+    back the converters restart and the bus is at 750 V again within a second."""
+    r = Rig(profile="LP1", soc0=0.9)
+    try:
+        r.run_to(100.0)
+        assert r.out.grid.n_active == 2 and abs(r.out.grid.v_bus - 750.0) < 5.0
+        r.inj.add("stop", message="Conv_Cmd", duration=3.0)
+        r.run_to(102.0)
+        assert r.node._conv_tripped and r.out.grid.v_bus < 600.0          # noqa: SLF001 - safe state reached
+        r.run_to(104.0)                                                   # commands back at 103 s
+        assert not r.node._conv_tripped and abs(r.out.grid.v_bus - 750.0) < 5.0   # noqa: SLF001
+    finally:
+        r.close()
