@@ -47,6 +47,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     import json
+    import os
     import signal
     import sys
 
@@ -100,11 +101,29 @@ def run(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        closed = _shutdown_within(bus, 10.0)
+    summary = node.summary()
+    summary["reason"] = reason
+    print(json.dumps(summary), flush=True)
+    if not closed:
+        # the transport did not close (seen once under heavy load: the launcher then SIGKILLs after 60 s
+        # and the run fails): everything is reported, so leave without waiting for its threads
+        print(f"beips ctrl: {node.node}: bus did not shut down within 10 s; exiting anyway", file=sys.stderr,
+              flush=True)
+        os._exit(rc)
+    return rc
+
+
+def _shutdown_within(bus, timeout_s: float) -> bool:
+    """bus.shutdown() in a helper thread; False if it has not returned within `timeout_s`."""
+    import threading
+
+    def close():
         try:
             bus.shutdown()
         except Exception:  # noqa: BLE001
             pass
-    summary = node.summary()
-    summary["reason"] = reason
-    print(json.dumps(summary), flush=True)
-    return rc
+    t = threading.Thread(target=close, name="bus-shutdown", daemon=True)
+    t.start()
+    t.join(timeout_s)
+    return not t.is_alive()
