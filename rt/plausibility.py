@@ -194,7 +194,15 @@ class RateRule(_Rule):
         return None
 
 
-class PairRule(_Rule):
+class _PartnerRule(_Rule):
+    """A rule on a signal and a partner signal of another message (pair, stuck)."""
+    __slots__ = ()
+
+    def messages(self):
+        return (self.message, self.partner)
+
+
+class PairRule(_PartnerRule):
     kind = "pair"
     __slots__ = ("partner", "psignal", "scale", "offset", "clamp_min", "tol", "rel_tol", "skew_s",
                  "cond", "cond_value", "_hist", "_pend")
@@ -209,9 +217,6 @@ class PairRule(_Rule):
         self.id = f"pair:{signal}~{partner}.{psignal}"
         self._hist: deque = deque(maxlen=6)
         self._pend = None
-
-    def messages(self):
-        return (self.message, self.partner)
 
     def on(self, name, s, t):
         if name == self.message:
@@ -243,7 +248,7 @@ class PairRule(_Rule):
         return None
 
 
-class StuckRule(_Rule):
+class StuckRule(_PartnerRule):
     kind = "stuck"
     __slots__ = ("partner", "psignal", "min_samples", "threshold", "_x", "_n", "_t0", "_ref")
 
@@ -255,9 +260,6 @@ class StuckRule(_Rule):
         self._n = 0
         self._t0 = -math.inf
         self._ref = None
-
-    def messages(self):
-        return (self.message, self.partner)
 
     def on(self, name, s, t):
         if name == self.message:
