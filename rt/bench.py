@@ -92,7 +92,8 @@ class Bench:
             if node in self.swapped:
                 self._start_inprocess(node, self.swapped[node])
             else:
-                url = controller_url(self.node_url, node, private_bus=self._private_bus, external=self.external)
+                url = controller_url(self.node_url, node, private_bus=self._private_bus, external=self.external,
+                                     mode=self.cfg.mode, plant_dt_ms=self.cfg.dt * 1000.0)
                 self.sup.start(node, beips_argv("ctrl", *a, "--bus", url, "--mode", self.cfg.mode,
                                                 "--speed", str(self.cfg.speed), "--quiet", "--start-timeout", "120"))
         return self

@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rt import lockstep
 from rt.procs import Supervisor, beips_argv, describe_exit
 
 CONTROLLER_ARGS = {
@@ -56,16 +57,30 @@ def bus_urls(bus: str | None) -> tuple[str, str]:
     return bus, bus
 
 
-def controller_url(node_url: str, node: str, *, private_bus: bool, external: tuple = ()) -> str:
+def controller_url(node_url: str, node: str, *, private_bus: bool, external: tuple = (),
+                   mode: str | None = None, plant_dt_ms: float = lockstep.DEFAULT_PLANT_DT_MS) -> str:
     """The bus URL of a built-in controller. On the launcher's private Zenoh bus (`private_bus`) each
     controller publishes under its node name and receives only from the plant process (tag PLANT: status
     frames, SimClock and, unless HELM is external, the helm commands), so it never pays the receive cost
-    of the other controllers' commands and acknowledges (rt/zenoh_can.py, source tags). A bus URL the
-    user gave is used as it is."""
+    of the other controllers' commands and acknowledges (rt/zenoh_can.py, source tags). In lockstep a
+    controller that steps less often than the plant (the charger: 100 ms vs 10 ms) reads the plant's lane
+    of its period instead: the same frames, one Zenoh sample per step it acts on instead of one per plant
+    step (rt/zenoh_can.py, lanes; the plant opens them, rt/plant_node.py). A bus URL the user gave is used
+    as it is."""
     if not private_bus:
         return node_url
     url = f"{node_url}&tag={node}"
-    return url if "HELM" in external else f"{url}&accept_from={PLANT_TAG}"
+    if "HELM" in external:
+        return url
+    period = lockstep.controller_period_ms(node)
+    if mode == "lockstep" and period > plant_dt_ms + 1e-9:
+        return f"{url}&lane={period}"
+    return f"{url}&accept_from={PLANT_TAG}"
+
+
+def plant_dt_ms(mode: str, rate: float | None) -> float:
+    """The plant step in ms that `beips plant` will use (rt/commands/plant.py defaults)."""
+    return 1000.0 / (rate or (1000.0 / lockstep.DEFAULT_PLANT_DT_MS if mode == "lockstep" else 1000.0))
 
 
 class Launcher:
@@ -116,7 +131,8 @@ class Launcher:
         for node, a in CONTROLLER_ARGS.items():
             if node in cfg.external:
                 continue
-            url = controller_url(node_url, node, private_bus=cfg.bus is None, external=tuple(cfg.external))
+            url = controller_url(node_url, node, private_bus=cfg.bus is None, external=tuple(cfg.external),
+                                 mode=cfg.mode, plant_dt_ms=plant_dt_ms(cfg.mode, cfg.rate))
             self.sup.start(node, beips_argv("ctrl", *a, "--bus", url, "--mode", cfg.mode,
                                             "--speed", str(cfg.speed), "--quiet"),
                            log_path=str(logs / f"{node.lower()}.log"))

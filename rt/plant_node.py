@@ -156,6 +156,14 @@ class PlantNode:
         self.stopped = False
         self._first_step = 0
         self._burst: list = []
+        # lockstep lanes (rt/zenoh_can.py): the frames for the controllers that step less often than the
+        # plant (the charger, Chg_Cmd 100 ms) are republished in one batch at the steps where they are due
+        self.lanes: tuple[int, ...] = ()
+        if cfg.mode == "lockstep" and hasattr(bus, "open_lane"):
+            self.lanes = tuple(sorted({p for p in map(lockstep.controller_period_ms, self.controllers)
+                                       if p > self.dt_ms + 1e-9}))
+            for p in self.lanes:
+                bus.open_lane(p)
         self.tap = None          # optional callable(t_sim, can.Message) for every frame sent or received
         self._exec_max_win = 0.0
         # fault injection (rt/faults.py) and the plant-side monitors
@@ -475,6 +483,7 @@ class PlantNode:
                                        timestamp=self.t))
         self._burst = burst
         self._transmit(burst)
+        self._flush_lanes(k)
         tap, rec = self.tap, self.recorder
         for msg in burst:
             if tap is not None:
@@ -514,6 +523,15 @@ class PlantNode:
         """Send the step's frames again, byte for byte (same alive counters), and do not record them:
         the log then does not depend on when a late controller joined."""
         self._transmit(self._burst)
+        self._flush_lanes(self.k)
+
+    def _flush_lanes(self, k: int) -> None:
+        for p in self.lanes:
+            if lockstep.due(k, self.dt_ms, p):
+                try:
+                    self.bus.flush_lane(p)
+                except can.CanError as exc:
+                    self.fault_log.append(f"t={self.t:.2f} lane {p} ms flush failed: {exc}")
 
     # -- the step --------------------------------------------------------------------------------------
     def physics_step(self) -> None:

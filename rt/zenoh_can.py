@@ -72,6 +72,17 @@ sample instead of ~4. The launcher's telemetry node uses it (rt/launcher.py): at
 received Zenoh sample on a 2-core VM, sniffing the lockstep segment directly cost the telemetry node
 about 1 ms per plant step. `publish_log` is a no-op (no encoding) while nobody subscribes.
 
+Lanes (``lane=<period ms>``, lockstep only): in lockstep a controller of period P acts only on every
+(P / plant step)-th SimClock, yet a segment subscriber is woken for every plant burst (~150 us of CPU per
+Zenoh sample here). A sender that opened a lane (`open_lane(P)`) keeps a copy of every payload it sends
+and `flush_lane(P)` republishes them, unchanged (same sender id and sequence numbers) and in order, as
+one sample on ``beips/can/X/lane/<P>``; the plant flushes a lane right after the SimClock at which
+P-period nodes are due. A bus opened with ``lane=P`` subscribes to that key instead of the frame stream:
+it receives exactly the frames a segment subscriber receives from that sender, in the same order, only
+batched up to the step where it has to act (rt/plant_node.py, rt/launcher.py `controller_url`). The lane
+key is outside ``frames/``, so no segment subscriber sees the frames twice. In real time a lane would
+delay frames, so it is not used there.
+
 Receive path: the Zenoh subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
 blocks); `_recv_internal` pops. The queue is bounded by `rx_queue_size` frames (default 100000);
 overflow drops the newest frame and counts `stats["overflow"]`, like a CAN controller's rx FIFO.
@@ -415,6 +426,7 @@ class ZenohBus(BusABC):
     :param accept_from: receive only from buses with these tags (list or comma string); default: all
     :param stream: ``"frames"`` (the segment, default) or ``"log"`` (receive-only: the batched log stream
         republished by `publish_log`)
+    :param lane: receive a sender's lane of this period in ms (`flush_lane`) instead of the frame stream
     :param tls_root_ca: CA certificate (PEM file) that signed the TLS peers' certificates (``tls/`` endpoints)
     :param tls_cert: this bus's certificate (PEM), used when listening on and connecting to ``tls/``
     :param tls_key: its private key (PEM)
@@ -440,6 +452,7 @@ class ZenohBus(BusABC):
         tag: str | None = None,
         accept_from: str | Sequence[str] | None = None,
         stream: str = "frames",
+        lane: int | None = None,
         tls_root_ca: str | None = None,
         tls_cert: str | None = None,
         tls_key: str | None = None,
@@ -479,6 +492,19 @@ class ZenohBus(BusABC):
             if self.accept_from or self.tag:
                 raise ValueError("a stream='log' bus is receive-only: no tag/accept_from")
             self._rx_keys = [self.log_key]
+        self.lane = None
+        if lane not in (None, ""):
+            try:
+                self.lane = int(lane)
+            except (TypeError, ValueError):
+                raise ValueError(f"bad zenoh lane {lane!r}: a period in ms (a positive integer)") from None
+            if self.lane <= 0 or str(lane).strip() != str(self.lane):
+                raise ValueError(f"bad zenoh lane {lane!r}: a period in ms (a positive integer)")
+            if self.accept_from or stream == "log":
+                raise ValueError("a zenoh lane= bus receives one sender's lane: no accept_from/stream=log")
+            self._rx_keys = [self.lane_key(self.lane)]
+        self._lanes: dict[int, list[bytes]] = {}       # sender side: period -> payloads since last flush
+        self._lane_pubs: dict[int, Any] = {}
         self._log_pub = None
         self._log_seq = 0
         self._log_sender = int.from_bytes(os.urandom(8), "little") or 1
@@ -558,7 +584,7 @@ class ZenohBus(BusABC):
         try:
             if wl is not None and len(payload) >= HEADER.size:
                 h = HEADER.unpack_from(payload)
-                if h[0] == WIRE_VERSION and not h[1] & F_EXT and h[6] not in wl and h[4] != self.sender_id:
+                if h[0] == WIRE_VERSION and (h[1] & F_EXT or h[6] not in wl) and h[4] != self.sender_id:
                     last = self._last_seq.get(h[4])
                     if last is not None:
                         gap = (h[5] - last - 1) & 0xFFFFFFFF
@@ -615,7 +641,9 @@ class ZenohBus(BusABC):
         if item is _STOP:
             self._rxq.put(_STOP)  # wake any other waiting thread too
             raise CanOperationError("zenoh bus is shut down")
-        return item, False
+        # with an exact-ID whitelist the callback already dropped every other frame (BusABC would only
+        # repeat the check per frame)
+        return item, self._id_whitelist is not None
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
         """python-can send: one frame (the `timeout` is not used; a send blocks only while Zenoh's
@@ -669,6 +697,8 @@ class ZenohBus(BusABC):
                 raise CanOperationError(f"zenoh put failed: {exc}") from exc
             self._seq = (seq + len(parts)) & 0xFFFFFFFF
             self.stats["sent"] += len(parts)
+            for buf in self._lanes.values():
+                buf.append(payload)
         if self.receive_own_messages:
             for p in parts:
                 own = decode_frame(p)[3]
@@ -676,7 +706,45 @@ class ZenohBus(BusABC):
                 own.channel = self.channel
                 if not self._sender_ts:
                     own.timestamp = time.time()
-                self._rxq.put(own)
+                if self._matches_filters(own):
+                    self._rxq.put(own)
+
+    def lane_key(self, period_ms: int) -> str:
+        return f"{self.key_prefix}/{self.channel}/lane/{int(period_ms)}"
+
+    def open_lane(self, period_ms: int) -> None:
+        """Sender side: from now on keep a copy of every frame sent, for `flush_lane(period_ms)`."""
+        p = int(period_ms)
+        if p <= 0:
+            raise ValueError(f"lane period must be a positive number of ms, got {period_ms!r}")
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down")
+        with self._tx_lock:
+            if p not in self._lanes:
+                self._lane_pubs[p] = self._shared.session.declare_publisher(
+                    self.lane_key(p), congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE)
+                self._lanes[p] = []
+
+    def flush_lane(self, period_ms: int) -> int:
+        """Republish every frame sent since the last flush of this lane, unchanged and in order, as one
+        sample on its lane key (nothing while no lane bus subscribes). Returns the number of payloads
+        (Zenoh samples of the frame stream) it carried."""
+        with self._tx_lock:
+            buf = self._lanes.get(int(period_ms))
+            if buf is None:
+                raise ValueError(f"lane {period_ms} ms was not opened (open_lane)")
+            if not buf or self._closed:
+                return 0
+            self._lanes[int(period_ms)] = []
+            pub = self._lane_pubs[int(period_ms)]
+            if not pub.matching_status.matching:
+                return 0
+            try:
+                pub.put(b"".join(buf))
+            except zenoh.ZError as exc:
+                raise CanOperationError(f"zenoh put failed: {exc}") from exc
+            return len(buf)
 
     def wait_for_peers(self, count: int = 1, timeout: float | None = 10.0) -> bool:
         """Block until at least `count` other buses are open on this channel; True if they are."""
@@ -717,6 +785,7 @@ class ZenohBus(BusABC):
         entities = [("_token", getattr(self, "_token", None)), ("_live_sub", getattr(self, "_live_sub", None))]
         entities += [("_sub", o) for o in getattr(self, "_subs", ())] + [("_pub", getattr(self, "_pub", None)),
                                                                          ("_log_pub", getattr(self, "_log_pub", None))]
+        entities += [("_lane_pub", o) for o in getattr(self, "_lane_pubs", {}).values()]
         for ent, obj in entities:
             if obj is not None:
                 try:

@@ -406,3 +406,61 @@ def test_log_stream_across_processes():
     finally:
         seg.shutdown()
         bus.shutdown()
+
+
+def test_lane_carries_the_same_frames_batched_at_each_flush_across_processes():
+    """A lane (lockstep, slow nodes): a bus with lane=30 in another process receives exactly the frames
+    the sender sent on the segment - same order, no loss, no duplicates - but only when the sender
+    flushes the lane (every 3rd 'step' here), while a segment subscriber receives each burst at once
+    and never sees the lane's copy."""
+    port, ch = free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, tag="PLANT", **listen_opts(port))
+    bus.open_lane(30)
+    steps, per_step = 9, 4
+    n = steps * per_step
+    try:
+        with Child.script(PEER, "read", ch, json.dumps({**connect_opts(port), "lane": 30}), n) as lane, \
+                Child.script(PEER, "read", ch, json.dumps({**connect_opts(port), "accept_from": "PLANT"}), n) as seg:
+            assert lane.json(key="ready") and seg.json(key="ready")
+            assert bus.wait_for_peers(2, timeout=15)
+            deadline = time.monotonic() + 10
+            while not bus._lane_pubs[30].matching_status.matching and time.monotonic() < deadline:  # noqa: SLF001
+                time.sleep(0.05)
+            sent_at = []
+            for k in range(steps):
+                burst = [can.Message(arbitration_id=0x100 + i, is_extended_id=False, data=bytes([k, i]))
+                         for i in range(per_step)]
+                bus.send_many(burst)
+                sent_at.append(time.time())
+                if k % 3 == 2:
+                    assert bus.flush_lane(30) == 3          # three bursts (three samples) since the last flush
+                time.sleep(0.25)
+            rl, rs = lane.json(key="frames", timeout=30), seg.json(key="frames", timeout=30)
+        want = [[0x100 + i, bytes([k, i]).hex()] for k in range(steps) for i in range(per_step)]
+        assert [f[:2] for f in rl["frames"]] == want and [f[:2] for f in rs["frames"]] == want
+        assert rl["extra"] is None and rs["extra"] is None
+        assert rl["stats"]["lost"] == 0 and rs["stats"]["lost"] == 0
+        arr_lane = [rl["frames"][k * per_step][2] for k in range(steps)]
+        arr_seg = [rs["frames"][k * per_step][2] for k in range(steps)]
+        for k in range(steps):
+            flush_k = k - k % 3 + 2                        # the step whose flush carried burst k
+            assert arr_lane[k] >= sent_at[flush_k] - 0.05, (k, arr_lane[k] - sent_at[k])
+            assert arr_seg[k] < sent_at[k] + 0.2             # the segment: at once
+        assert bus.flush_lane(30) == 0                      # nothing sent since the last flush
+    finally:
+        bus.shutdown()
+
+
+def test_bad_lanes_are_refused():
+    port = free_port()
+    for bad in (0, -10, "fast", True):
+        with pytest.raises(ValueError, match="lane"):
+            ZenohBus(chan(), lane=bad, listen=f"tcp/127.0.0.1:{port}")
+    with pytest.raises(ValueError, match="lane"):
+        ZenohBus(chan(), lane=100, accept_from="PLANT", listen=f"tcp/127.0.0.1:{port}")
+    bus = ZenohBus(chan(), listen=f"tcp/127.0.0.1:{port}")
+    try:
+        with pytest.raises(ValueError, match="not opened"):
+            bus.flush_lane(100)
+    finally:
+        bus.shutdown()

@@ -456,7 +456,7 @@ def ph_lockstep_zenoh_telemetry(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=True, telemetry=True)
 
 
-def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False) -> dict:
+def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
     from rt.launcher import PLANT_TAG, controller_url
@@ -480,7 +480,8 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False) -> dict:
             for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120")).items():
                 if tagged:
                     i = argv.index("--bus") + 1
-                    argv[i] = controller_url(argv[i], node_name, private_bus=True)
+                    argv[i] = controller_url(argv[i], node_name, private_bus=True,
+                                             mode="lockstep" if lanes else None)
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
             node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
                                                   progress=False, ack_timeout_s=30.0), echo=lambda *a: None)

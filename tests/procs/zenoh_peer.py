@@ -5,6 +5,7 @@
     zenoh_peer.py echo     CHANNEL OPTS_JSON NAME       answer every frame with ID+1; 0x7FE+NAME exits
     zenoh_peer.py raw      ENDPOINT KEY                 publish malformed payloads with raw zenoh
     zenoh_peer.py logread  CHANNEL OPTS_JSON N          read N frames from the log stream (stream="log")
+    zenoh_peer.py read     CHANNEL OPTS_JSON N          read N frames (with their arrival times) and report
 OPTS_JSON are the can.Bus keyword arguments ({} = zero-config).
 """
 import json
@@ -119,6 +120,22 @@ def logread(channel, opts, n):
     return 0
 
 
+def read(channel, opts, n):
+    bus = open_bus(channel, opts)
+    out(ready=True)
+    got = []
+    deadline = time.monotonic() + 30
+    while len(got) < int(n) and time.monotonic() < deadline:
+        m = bus.recv(0.5)
+        if m is not None:
+            got.append([m.arbitration_id, m.data.hex(), time.time()])
+    extra = bus.recv(1.0)
+    out(frames=got, extra=None if extra is None else extra.arbitration_id, stats=bus.stats)
+    bus.shutdown()
+    return 0
+
+
 if __name__ == "__main__":
     cmd, *rest = sys.argv[1:]
-    sys.exit({"flood": flood, "periodic": periodic, "echo": echo, "raw": raw, "logread": logread}[cmd](*rest))
+    sys.exit({"flood": flood, "periodic": periodic, "echo": echo, "raw": raw, "logread": logread,
+              "read": read}[cmd](*rest))
