@@ -157,7 +157,7 @@ class PlantNode:
         self._first_step = 0
         self._burst: list = []
         # lockstep lanes (rt/zenoh_can.py): the frames for the controllers that step less often than the
-        # plant (the charger, Chg_Cmd 100 ms) are republished in one batch at the steps where they are due
+        # plant (the charger, Chg_Cmd 100 ms) are republished in batches, two per period (`_flush_lanes`)
         self.lanes: tuple[int, ...] = ()
         if cfg.mode == "lockstep" and hasattr(bus, "open_lane"):
             self.lanes = tuple(sorted({p for p in map(lockstep.controller_period_ms, self.controllers)
@@ -526,8 +526,11 @@ class PlantNode:
         self._flush_lanes(self.k)
 
     def _flush_lanes(self, k: int) -> None:
+        """Flush a lane at the step before its nodes are due and at the due step itself: the slow node
+        digests the plant's intermediate bursts while it is not due (off the critical path: it does not
+        acknowledge that step) and has only the due step's burst to read when the plant waits for it."""
         for p in self.lanes:
-            if lockstep.due(k, self.dt_ms, p):
+            if lockstep.due(k, self.dt_ms, p) or lockstep.due(k + 1, self.dt_ms, p):
                 try:
                     self.bus.flush_lane(p)
                 except can.CanError as exc:

@@ -83,9 +83,20 @@ batched up to the step where it has to act (rt/plant_node.py, rt/launcher.py `co
 key is outside ``frames/``, so no segment subscriber sees the frames twice. In real time a lane would
 delay frames, so it is not used there.
 
-Receive path: the Zenoh subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
-blocks); `_recv_internal` pops. The queue is bounded by `rx_queue_size` frames (default 100000);
-overflow drops the newest frame and counts `stats["overflow"]`, like a CAN controller's rx FIFO.
+Receive path (``rx_mode``): by default ("channel") the bus's one subscriber delivers into a Zenoh ring
+channel and `recv` takes samples from it in the calling thread, so a received sample wakes one thread
+(the receiver) instead of two (zenoh-python runs Python callbacks in a dispatch thread, which would then
+hand each frame to the receiving thread through a queue): measured ~20 % less CPU per sample and ~60 us
+less round-trip latency on this 2-core VM. The ring holds `rx_queue_size` samples; a receiver that falls
+that far behind loses the oldest ones (counted in `stats["lost"]` from the sequence numbers when it reads
+again) and never stalls the session. Zenoh channels have no receive timeout, so a `recv(timeout)` that
+has to wait arms a per-bus waker thread, which at the deadline puts a wake-up sample to this session
+only (``Locality.SESSION_LOCAL``, never on the network; other buses of the session ignore it). The waker
+sleeps toward the earliest deadline, so a run of `recv` calls that get their frames in time costs it no
+wake-ups. ``rx_mode="callback"`` (used automatically with several `accept_from` tags or
+``receive_own_messages``): the subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
+blocks), `_recv_internal` pops; bounded by `rx_queue_size` frames, overflow drops the newest frame and
+counts `stats["overflow"]`, like a CAN controller's rx FIFO.
 Timestamps of received messages are the local arrival time (like a CAN controller); pass
 ``timestamp="sender"`` to get the sender's send time instead. `send(timeout=...)` ignores the timeout:
 a put blocks only while Zenoh's transmit queue is full.
@@ -93,6 +104,7 @@ a put blocks only while Zenoh's transmit queue is full.
 from __future__ import annotations
 
 import atexit
+import collections
 import json
 import logging
 import os
@@ -121,6 +133,7 @@ MODES = ("peer", "router", "client")
 _TAG_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 F_EXT, F_RTR, F_ERR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
+_WAKE_MAGIC = b"\xfe"      # first byte of a wake-up sample (never a wire version): magic | sender id u64 | gen u32
 _KNOWN_FLAGS = F_EXT | F_RTR | F_ERR | F_FD | F_BRS | F_ESI
 
 
@@ -418,7 +431,8 @@ class ZenohBus(BusABC):
     :param listen: endpoint(s) to listen on
     :param mode: ``"peer"`` (default), ``"router"`` or ``"client"``
     :param receive_own_messages: also receive the frames this bus sends (``is_rx=False``)
-    :param rx_queue_size: receive queue bound in frames
+    :param rx_queue_size: receive buffer bound (samples in channel mode, frames in callback mode)
+    :param rx_mode: ``"channel"`` (default: receive in the calling thread) or ``"callback"``
     :param timestamp: ``"receive"`` (arrival time, default) or ``"sender"`` (sender's send time)
     :param express: send each frame immediately instead of letting Zenoh batch under back-pressure
     :param key_prefix: Zenoh key prefix (default ``beips/can``)
@@ -445,6 +459,7 @@ class ZenohBus(BusABC):
         listen: str | Sequence[str] | None = None,
         mode: str = "peer",
         rx_queue_size: int = 100_000,
+        rx_mode: str = "channel",
         timestamp: str = "receive",
         express: bool = False,
         key_prefix: str = KEY_PREFIX,
@@ -522,6 +537,19 @@ class ZenohBus(BusABC):
         self._closed = False
         self._members: set[int] = set()
         self._members_cond = threading.Condition()
+        if rx_mode not in ("channel", "callback"):
+            raise ValueError(f"bad zenoh rx_mode {rx_mode!r}: use 'channel' or 'callback'")
+        # channel mode needs exactly one subscriber and no local loopback of own frames
+        self.rx_mode = ("channel" if rx_mode == "channel" and len(self._rx_keys) == 1
+                        and not self.receive_own_messages else "callback")
+        self._pending: collections.deque = collections.deque()   # channel mode: frames of the last sample
+        self._wcond = threading.Condition()
+        self._wake_gen = 0
+        self._deadline: float | None = None      # armed receive deadline (time.monotonic)
+        self._waker_target: float | None = None  # the deadline the waker thread sleeps toward
+        self._waker: threading.Thread | None = None
+        self._wake_key = self._rx_keys[0].replace("**", "_wake")
+        self._wake_head = _WAKE_MAGIC + struct.pack("<Q", self.sender_id)
 
         security = _security({"tls_root_ca": tls_root_ca, "tls_cert": tls_cert, "tls_key": tls_key,
                               "tls_mtls": tls_mtls or None, "auth_user": auth_user,
@@ -530,7 +558,11 @@ class ZenohBus(BusABC):
         self._shared = _open_session(mode, _as_list(connect), _as_list(listen), security)
         sess = self._shared.session
         try:
-            self._subs = [sess.declare_subscriber(k, self._on_sample) for k in self._rx_keys]
+            if self.rx_mode == "channel":
+                self._subs = [sess.declare_subscriber(self._rx_keys[0],
+                                                      zenoh.handlers.RingChannel(max(16, self._rx_queue_size)))]
+            else:
+                self._subs = [sess.declare_subscriber(k, self._on_sample) for k in self._rx_keys]
             self._pub = sess.declare_publisher(
                 self.key,
                 congestion_control=zenoh.CongestionControl.BLOCK,
@@ -563,23 +595,39 @@ class ZenohBus(BusABC):
                 return
         self._id_whitelist = frozenset(ids) if ids else None
 
-    def _on_sample(self, sample: "zenoh.Sample") -> None:
+    def _parts(self, payload: bytes):
+        """The single-frame payloads of a sample, () for a wake-up sample, None if malformed (counted)."""
         try:
-            payload = sample.payload.to_bytes()
+            if payload[:1] == _WAKE_MAGIC:
+                return ()
             if len(payload) > HEADER.size and len(payload) != HEADER.size + payload[3]:
-                parts = split_frames(payload)      # several frames in one sample (send_many)
-            else:
-                parts = (payload,)
+                return split_frames(payload)      # several frames in one sample (send_many)
+            return (payload,)
         except Exception as exc:  # malformed: count, never raise into zenoh or out of recv
-            self.stats["malformed"] += 1
-            if self.stats["malformed"] == 1:
-                log.warning("zenoh channel %s: dropping malformed payload (%s); further ones counted "
-                            "in stats['malformed']", self.channel, exc)
-            return
-        for p in parts:
-            self._on_frame(p)
+            self._malformed(exc)
+            return None
 
-    def _on_frame(self, payload: bytes) -> None:
+    def _malformed(self, exc) -> None:
+        self.stats["malformed"] += 1
+        if self.stats["malformed"] == 1:
+            log.warning("zenoh channel %s: dropping malformed payload (%s); further ones counted "
+                        "in stats['malformed']", self.channel, exc)
+
+    def _on_sample(self, sample: "zenoh.Sample") -> None:
+        """Callback mode: decode and queue (runs in zenoh-python's callback thread; never blocks)."""
+        parts = self._parts(sample.payload.to_bytes())
+        for p in parts or ():
+            msg = self._frame(p)
+            if msg is None:
+                continue
+            if self._rxq.qsize() >= self._rx_queue_size:
+                self.stats["overflow"] += 1
+                self.stats["received"] -= 1
+                continue
+            self._rxq.put(msg)
+
+    def _frame(self, payload: bytes) -> Message | None:
+        """Decode one frame payload: None if filtered out, own, or malformed (each counted)."""
         wl = self._id_whitelist
         try:
             if wl is not None and len(payload) >= HEADER.size:
@@ -592,30 +640,80 @@ class ZenohBus(BusABC):
                             self.stats["lost"] += gap
                     self._last_seq[h[4]] = h[5]
                     self.stats["filtered"] += 1
-                    return
+                    return None
             sender, seq, ts, msg = decode_frame(payload)
         except Exception as exc:  # malformed: count, never raise into zenoh or out of recv
-            self.stats["malformed"] += 1
-            if self.stats["malformed"] == 1:
-                log.warning("zenoh channel %s: dropping malformed payload (%s); further ones counted "
-                            "in stats['malformed']", self.channel, exc)
-            return
+            self._malformed(exc)
+            return None
         if sender == self.sender_id:
-            return  # own frame: looped back locally in send() when receive_own_messages
+            return None  # own frame: looped back locally in send() when receive_own_messages
         last = self._last_seq.get(sender)
         if last is not None:
             gap = (seq - last - 1) & 0xFFFFFFFF
             if gap and gap < 0x80000000:
                 self.stats["lost"] += gap
         self._last_seq[sender] = seq
-        if self._rxq.qsize() >= self._rx_queue_size:
-            self.stats["overflow"] += 1
-            return
         if not self._sender_ts:
             msg.timestamp = time.time()
         msg.channel = self.channel
         self.stats["received"] += 1
-        self._rxq.put(msg)
+        return msg
+
+    def _take(self, sample) -> bool:
+        """Channel mode: decode a sample into the pending frames. True if it is this bus's own wake-up
+        of the currently armed receive (a timeout)."""
+        payload = sample.payload.to_bytes()
+        if payload[:1] == _WAKE_MAGIC:
+            return (payload[:9] == self._wake_head and len(payload) == 13
+                    and struct.unpack_from("<I", payload, 9)[0] == self._wake_gen)
+        parts = self._parts(payload)
+        pend = self._pending
+        for p in parts or ():
+            msg = self._frame(p)
+            if msg is not None:
+                pend.append(msg)
+        return False
+
+    # ----------------------------------------------------------------- channel-mode receive timeouts
+    def _arm(self, deadline: float) -> int:
+        with self._wcond:
+            self._wake_gen = g = (self._wake_gen + 1) & 0xFFFFFFFF
+            self._deadline = deadline
+            if self._waker is None:
+                self._waker = threading.Thread(target=self._waker_loop, name=f"zenoh-{self.channel}-waker",
+                                               daemon=True)
+                self._waker.start()
+            elif self._waker_target is None or deadline < self._waker_target:
+                self._wcond.notify()
+        return g
+
+    def _waker_loop(self) -> None:
+        cond = self._wcond
+        while True:
+            with cond:
+                while True:
+                    if self._closed:
+                        return
+                    d = self._deadline
+                    if d is None:
+                        self._waker_target = None
+                        cond.wait()
+                        continue
+                    now = time.monotonic()
+                    if now < d:
+                        self._waker_target = d
+                        cond.wait(d - now)
+                        continue
+                    g, self._deadline, self._waker_target = self._wake_gen, None, None
+                    break
+            self._put_wake(g)
+
+    def _put_wake(self, gen: int) -> None:
+        try:
+            self._shared.session.put(self._wake_key, self._wake_head + struct.pack("<I", gen),
+                                     allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        except Exception:       # session closing: the receiver is being woken by the shutdown anyway
+            log.debug("zenoh wake-up put failed", exc_info=True)
 
     def _on_member(self, sample: "zenoh.Sample") -> None:
         try:
@@ -633,6 +731,8 @@ class ZenohBus(BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if self._closed:
             raise CanOperationError("zenoh bus is shut down")
+        if self.rx_mode == "channel":
+            return self._recv_channel(timeout), self._id_whitelist is not None
         try:
             item = self._rxq.get(timeout=timeout) if timeout is None or timeout > 0 \
                 else self._rxq.get_nowait()
@@ -644,6 +744,40 @@ class ZenohBus(BusABC):
         # with an exact-ID whitelist the callback already dropped every other frame (BusABC would only
         # repeat the check per frame)
         return item, self._id_whitelist is not None
+
+    def _recv_channel(self, timeout: float | None) -> Message | None:
+        pend = self._pending
+        if pend:
+            return pend.popleft()
+        sub = self._subs[0]
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        while True:
+            try:
+                smp = sub.try_recv()
+                if smp is None:
+                    now = time.monotonic()
+                    if deadline is not None and now >= deadline:
+                        return None
+                    # recv() cannot be interrupted: wait at most 1 s at a time, so that signal handlers
+                    # (Ctrl-C) run during an endless recv(None) too
+                    self._arm(now + 1.0 if deadline is None else min(deadline, now + 1.0))
+                    try:
+                        smp = sub.recv()
+                    finally:
+                        self._deadline = None           # disarm (a wake already sent is recognised as stale)
+            except Exception as exc:            # the subscriber was undeclared (shutdown) or the session broke
+                if self._closed:
+                    raise CanOperationError("zenoh bus is shut down") from None
+                if isinstance(exc, zenoh.ZError):
+                    raise CanOperationError(f"zenoh receive failed: {exc}") from exc
+                raise                                   # e.g. KeyboardInterrupt from a signal handler
+            if self._closed:
+                raise CanOperationError("zenoh bus is shut down")
+            self._take(smp)                  # frames into `pend`, or a wake-up (our armed deadline passed)
+            if pend:
+                return pend.popleft()
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
         """python-can send: one frame (the `timeout` is not used; a send blocks only while Zenoh's
@@ -782,6 +916,8 @@ class ZenohBus(BusABC):
             return
         with self._tx_lock:
             self._closed = True
+        if getattr(self, "rx_mode", None) == "channel":
+            self._put_wake(0xFFFFFFFF)                  # a receiver blocked in recv() wakes and sees closed
         entities = [("_token", getattr(self, "_token", None)), ("_live_sub", getattr(self, "_live_sub", None))]
         entities += [("_sub", o) for o in getattr(self, "_subs", ())] + [("_pub", getattr(self, "_pub", None)),
                                                                          ("_log_pub", getattr(self, "_log_pub", None))]
@@ -792,6 +928,10 @@ class ZenohBus(BusABC):
                     obj.undeclare()
                 except Exception:
                     log.debug("undeclare %s failed", ent, exc_info=True)
+        wcond = getattr(self, "_wcond", None)
+        if wcond is not None:
+            with wcond:
+                wcond.notify_all()                      # the waker thread exits
         _live_buses.discard(self)
         _release_session(self._shared)
         self._rxq.put(_STOP)

@@ -111,8 +111,9 @@ def test_send_and_recv_after_shutdown_raise():
     assert bus.state == can.BusState.ERROR
 
 
-def test_shutdown_wakes_a_blocked_recv():
-    bus = can.Bus(interface="zenoh", channel=chan(), **listen_opts(free_port()))
+@pytest.mark.parametrize("rx_mode", ["channel", "callback"])
+def test_shutdown_wakes_a_blocked_recv(rx_mode):
+    bus = can.Bus(interface="zenoh", channel=chan(), rx_mode=rx_mode, **listen_opts(free_port()))
     errors = []
 
     def reader():
@@ -160,11 +161,13 @@ def test_malformed_payload_from_raw_zenoh_is_counted_not_raised():
         bus.shutdown()
 
 
-def test_two_processes_exchange_10000_frames_in_order():
+@pytest.mark.parametrize("rx_mode", ["channel", "callback"])
+def test_two_processes_exchange_10000_frames_in_order(rx_mode):
     n, port, ch = 10_000, free_port(), chan()
-    bus = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    bus = can.Bus(interface="zenoh", channel=ch, rx_mode=rx_mode, **listen_opts(port))
+    assert bus.rx_mode == rx_mode
     try:
-        with Child.script(PEER, "flood", ch, json.dumps(connect_opts(port)), n) as child:
+        with Child.script(PEER, "flood", ch, json.dumps({**connect_opts(port), "rx_mode": rx_mode}), n) as child:
             assert child.json(key="ready")
             assert bus.wait_for_peers(1, timeout=15)
             sender = threading.Thread(target=lambda: [
@@ -463,4 +466,107 @@ def test_bad_lanes_are_refused():
         with pytest.raises(ValueError, match="not opened"):
             bus.flush_lane(100)
     finally:
+        bus.shutdown()
+
+
+
+def test_channel_mode_receive_timeouts():
+    """Channel mode (the default): recv(timeout) with nothing to read returns None after about the timeout
+    - also a short timeout right after a long one (the waker thread must wake earlier than it planned) -
+    and a wake-up of one bus never ends another bus's wait in the same session."""
+    port, ch = free_port(), chan()
+    a = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    b = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))       # same config: shares a's session
+    try:
+        assert a.rx_mode == "channel" and a._shared is b._shared      # noqa: SLF001
+        for timeout in (0.3, 0.05, 0.2, 0.01):
+            t0 = time.monotonic()
+            assert a.recv(timeout) is None
+            took = time.monotonic() - t0
+            assert timeout <= took < timeout + 0.5, (timeout, took)
+        got = {}
+
+        def wait_b():
+            t0 = time.monotonic()
+            got["b"] = (b.recv(1.0), time.monotonic() - t0)
+        th = threading.Thread(target=wait_b)
+        th.start()
+        for _ in range(5):
+            assert a.recv(0.05) is None                                  # five wake-ups of a
+        th.join(3.0)
+        msg, took = got["b"]
+        assert msg is None and took >= 1.0, took                         # b waited its own full second
+        # a frame arriving during the wait ends it at once
+        th = threading.Thread(target=lambda: (time.sleep(0.2), b.send(
+            can.Message(arbitration_id=0x55, is_extended_id=False, data=b"x"))))
+        th.start()
+        t0 = time.monotonic()
+        m = a.recv(5.0)
+        assert m is not None and m.arbitration_id == 0x55 and time.monotonic() - t0 < 2.0
+        th.join()
+        assert a.stats["malformed"] == 0 and b.stats["malformed"] == 0
+    finally:
+        b.shutdown()
+        a.shutdown()
+
+
+def test_channel_mode_slow_reader_loses_oldest_and_never_stalls_the_sender():
+    """A reader that does not read while more samples arrive than its ring holds keeps the newest ones,
+    counts the rest as lost (sequence numbers), and the sender is never blocked by it."""
+    port, ch = free_port(), chan()
+    rx = can.Bus(interface="zenoh", channel=ch, rx_queue_size=16, **listen_opts(port))
+    tx = can.Bus(interface="zenoh", channel=ch, **connect_opts(port))
+    try:
+        assert tx.wait_for_peers(1, timeout=15)
+        time.sleep(0.5)
+        def frame(i):
+            return can.Message(arbitration_id=0x10, is_extended_id=False, data=i.to_bytes(2, "little"))
+        tx.send(frame(0))
+        assert rx.recv(5.0).data == frame(0).data          # the sender's sequence is known from here on
+        t0 = time.monotonic()
+        for i in range(1, 201):
+            tx.send(frame(i))
+        assert time.monotonic() - t0 < 5.0
+        time.sleep(1.0)
+        got = []
+        while (m := rx.recv(0.3)) is not None:
+            got.append(int.from_bytes(m.data, "little"))
+        assert got == list(range(185, 201)), got
+        assert rx.stats["lost"] == 184
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+
+
+def test_several_accept_from_tags_fall_back_to_callback_mode():
+    bus = ZenohBus(chan(), accept_from="PLANT,HELM", listen=f"tcp/127.0.0.1:{free_port()}")
+    own = ZenohBus(chan(), receive_own_messages=True, listen=f"tcp/127.0.0.1:{free_port()}")
+    try:
+        assert bus.rx_mode == "callback" and own.rx_mode == "callback"
+        with pytest.raises(ValueError, match="rx_mode"):
+            ZenohBus(chan(), rx_mode="poll", listen=f"tcp/127.0.0.1:{free_port()}")
+    finally:
+        own.shutdown()
+        bus.shutdown()
+
+
+def test_channel_mode_endless_recv_still_runs_signal_handlers():
+    """Zenoh's channel recv() cannot be interrupted; recv(None) waits in 1 s slices so that Ctrl-C (here
+    SIGALRM) still gets through within about a second."""
+    import signal
+    bus = can.Bus(interface="zenoh", channel=chan(), **listen_opts(free_port()))
+
+    def handler(signum, frame):
+        raise TimeoutError("alarm")
+    old = signal.signal(signal.SIGALRM, handler)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        t0 = time.monotonic()
+        with pytest.raises(TimeoutError):
+            bus.recv(None)
+        assert time.monotonic() - t0 < 3.0
+        assert bus.recv(0.05) is None                     # the bus still works afterwards
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
         bus.shutdown()

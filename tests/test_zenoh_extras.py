@@ -95,7 +95,7 @@ def test_send_many_arrives_as_single_frames_in_order():
             raw.put("beips/can/many/frames", two[:HEADER.size + 3 + 5])   # second header truncated
             t0 = time.monotonic()
             while rx.stats["malformed"] == 0 and time.monotonic() - t0 < 10:
-                time.sleep(0.1)
+                assert rx.recv(0.1) is None                 # frames are decoded (and counted) when read
             assert rx.stats["malformed"] == 1
         finally:
             raw.close()

@@ -29,6 +29,9 @@ Figures (row | ours | baseline | ratio = ours / baseline):
   lockstep_zenoh_untagged
                    the same without Zenoh source tags (every process receives every frame, as before
                    the launcher tagged its private bus). Baseline row: tagged vs untagged.
+  lockstep_zenoh_nolane
+                   the same without the lockstep lane (the charger reads every plant burst instead of one
+                   batch per 100 ms step it acts on). Baseline row: with vs without the lane.
   lockstep_zenoh_telemetry
                    the same plus the telemetry node (`beips telemetry`, reading the plant's log stream):
                    the topology of `make run`.
@@ -72,7 +75,7 @@ if str(ROOT) not in sys.path:
 TOOLS = ROOT / "tools"
 
 PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
-          "lockstep_zenoh_telemetry", "lockstep_virtual",
+          "lockstep_zenoh_nolane", "lockstep_zenoh_telemetry", "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
 
 # durations per mode
@@ -452,6 +455,10 @@ def ph_lockstep_zenoh_untagged(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=False)
 
 
+def ph_lockstep_zenoh_nolane(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, lanes=False)
+
+
 def ph_lockstep_zenoh_telemetry(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=True, telemetry=True)
 
@@ -778,6 +785,7 @@ def ph_telemetry(cfg) -> dict:
 PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_offline, "rt_loop": ph_rt_loop,
             "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh,
             "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged,
+            "lockstep_zenoh_nolane": ph_lockstep_zenoh_nolane,
             "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
 
@@ -878,7 +886,8 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     # lockstep
     lz, lv, lu = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {}), R.get("lockstep_zenoh_untagged", {})
     lt = R.get("lockstep_zenoh_telemetry", {})
-    for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"),
+    ln = R.get("lockstep_zenoh_nolane", {})
+    for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (ln, "Zenoh without the lane"),
                    (lt, "Zenoh + telemetry (make run)"), (lv, "virtual bus, 1 process")):
         if "real_time_factor" not in d:
             na(f"lockstep LP1 {lab}", d)
@@ -893,6 +902,14 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     if "real_time_factor" in lz and "real_time_factor" in lu:
         add("lockstep RTF: Zenoh with vs without source tags", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lu['real_time_factor'])}x", _ratio(lz["real_time_factor"], lu["real_time_factor"]))
+    if "real_time_factor" in lz and "real_time_factor" in ln:
+        add("lockstep RTF: Zenoh with vs without the charger's lane", f"{_f(lz['real_time_factor'])}x",
+            f"{_f(ln['real_time_factor'])}x", _ratio(lz["real_time_factor"], ln["real_time_factor"]))
+        cz, cn = lz.get("controllers_cpu_s", {}), ln.get("controllers_cpu_s", {})
+        if cz.get("CHG_CTRL") and cn.get("CHG_CTRL"):
+            a, b = cz["CHG_CTRL"] / lz["steps"] * 1e6, cn["CHG_CTRL"] / ln["steps"] * 1e6
+            add("lockstep Zenoh: charger CPU per 10 ms plant step, with vs without the lane [us]", _f(a, "{:.0f}"),
+                _f(b, "{:.0f}"), _ratio(a, b))
     if "real_time_factor" in lz and "real_time_factor" in lv:
         add("lockstep RTF: Zenoh vs virtual-bus floor", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lv['real_time_factor'])}x", _ratio(lz["real_time_factor"], lv["real_time_factor"]))
