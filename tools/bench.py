@@ -32,6 +32,10 @@ Figures (row | ours | baseline | ratio = ours / baseline):
   lockstep_zenoh_nolane
                    the same without the lockstep lane (the charger reads every plant burst instead of one
                    batch per 100 ms step it acts on). Baseline row: with vs without the lane.
+  lockstep_zenoh_callback
+                   the same with every zenoh bus in callback receive mode (rx_mode=callback: zenoh-python's
+                   dispatch thread hands each frame to the receiver through a queue - the receive path
+                   before the channel mode). Baseline row: channel vs callback.
   lockstep_zenoh_telemetry
                    the same plus the telemetry node (`beips telemetry`, reading the plant's log stream):
                    the topology of `make run`.
@@ -75,7 +79,8 @@ if str(ROOT) not in sys.path:
 TOOLS = ROOT / "tools"
 
 PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
-          "lockstep_zenoh_nolane", "lockstep_zenoh_telemetry", "lockstep_virtual",
+          "lockstep_zenoh_nolane", "lockstep_zenoh_callback",
+          "lockstep_zenoh_telemetry", "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
 
 # durations per mode
@@ -459,11 +464,15 @@ def ph_lockstep_zenoh_nolane(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=True, lanes=False)
 
 
+def ph_lockstep_zenoh_callback(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, rx_mode="callback")
+
+
 def ph_lockstep_zenoh_telemetry(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=True, telemetry=True)
 
 
-def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True) -> dict:
+def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
     from rt.launcher import PLANT_TAG, controller_url
@@ -472,6 +481,8 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
     dur = load_profile("LP1").duration
     t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     purl, nurl = zenoh_urls("benchls")
+    if rx_mode:
+        purl, nurl = purl + f"&rx_mode={rx_mode}", nurl + f"&rx_mode={rx_mode}"
     if tagged:      # the topology of `beips run`: source tags on the private bus (rt/launcher.py)
         purl += f"&tag={PLANT_TAG}"
     w_start = time.perf_counter()
@@ -786,6 +797,7 @@ PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_of
             "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh,
             "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged,
             "lockstep_zenoh_nolane": ph_lockstep_zenoh_nolane,
+            "lockstep_zenoh_callback": ph_lockstep_zenoh_callback,
             "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
 
@@ -886,8 +898,9 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     # lockstep
     lz, lv, lu = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {}), R.get("lockstep_zenoh_untagged", {})
     lt = R.get("lockstep_zenoh_telemetry", {})
-    ln = R.get("lockstep_zenoh_nolane", {})
+    ln, lc = R.get("lockstep_zenoh_nolane", {}), R.get("lockstep_zenoh_callback", {})
     for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (ln, "Zenoh without the lane"),
+                   (lc, "Zenoh, callback receive mode"),
                    (lt, "Zenoh + telemetry (make run)"), (lv, "virtual bus, 1 process")):
         if "real_time_factor" not in d:
             na(f"lockstep LP1 {lab}", d)
@@ -902,6 +915,18 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     if "real_time_factor" in lz and "real_time_factor" in lu:
         add("lockstep RTF: Zenoh with vs without source tags", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lu['real_time_factor'])}x", _ratio(lz["real_time_factor"], lu["real_time_factor"]))
+    if "real_time_factor" in lz and "real_time_factor" in lc:
+        add("lockstep RTF: Zenoh channel vs callback receive mode", f"{_f(lz['real_time_factor'])}x",
+            f"{_f(lc['real_time_factor'])}x", _ratio(lz["real_time_factor"], lc["real_time_factor"]))
+        cz, cc = lz.get("controllers_cpu_s", {}), lc.get("controllers_cpu_s", {})
+        if cz.get("DRV1_CTRL") and cc.get("DRV1_CTRL"):
+            a, b = cz["DRV1_CTRL"] / lz["steps"] * 1e6, cc["DRV1_CTRL"] / lc["steps"] * 1e6
+            add("lockstep Zenoh: drive 1 controller CPU per step, channel vs callback mode [us]", _f(a, "{:.0f}"),
+                _f(b, "{:.0f}"), _ratio(a, b))
+        a = lz["cpu_s_this_process"] / lz["steps"] * 1e6
+        b = lc["cpu_s_this_process"] / lc["steps"] * 1e6
+        add("lockstep Zenoh: plant process CPU per step, channel vs callback mode [us]", _f(a, "{:.0f}"),
+            _f(b, "{:.0f}"), _ratio(a, b))
     if "real_time_factor" in lz and "real_time_factor" in ln:
         add("lockstep RTF: Zenoh with vs without the charger's lane", f"{_f(lz['real_time_factor'])}x",
             f"{_f(ln['real_time_factor'])}x", _ratio(lz["real_time_factor"], ln["real_time_factor"]))
