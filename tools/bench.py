@@ -915,26 +915,23 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     if "real_time_factor" in lz and "real_time_factor" in lu:
         add("lockstep RTF: Zenoh with vs without source tags", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lu['real_time_factor'])}x", _ratio(lz["real_time_factor"], lu["real_time_factor"]))
-    if "real_time_factor" in lz and "real_time_factor" in lc:
-        add("lockstep RTF: Zenoh channel vs callback receive mode", f"{_f(lz['real_time_factor'])}x",
-            f"{_f(lc['real_time_factor'])}x", _ratio(lz["real_time_factor"], lc["real_time_factor"]))
-        cz, cc = lz.get("controllers_cpu_s", {}), lc.get("controllers_cpu_s", {})
-        if cz.get("DRV1_CTRL") and cc.get("DRV1_CTRL"):
-            a, b = cz["DRV1_CTRL"] / lz["steps"] * 1e6, cc["DRV1_CTRL"] / lc["steps"] * 1e6
-            add("lockstep Zenoh: drive 1 controller CPU per step, channel vs callback mode [us]", _f(a, "{:.0f}"),
+    def vs(other, what, node, cpu_label, rtf=True):
+        """Side-by-side rows: RTF of lz vs `other` (if rtf), and `node`'s CPU per plant step in both."""
+        if "real_time_factor" not in lz or "real_time_factor" not in other:
+            return
+        if rtf:
+                add(f"lockstep RTF: Zenoh {what}", f"{_f(lz['real_time_factor'])}x", f"{_f(other['real_time_factor'])}x",
+                _ratio(lz["real_time_factor"], other["real_time_factor"]))
+        ca, cb = lz.get("controllers_cpu_s", {}), other.get("controllers_cpu_s", {})
+        if node == "PLANT":
+            ca, cb = {"PLANT": lz["cpu_s_this_process"]}, {"PLANT": other["cpu_s_this_process"]}
+        if ca.get(node) and cb.get(node):
+            a, b = ca[node] / lz["steps"] * 1e6, cb[node] / other["steps"] * 1e6
+            add(f"lockstep Zenoh: {cpu_label} CPU per 10 ms plant step, {what} [us]", _f(a, "{:.0f}"),
                 _f(b, "{:.0f}"), _ratio(a, b))
-        a = lz["cpu_s_this_process"] / lz["steps"] * 1e6
-        b = lc["cpu_s_this_process"] / lc["steps"] * 1e6
-        add("lockstep Zenoh: plant process CPU per step, channel vs callback mode [us]", _f(a, "{:.0f}"),
-            _f(b, "{:.0f}"), _ratio(a, b))
-    if "real_time_factor" in lz and "real_time_factor" in ln:
-        add("lockstep RTF: Zenoh with vs without the charger's lane", f"{_f(lz['real_time_factor'])}x",
-            f"{_f(ln['real_time_factor'])}x", _ratio(lz["real_time_factor"], ln["real_time_factor"]))
-        cz, cn = lz.get("controllers_cpu_s", {}), ln.get("controllers_cpu_s", {})
-        if cz.get("CHG_CTRL") and cn.get("CHG_CTRL"):
-            a, b = cz["CHG_CTRL"] / lz["steps"] * 1e6, cn["CHG_CTRL"] / ln["steps"] * 1e6
-            add("lockstep Zenoh: charger CPU per 10 ms plant step, with vs without the lane [us]", _f(a, "{:.0f}"),
-                _f(b, "{:.0f}"), _ratio(a, b))
+    vs(lc, "channel vs callback receive mode", "DRV1_CTRL", "drive 1 controller")
+    vs(lc, "channel vs callback receive mode", "PLANT", "plant process", rtf=False)
+    vs(ln, "with vs without the charger's lane", "CHG_CTRL", "charger")
     if "real_time_factor" in lz and "real_time_factor" in lv:
         add("lockstep RTF: Zenoh vs virtual-bus floor", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lv['real_time_factor'])}x", _ratio(lz["real_time_factor"], lv["real_time_factor"]))

@@ -101,15 +101,21 @@ def raw(endpoint, key):
     return 0
 
 
-def logread(channel, opts, n):
-    bus = open_bus(channel, json.dumps(dict(json.loads(opts), stream="log")))
-    out(ready=True)
+def _read_n(bus, n, arrival=False):
+    """Up to n frames as [id, data hex, timestamp] (arrival: this process's wall time instead)."""
     got = []
     deadline = time.monotonic() + 30
     while len(got) < int(n) and time.monotonic() < deadline:
         m = bus.recv(0.5)
         if m is not None:
-            got.append([m.arbitration_id, m.data.hex(), m.timestamp])
+            got.append([m.arbitration_id, m.data.hex(), time.time() if arrival else m.timestamp])
+    return got
+
+
+def logread(channel, opts, n):
+    bus = open_bus(channel, json.dumps(dict(json.loads(opts), stream="log")))
+    out(ready=True)
+    got = _read_n(bus, n)
     try:
         bus.send(can.Message(arbitration_id=1, is_extended_id=False))
         send_refused = False
@@ -123,12 +129,7 @@ def logread(channel, opts, n):
 def read(channel, opts, n):
     bus = open_bus(channel, opts)
     out(ready=True)
-    got = []
-    deadline = time.monotonic() + 30
-    while len(got) < int(n) and time.monotonic() < deadline:
-        m = bus.recv(0.5)
-        if m is not None:
-            got.append([m.arbitration_id, m.data.hex(), time.time()])
+    got = _read_n(bus, n, arrival=True)
     extra = bus.recv(1.0)
     out(frames=got, extra=None if extra is None else extra.arbitration_id, stats=bus.stats)
     bus.shutdown()
