@@ -147,3 +147,30 @@ def test_realtime_kill_flags_timeout_restart_clears(bench, short_profile):
     b.sup.procs["DRV2_CTRL"].popen.wait(10)
     with pytest.raises(RuntimeError, match="DRV2_CTRL died"):
         b.run_until(b.t + 5.0)
+
+
+def test_lockstep_charger_on_its_lane_killed_and_restarted(bench, short_profile):
+    """The charger reads the plant's lane (one batch per 100 ms step it acts on, rt/zenoh_can.py lanes):
+    killed, the plant stops at the charger's next due step naming it; restarted, the new process joins
+    through the lane (the plant re-flushes it with the re-sent burst) and commands every 100 ms again."""
+    b = bench(profile=str(short_profile), soc0=0.8, ack_timeout_s=2.0)
+    n = b.plant
+    argv = b.sup.procs["CHG_CTRL"].argv
+    assert "lane=100" in argv[argv.index("--bus") + 1]              # the launcher topology gives it the lane
+    assert n.lanes == (100,)
+    b.run_until(2.0)
+    t0 = b.t
+    tc, _ = b.signal("Chg_Cmd", "IRef")
+    assert ((tc >= 1.0 - 1e-9) & (tc < 2.0 - 1e-9)).sum() == 10     # one command per 100 ms from the lane
+    b.kill("CHG_CTRL")
+    with pytest.raises(LockstepTimeout) as ei:
+        b.run_until(4.0)
+    assert ei.value.missing == ["CHG_CTRL"]
+    assert b.t <= t0 + 0.1 + 1e-9                                   # stopped at its next due step
+    t_kill = b.t
+    b.restart("CHG_CTRL")
+    b.run_until(t_kill + 3.0, timeout_s=90)
+    assert b.t == pytest.approx(t_kill + 3.0)
+    assert n.faults["timeouts"] == 0
+    tc, _ = b.signal("Chg_Cmd", "IRef")
+    assert ((tc >= t_kill + 1.0 - 1e-9) & (tc < t_kill + 3.0 - 1e-9)).sum() == 20   # every 100 ms again
