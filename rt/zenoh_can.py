@@ -93,7 +93,8 @@ again) and never stalls the session. Zenoh channels have no receive timeout, so 
 has to wait arms a per-bus waker thread, which at the deadline puts a wake-up sample to this session
 only (``Locality.SESSION_LOCAL``, never on the network; other buses of the session ignore it). The waker
 sleeps toward the earliest deadline, so a run of `recv` calls that get their frames in time costs it no
-wake-ups. ``rx_mode="callback"`` (used automatically with several `accept_from` tags or
+wake-ups. One thread should read a channel-mode bus (as with python-can's Notifier); several concurrent
+readers get their frames but may overrun their timeouts. ``rx_mode="callback"`` (used automatically with several `accept_from` tags or
 ``receive_own_messages``): the subscriber callback decodes and pushes into a `queue.SimpleQueue` (never
 blocks), `_recv_internal` pops; bounded by `rx_queue_size` frames, overflow drops the newest frame and
 counts `stats["overflow"]`, like a CAN controller's rx FIFO.
