@@ -91,7 +91,8 @@ less round-trip latency on this 2-core VM. The ring holds `rx_queue_size` sample
 that far behind loses the oldest ones (counted in `stats["lost"]` from the sequence numbers when it reads
 again) and never stalls the session. Zenoh channels have no receive timeout, so a `recv(timeout)` that
 has to wait arms a per-bus waker thread, which at the deadline puts a wake-up sample to this session
-only (``Locality.SESSION_LOCAL``, never on the network; other buses of the session ignore it). The waker
+only (``Locality.SESSION_LOCAL``, never on the network). It carries no frames: a receiver that gets one
+(its own, or another bus's of the session) just checks its own deadline and waits on if it has not passed. The waker
 sleeps toward the earliest deadline, so a run of `recv` calls that get their frames in time costs it no
 wake-ups. One thread should read a channel-mode bus (as with python-can's Notifier); several concurrent
 readers get their frames but may overrun their timeouts. ``rx_mode="callback"`` (used automatically with several `accept_from` tags or
@@ -134,7 +135,7 @@ MODES = ("peer", "router", "client")
 _TAG_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 F_EXT, F_RTR, F_ERR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
-_WAKE_MAGIC = b"\xfe"      # first byte of a wake-up sample (never a wire version): magic | sender id u64 | gen u32
+_WAKE_MAGIC = b"\xfe"      # a wake-up sample (never a wire version); the receiver checks its own deadline
 _KNOWN_FLAGS = F_EXT | F_RTR | F_ERR | F_FD | F_BRS | F_ESI
 
 
@@ -545,12 +546,10 @@ class ZenohBus(BusABC):
                         and not self.receive_own_messages else "callback")
         self._pending: collections.deque = collections.deque()   # channel mode: frames of the last sample
         self._wcond = threading.Condition()
-        self._wake_gen = 0
         self._deadline: float | None = None      # armed receive deadline (time.monotonic)
         self._waker_target: float | None = None  # the deadline the waker thread sleeps toward
         self._waker: threading.Thread | None = None
         self._wake_key = self._rx_keys[0].replace("**", "_wake")
-        self._wake_head = _WAKE_MAGIC + struct.pack("<Q", self.sender_id)
 
         security = _security({"tls_root_ca": tls_root_ca, "tls_cert": tls_cert, "tls_key": tls_key,
                               "tls_mtls": tls_mtls or None, "auth_user": auth_user,
@@ -623,8 +622,8 @@ class ZenohBus(BusABC):
                 continue
             if self._rxq.qsize() >= self._rx_queue_size:
                 self.stats["overflow"] += 1
-                self.stats["received"] -= 1
                 continue
+            self.stats["received"] += 1
             self._rxq.put(msg)
 
     def _frame(self, payload: bytes) -> Message | None:
@@ -657,28 +656,20 @@ class ZenohBus(BusABC):
         if not self._sender_ts:
             msg.timestamp = time.time()
         msg.channel = self.channel
-        self.stats["received"] += 1
         return msg
 
-    def _take(self, sample) -> bool:
-        """Channel mode: decode a sample into the pending frames. True if it is this bus's own wake-up
-        of the currently armed receive (a timeout)."""
-        payload = sample.payload.to_bytes()
-        if payload[:1] == _WAKE_MAGIC:
-            return (payload[:9] == self._wake_head and len(payload) == 13
-                    and struct.unpack_from("<I", payload, 9)[0] == self._wake_gen)
-        parts = self._parts(payload)
+    def _take(self, sample) -> None:
+        """Channel mode: decode a sample into the pending frames (a wake-up sample carries none)."""
         pend = self._pending
-        for p in parts or ():
+        for p in self._parts(sample.payload.to_bytes()) or ():
             msg = self._frame(p)
             if msg is not None:
+                self.stats["received"] += 1
                 pend.append(msg)
-        return False
 
     # ----------------------------------------------------------------- channel-mode receive timeouts
-    def _arm(self, deadline: float) -> int:
+    def _arm(self, deadline: float) -> None:
         with self._wcond:
-            self._wake_gen = g = (self._wake_gen + 1) & 0xFFFFFFFF
             self._deadline = deadline
             if self._waker is None:
                 self._waker = threading.Thread(target=self._waker_loop, name=f"zenoh-{self.channel}-waker",
@@ -686,7 +677,6 @@ class ZenohBus(BusABC):
                 self._waker.start()
             elif self._waker_target is None or deadline < self._waker_target:
                 self._wcond.notify()
-        return g
 
     def _waker_loop(self) -> None:
         cond = self._wcond
@@ -705,13 +695,13 @@ class ZenohBus(BusABC):
                         self._waker_target = d
                         cond.wait(d - now)
                         continue
-                    g, self._deadline, self._waker_target = self._wake_gen, None, None
+                    self._deadline = self._waker_target = None
                     break
-            self._put_wake(g)
+            self._put_wake()
 
-    def _put_wake(self, gen: int) -> None:
+    def _put_wake(self) -> None:
         try:
-            self._shared.session.put(self._wake_key, self._wake_head + struct.pack("<I", gen),
+            self._shared.session.put(self._wake_key, _WAKE_MAGIC,
                                      allowed_destination=zenoh.Locality.SESSION_LOCAL)
         except Exception:       # session closing: the receiver is being woken by the shutdown anyway
             log.debug("zenoh wake-up put failed", exc_info=True)
@@ -765,7 +755,7 @@ class ZenohBus(BusABC):
                     try:
                         smp = sub.recv()
                     finally:
-                        self._deadline = None           # disarm (a wake already sent is recognised as stale)
+                        self._deadline = None           # disarm (a late wake-up just adds no frames)
             except Exception as exc:            # the subscriber was undeclared (shutdown) or the session broke
                 if self._closed:
                     raise CanOperationError("zenoh bus is shut down") from None
@@ -774,7 +764,7 @@ class ZenohBus(BusABC):
                 raise                                   # e.g. KeyboardInterrupt from a signal handler
             if self._closed:
                 raise CanOperationError("zenoh bus is shut down")
-            self._take(smp)                  # frames into `pend`, or a wake-up (our armed deadline passed)
+            self._take(smp)                  # frames into `pend`; a wake-up (ours or another bus's) adds none
             if pend:
                 return pend.popleft()
             if deadline is not None and time.monotonic() >= deadline:
@@ -918,7 +908,7 @@ class ZenohBus(BusABC):
         with self._tx_lock:
             self._closed = True
         if getattr(self, "rx_mode", None) == "channel":
-            self._put_wake(0xFFFFFFFF)                  # a receiver blocked in recv() wakes and sees closed
+            self._put_wake()                  # a receiver blocked in recv() wakes and sees closed
         entities = [("_token", getattr(self, "_token", None)), ("_live_sub", getattr(self, "_live_sub", None))]
         entities += [("_sub", o) for o in getattr(self, "_subs", ())] + [("_pub", getattr(self, "_pub", None)),
                                                                          ("_log_pub", getattr(self, "_log_pub", None))]
