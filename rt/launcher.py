@@ -72,15 +72,8 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
     url = f"{node_url}&tag={node}"
     if "HELM" in external:
         return url
-    period = lockstep.controller_period_ms(node)
-    if mode == "lockstep" and period > plant_dt_ms + 1e-9:
-        return f"{url}&lane={period}"
-    return f"{url}&accept_from={PLANT_TAG}"
-
-
-def plant_dt_ms(mode: str, rate: float | None) -> float:
-    """The plant step in ms that `beips plant` will use (rt/commands/plant.py defaults)."""
-    return 1000.0 / (rate or (1000.0 / lockstep.DEFAULT_PLANT_DT_MS if mode == "lockstep" else 1000.0))
+    lane = lockstep.lane_period_ms(node, plant_dt_ms) if mode == "lockstep" else None
+    return f"{url}&lane={lane}" if lane else f"{url}&accept_from={PLANT_TAG}"
 
 
 class Launcher:
@@ -132,7 +125,7 @@ class Launcher:
             if node in cfg.external:
                 continue
             url = controller_url(node_url, node, private_bus=cfg.bus is None, external=tuple(cfg.external),
-                                 mode=cfg.mode, plant_dt_ms=plant_dt_ms(cfg.mode, cfg.rate))
+                                 mode=cfg.mode, plant_dt_ms=1000.0 / lockstep.plant_rate_hz(cfg.mode, cfg.rate))
             self.sup.start(node, beips_argv("ctrl", *a, "--bus", url, "--mode", cfg.mode,
                                             "--speed", str(cfg.speed), "--quiet"),
                            log_path=str(logs / f"{node.lower()}.log"))

@@ -32,6 +32,7 @@ CLOCK_MESSAGE = "SimClock"
 CLOCK_SENDER = "PLANT"
 ACK_SUFFIX = "_Ack"
 DEFAULT_PLANT_DT_MS = 10.0
+DEFAULT_REALTIME_RATE_HZ = 1000.0     # the runtime issue's real-time rate
 DEFAULT_ACK_TIMEOUT_S = 5.0
 DEFAULT_IDLE_TIMEOUT_S = 10.0
 
@@ -87,6 +88,19 @@ def controller_period_ms(node: str, db=None) -> int:
 
 def _us(ms: float) -> int:
     return int(round(ms * 1000.0))
+
+
+def plant_rate_hz(mode: str, rate: float | None = None) -> float:
+    """The plant step rate `beips plant` uses: `rate` if given, else 100 Hz (the 10 ms offline step) in
+    lockstep and 1 kHz in real time."""
+    return float(rate) if rate else (1000.0 / DEFAULT_PLANT_DT_MS if mode == "lockstep" else DEFAULT_REALTIME_RATE_HZ)
+
+
+def lane_period_ms(node: str, plant_dt_ms: float) -> int | None:
+    """Lockstep: the period of the plant's lane a controller node reads (rt/zenoh_can.py lanes) - its step
+    period if that is longer than the plant step (the charger, 100 ms), else None (it reads every burst)."""
+    p = controller_period_ms(node)
+    return p if p > plant_dt_ms + 1e-9 else None
 
 
 def sim_time_s(step_index: int, dt_ms: float = DEFAULT_PLANT_DT_MS) -> float:

@@ -160,8 +160,8 @@ class PlantNode:
         # plant (the charger, Chg_Cmd 100 ms) are republished in batches, two per period (`_flush_lanes`)
         self.lanes: tuple[int, ...] = ()
         if cfg.mode == "lockstep" and hasattr(bus, "open_lane"):
-            self.lanes = tuple(sorted({p for p in map(lockstep.controller_period_ms, self.controllers)
-                                       if p > self.dt_ms + 1e-9}))
+            self.lanes = tuple(sorted({p for p in (lockstep.lane_period_ms(n, self.dt_ms) for n in self.controllers)
+                                       if p}))
             for p in self.lanes:
                 bus.open_lane(p)
         self.tap = None          # optional callable(t_sim, can.Message) for every frame sent or received

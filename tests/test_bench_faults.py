@@ -8,6 +8,7 @@ import threading
 import numpy as np
 import pytest
 
+from rt import lockstep
 from rt.bench import Bench
 from rt.faults import FaultSpecError
 from rt.lockstep import LockstepTimeout
@@ -155,22 +156,24 @@ def test_lockstep_charger_on_its_lane_killed_and_restarted(bench, short_profile)
     through the lane (the plant re-flushes it with the re-sent burst) and commands every 100 ms again."""
     b = bench(profile=str(short_profile), soc0=0.8, ack_timeout_s=2.0)
     n = b.plant
+    period_s = lockstep.controller_period_ms("CHG_CTRL") / 1000.0     # Chg_Cmd's DBC cycle (100 ms)
+    per_s = round(1.0 / period_s)
     argv = b.sup.procs["CHG_CTRL"].argv
-    assert "lane=100" in argv[argv.index("--bus") + 1]              # the launcher topology gives it the lane
-    assert n.lanes == (100,)
+    assert f"lane={round(period_s * 1000)}" in argv[argv.index("--bus") + 1]   # the launcher gives it the lane
+    assert n.lanes == (round(period_s * 1000),)
     b.run_until(2.0)
     t0 = b.t
     tc, _ = b.signal("Chg_Cmd", "IRef")
-    assert ((tc >= 1.0 - 1e-9) & (tc < 2.0 - 1e-9)).sum() == 10     # one command per 100 ms from the lane
+    assert ((tc >= 1.0 - 1e-9) & (tc < 2.0 - 1e-9)).sum() == per_s  # one command per period from the lane
     b.kill("CHG_CTRL")
     with pytest.raises(LockstepTimeout) as ei:
         b.run_until(4.0)
     assert ei.value.missing == ["CHG_CTRL"]
-    assert b.t <= t0 + 0.1 + 1e-9                                   # stopped at its next due step
+    assert b.t <= t0 + period_s + 1e-9                              # stopped at its next due step
     t_kill = b.t
     b.restart("CHG_CTRL")
     b.run_until(t_kill + 3.0, timeout_s=90)
     assert b.t == pytest.approx(t_kill + 3.0)
     assert n.faults["timeouts"] == 0
     tc, _ = b.signal("Chg_Cmd", "IRef")
-    assert ((tc >= t_kill + 1.0 - 1e-9) & (tc < t_kill + 3.0 - 1e-9)).sum() == 20   # every 100 ms again
+    assert ((tc >= t_kill + 1.0 - 1e-9) & (tc < t_kill + 3.0 - 1e-9)).sum() == 2 * per_s   # every period again

@@ -51,6 +51,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from rt.busurl import BusURLError, open_bus
+    from rt import lockstep
     from rt.lockstep import CONTROLLER_NODES, LockstepTimeout
     from rt.plant_node import PlantNode, PlantNodeConfig, write_json
     from rt.summary import format_summary
@@ -60,7 +61,7 @@ def run(args) -> int:
     if bad:
         print(f"beips plant: unknown --external node(s) {bad}; known: {' '.join(sorted(known))}", file=sys.stderr)
         return 2
-    rate = args.rate or (100.0 if args.mode == "lockstep" else 1000.0)
+    rate = lockstep.plant_rate_hz(args.mode, args.rate)
     if not (1.0 <= rate <= 10000.0):
         print(f"beips plant: --rate {rate} outside 1..10000 Hz", file=sys.stderr)
         return 2
