@@ -855,14 +855,15 @@ class ZenohBus(BusABC):
         """Republish every frame sent since the last flush of this lane, unchanged and in order, as one
         sample on its lane key (nothing while no lane bus subscribes). Returns the number of payloads
         (Zenoh samples of the frame stream) it carried."""
+        p = int(period_ms)
         with self._tx_lock:
-            buf = self._lanes.get(int(period_ms))
+            buf = self._lanes.get(p)
             if buf is None:
                 raise ValueError(f"lane {period_ms} ms was not opened (open_lane)")
             if not buf or self._closed:
                 return 0
-            self._lanes[int(period_ms)] = []
-            pub = self._lane_pubs[int(period_ms)]
+            self._lanes[p] = []
+            pub = self._lane_pubs[p]
             if not pub.matching_status.matching:
                 return 0
             try:
