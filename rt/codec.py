@@ -207,6 +207,12 @@ class _Msg:
     # (little-endian) signals - the whole DBC set - so a frame packs/unpacks as one little-endian integer;
     # None: use cantools' encode/decode (the layout itself always comes from cantools' parse of the DBC)
     fields: tuple[tuple[str, int, int, int], ...] | None = None
+    # the same layout with each signal's _Sig, for the one-pass encode/decode (None when `fields` is):
+    # (signal, start bit, mask, sign bit or 0, _Sig)
+    user_fields: tuple[tuple[str, int, int, int, _Sig], ...] | None = None   # encode: all but counter/CRC
+    all_fields: tuple[tuple[str, int, int, int, _Sig], ...] | None = None    # decode: every signal
+    user_set: frozenset = frozenset()
+    counter_field: tuple[int, int] | None = None   # (start bit, mask) of the counter
 
 
 def _build_sig(s) -> _Sig:
@@ -263,12 +269,21 @@ def _build_msg(m) -> _Msg:
     if cnt is not None and (cnt.is_signed or cnt.scale != 1 or cnt.offset != 0 or cnt.length > 8):
         raise ValueError(f"{m.name}.{cnt.name}: a counter must be an unscaled unsigned signal of <= 8 bits")
     special = {x.name for x in (cnt, crc) if x is not None}
+    fields = _int_layout(m)
+    user_fields = all_fields = counter_field = None
+    if fields is not None:
+        all_fields = tuple((n, start, mask, sign, sigs[n]) for n, start, mask, sign in fields)
+        user_fields = tuple(f for f in all_fields if f[0] not in special)
+        counter_field = next(((start, mask) for n, start, mask, _ in fields if cnt is not None and n == cnt.name),
+                             None)
     return _Msg(
         name=m.name, frame_id=m.frame_id, length=m.length, extended=m.is_extended_frame,
         sender=m.senders[0] if m.senders else None, cycle_s=dbcutil.cycle_time_s(m), sigs=sigs,
         user=tuple(s.name for s in m.signals if s.name not in special),
         counter=None if cnt is None else cnt.name, counter_mod=1 if cnt is None else 1 << cnt.length,
-        crc=None if crc is None else crc.name, crc_byte=crc_byte, cmsg=m, fields=_int_layout(m),
+        crc=None if crc is None else crc.name, crc_byte=crc_byte, cmsg=m, fields=fields,
+        user_fields=user_fields, all_fields=all_fields, counter_field=counter_field,
+        user_set=frozenset(s.name for s in m.signals if s.name not in special),
     )
 
 
@@ -371,6 +386,8 @@ class Codec:
         """
         info = self._info(name)
         clamp = self.clamp if clamp is None else clamp
+        if info.user_fields is not None and signals.keys() == info.user_set:
+            return self._encode_fast(info, signals, clamp, timestamp, channel)
         unknown = set(signals) - set(info.sigs)
         if unknown:
             raise ValueError(f"{name}: unknown signal(s) {sorted(unknown)}; signals are {list(info.sigs)}")
@@ -410,6 +427,35 @@ class Codec:
         self._sender_stats(info.sender)["tx"] += 1
         return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=bytes(data),
                            dlc=len(data), timestamp=timestamp, channel=channel)
+
+    def _encode_fast(self, info: _Msg, signals: dict[str, Any], clamp: bool, timestamp: float,
+                     channel: Any) -> can.Message:
+        """encode() of an integer-layout message given exactly its user signals (the usual call): the
+        same frame in one pass - raw value, range check and bit packing per signal; anything but an
+        in-range number (a label, NaN, a value to clamp or reject) goes through _to_raw."""
+        x = 0
+        for sname, start, mask, _, s in info.user_fields:
+            v = signals[sname]
+            t = type(v)
+            if (t is float or t is int) and s.lo - s.tol <= v <= s.hi + s.tol:   # False for NaN
+                r = round((v - s.offset) / s.scale)
+                r = s.raw_lo if r < s.raw_lo else s.raw_hi if r > s.raw_hi else r
+            else:
+                r = self._to_raw(info, s, v, clamp)
+            x |= (r & mask) << start          # & mask: two's complement of signed values
+        if info.counter is not None:
+            c = (self._tx_counter.get(info.name, -1) + 1) % info.counter_mod
+            self._tx_counter[info.name] = c
+            start, mask = info.counter_field
+            x |= (c & mask) << start
+        data = bytearray(x.to_bytes(info.length, "little"))
+        if info.crc is not None:
+            data[info.crc_byte] = crc8_sae_j1850(self._crc_payload(info, data))
+        self.stats.tx_frames += 1
+        self._msg_stats(info.name)["tx"] += 1
+        self._sender_stats(info.sender)["tx"] += 1
+        return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=bytes(data),
+                           dlc=info.length, timestamp=timestamp, channel=channel)
 
     def _to_raw(self, info: _Msg, s: _Sig, value: Any, clamp: bool) -> int | float:
         t = type(value)
@@ -491,53 +537,63 @@ class Codec:
                 self._event("bad_crc", info, fid, f"{info.name}: CRC 0x{got:02X}, computed 0x{want:02X}",
                             ch, ts, info.crc, got)
                 return None
-        try:
-            fields = info.fields
-            if fields is not None:
-                x = int.from_bytes(data, "little")
-                raw = {}
-                for sname, start, mask, sign in fields:
-                    r = (x >> start) & mask
-                    raw[sname] = r - (mask + 1) if sign and r & sign else r
-            else:
+        fast = info.all_fields
+        if fast is not None:           # integer layout (every DBC message): the frame is one little-endian int
+            x = int.from_bytes(data, "little")
+        else:
+            try:
                 raw = info.cmsg.decode(bytes(data), decode_choices=False, scaling=False)
-        except Exception as exc:
-            self._event("decode_error", info, fid, f"{info.name}: {exc}", ch, ts)
-            return None
+            except Exception as exc:
+                self._event("decode_error", info, fid, f"{info.name}: {exc}", ch, ts)
+                return None
         events: list[str] = []
         key = (fid, ch)
         self._last_rx[key] = ts
         self._timed_out.discard(key)
         counter = None
         if info.counter is not None:
-            counter = int(raw[info.counter])
+            if fast is not None:
+                start, mask = info.counter_field
+                counter = (x >> start) & mask
+            else:
+                counter = int(raw[info.counter])
             self._check_counter(info, key, counter, events, ch, ts)
         values: dict[str, float | int] = {}
-        for sname, r in raw.items():
-            s = info.sigs[sname]
-            if s.is_float:
-                v = float(r)
-                if math.isnan(v):
-                    events.append("nan")
-                    self._event("nan", info, fid, f"{info.name}.{sname} is NaN", ch, ts, sname, v)
+        if fast is not None:           # unpack, scale and range-check each signal in one pass
+            for sname, start, mask, sign, s in fast:
+                r = (x >> start) & mask
+                if sign and r & sign:
+                    r -= mask + 1
+                v = r if s.integral else r * s.scale + s.offset
+                if r < s.raw_lo or r > s.raw_hi:
+                    self._out_of_range(info, s, v, events, ch, ts)
+                values[sname] = v
+        else:                          # cantools' raw values (float, big-endian or multiplexed signals)
+            for sname, r in raw.items():
+                s = info.sigs[sname]
+                if s.is_float:
+                    v = float(r)
+                    if math.isnan(v):
+                        events.append("nan")
+                        self._event("nan", info, fid, f"{info.name}.{sname} is NaN", ch, ts, sname, v)
+                    elif v < s.lo or v > s.hi:
+                        self._out_of_range(info, s, v, events, ch, ts)
                     values[sname] = v
                     continue
-                if v < s.lo or v > s.hi:
-                    events.append("out_of_range")
-                    self._event("out_of_range", info, fid, f"{info.name}.{sname} = {v:g} outside "
-                                f"[{s.lo:g}, {s.hi:g}]", ch, ts, sname, v)
+                v = r if s.integral else r * s.scale + s.offset
+                if r < s.raw_lo or r > s.raw_hi:
+                    self._out_of_range(info, s, v, events, ch, ts)
                 values[sname] = v
-                continue
-            v = r if s.integral else r * s.scale + s.offset
-            if r < s.raw_lo or r > s.raw_hi:
-                events.append("out_of_range")
-                self._event("out_of_range", info, fid, f"{info.name}.{sname} = {v:g} {s.unit} outside "
-                            f"[{s.lo:g}, {s.hi:g}]", ch, ts, sname, v)
-            values[sname] = v
         st.rx_decoded += 1
         if not events:
             st.rx_ok += 1
         return Decoded(info.name, fid, values, ts, ch, info.sender, counter, tuple(events))
+
+    def _out_of_range(self, info: _Msg, s: _Sig, v, events: list[str], ch, ts) -> None:
+        events.append("out_of_range")
+        unit = f" {s.unit}" if s.unit else ""
+        self._event("out_of_range", info, info.frame_id, f"{info.name}.{s.name} = {v:g}{unit} outside "
+                    f"[{s.lo:g}, {s.hi:g}]", ch, ts, s.name, v)
 
     def _check_counter(self, info: _Msg, key, c: int, events: list[str], ch, ts) -> None:
         state = self._rx_counter.get(key)

@@ -363,3 +363,58 @@ def test_fast_pack_and_unpack_match_cantools(data):
     assert set(ref) == set(d.signals)
     for k, v in ref.items():
         assert d.signals[k] == pytest.approx(v, rel=1e-12, abs=1e-12), (m.name, k)
+
+
+def _phys_strategy(m, special):
+    """Physical values of every signal but Counter/CRC: raw integers inside the DBC [min, max], scaled."""
+    parts = {}
+    for s in m.signals:
+        if s.name in special:
+            continue
+        lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1)
+        a = (s.minimum - s.offset) / s.scale if s.minimum is not None else lo
+        b = (s.maximum - s.offset) / s.scale if s.maximum is not None else hi
+        a, b = sorted((a, b))
+        parts[s.name] = st.integers(max(lo, math.ceil(a - 1e-9)), min(hi, math.floor(b + 1e-9))).map(
+            lambda r, s=s: r * s.scale + s.offset if (s.scale, s.offset) != (1, 0) else r)
+    return st.fixed_dictionaries(parts)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_encode_matches_cantools_and_its_own_checked_path(data):
+    """Codec.encode of physical values (the one-pass path taken when exactly the user signals are given)
+    gives cantools' frame for the same values, with counter 0 and the CRC filled in; and the checked path
+    (taken when Counter is supplied explicitly) gives the same bytes."""
+    m = data.draw(st.sampled_from(_MSGS))
+    c = Codec()
+    info = c._info(m.name)  # noqa: SLF001
+    special = {n for n in (info.counter, info.crc) if n is not None}
+    phys = data.draw(_phys_strategy(m, special))
+    got = c.encode(m.name, phys)
+    raw = {s.name: (0 if s.name in special else round((phys[s.name] - s.offset) / s.scale)) for s in m.signals}
+    want = bytearray(m.encode(raw, scaling=False, padding=False, strict=False))
+    if info.crc is not None:
+        want[info.crc_byte] = _crc8_bitwise(bytes(want[:info.crc_byte]) + bytes(want[info.crc_byte + 1:]))
+    assert bytes(got.data) == bytes(want), m.name
+    assert (got.arbitration_id, got.dlc, got.is_extended_id) == (m.frame_id, m.length, False)
+    if info.counter is not None:
+        again = Codec().encode(m.name, {**phys, info.counter: 0})
+        assert bytes(again.data) == bytes(want)
+
+
+def test_encode_fast_path_keeps_labels_clamping_and_errors(codec, rec):
+    """Values the one-pass encode does not handle itself still behave as documented: VAL_ labels and
+    bools (same frame as their numbers), clamping (counted), NaN and out-of-range errors."""
+    db = cantools.database.load_file(__import__("dbc").HIL)
+    mode = {str(v): k for k, v in db.get_message_by_name("Drv1_Cmd").get_signal_by_name("Mode").choices.items()}
+    by_label = Codec().encode("Drv1_Cmd", {**DRV, "Enable": True})
+    by_number = Codec().encode("Drv1_Cmd", {**DRV, "Mode": mode["CURRENT"], "Enable": 1})
+    assert bytes(by_label.data) == bytes(by_number.data)
+    assert db.decode_message("Drv1_Cmd", bytes(by_label.data), decode_choices=False)["Mode"] == mode["CURRENT"]
+    codec.encode("Drv1_Cmd", {**DRV, "IqRef": 1e9}, clamp=True)
+    assert rec.kinds() == ["clamped"] and codec.stats.clamped == 1
+    with pytest.raises(ValueError, match="NaN"):
+        codec.encode("Drv1_Cmd", {**DRV, "IqRef": float("nan")})
+    with pytest.raises(ValueError, match="outside"):
+        codec.encode("Drv1_Cmd", {**DRV, "IqRef": 1e9})
