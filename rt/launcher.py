@@ -80,7 +80,7 @@ class Launcher:
     def __init__(self, cfg: RunConfig, echo=print):
         self.cfg = cfg
         self.echo = echo
-        self.sup = Supervisor(echo=echo, stop_timeout_s=60.0)   # telemetry compacts its .rrd at exit
+        self.sup = Supervisor(echo=echo, stop_timeout_s=60.0)
         self.record = Path(cfg.record or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{cfg.profile}")
         self.record.mkdir(parents=True, exist_ok=True)
         self._stop = False
@@ -118,9 +118,12 @@ class Launcher:
                 # on the private bus the telemetry node reads the plant's batched log stream (the same
                 # frames in the same order, rt/zenoh_can.py `stream="log"`) instead of every Zenoh sample
                 tel_url = f"{node_url}&stream=log" if cfg.bus is None else node_url
-                self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save",
-                                                       str(self.record / "telemetry.rrd")),
-                               essential=False, log_path=str(logs / "telemetry.log"))
+                from rt.telemetry import optimize_budget_s
+                rrd = str(self.record / "telemetry.rrd")
+                # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
+                self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd),
+                               essential=False, log_path=str(logs / "telemetry.log"),
+                               stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd))
         for node, a in CONTROLLER_ARGS.items():
             if node in cfg.external:
                 continue
@@ -172,6 +175,7 @@ class Launcher:
                     break
                 time.sleep(0.2)
         finally:
+            self._say_telemetry_compacts()
             self.sup.stop_all(order=["PLANT"])
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
@@ -183,6 +187,12 @@ class Launcher:
         if self._stop:
             rc = rc or 130
         return rc
+
+    def _say_telemetry_compacts(self) -> None:
+        rrd = self.record / "telemetry.rrd"
+        if "TELEMETRY" in self.sup.procs and self.sup.alive("TELEMETRY") and rrd.exists():
+            self.echo(f"[launcher] TELEMETRY compacts {rrd} ({rrd.stat().st_size / 1e6:.0f} MB) before it "
+                      f"exits: about 0.1 s per MB")
 
     def write_summary(self, rc: int) -> dict | None:
         from rt.summary import write_summary
@@ -196,6 +206,8 @@ class Launcher:
         if self.died:
             s.setdefault("faults", {})["processes_died"] = self.died
         s["record"] = {"dir": str(self.record), "can_blf": "can.blf", "can_log": "can.log"}
+        if (self.record / "telemetry.rrd").exists():
+            s["record"]["telemetry_rrd"] = "telemetry.rrd"
         write_summary(s, self.record)
         return s
 
@@ -210,7 +222,8 @@ def run(cfg: RunConfig, echo=print) -> int:
     s = la.write_summary(rc)
     if s is not None:
         echo(format_summary(s))
-        echo(f"[launcher] record: {la.record}/summary.json, can.blf, can.log")
+        files = ", ".join(v for k, v in s["record"].items() if k != "dir")
+        echo(f"[launcher] record: {la.record}/summary.json, {files}")
     else:
         echo("[launcher] no plant summary was written")
         rc = rc or 1

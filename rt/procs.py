@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 _PR_SET_PDEATHSIG = 1
 
@@ -35,6 +36,9 @@ class Proc:
     essential: bool = True
     log_path: str | None = None
     env: dict | None = None
+    # seconds stop_all() waits for this process after SIGTERM before SIGKILL: a number, a callable asked
+    # at stop time (e.g. from the size of a file the process finishes at exit), or None: the supervisor's
+    stop_timeout_s: float | Callable[[], float] | None = None
     _log_file: object = field(default=None, repr=False)
 
 
@@ -53,8 +57,9 @@ class Supervisor:
         self.failures: list[tuple[str, int]] = []
 
     def start(self, name: str, argv: list[str], *, essential: bool = True, log_path: str | None = None,
-              env: dict | None = None) -> Proc:
-        p = Proc(name=name, argv=argv, essential=essential, log_path=log_path, env=env)
+              env: dict | None = None, stop_timeout_s: float | Callable[[], float] | None = None) -> Proc:
+        p = Proc(name=name, argv=argv, essential=essential, log_path=log_path, env=env,
+                 stop_timeout_s=stop_timeout_s)
         self.procs[name] = p
         self._spawn(p)
         return p
@@ -117,20 +122,31 @@ class Supervisor:
                     p.popen.send_signal(signal.SIGTERM)
                 except ProcessLookupError:
                     pass
-        deadline = time.monotonic() + self.stop_timeout_s
+        t0 = time.monotonic()
         for p in self.procs.values():
             if p.popen is None:
                 continue
+            limit = self._stop_timeout(p)
             try:
-                p.returncode = p.popen.wait(max(0.0, deadline - time.monotonic()))
+                p.returncode = p.popen.wait(max(0.0, t0 + limit - time.monotonic()))
             except subprocess.TimeoutExpired:
-                self.echo(f"[launcher] {p.name} did not stop within {self.stop_timeout_s:.0f} s: killing it")
+                self.echo(f"[launcher] {p.name} did not stop within {limit:.0f} s: killing it")
                 p.popen.kill()
                 p.returncode = p.popen.wait()
         for p in self.procs.values():
             if p._log_file:
                 p._log_file.close()
                 p._log_file = None
+
+
+    def _stop_timeout(self, p: Proc) -> float:
+        t = p.stop_timeout_s
+        if callable(t):
+            try:
+                t = float(t())
+            except Exception:  # noqa: BLE001 - a broken estimate must not keep a process alive forever
+                t = None
+        return self.stop_timeout_s if t is None else t
 
 
 def describe_exit(rc: int) -> str:

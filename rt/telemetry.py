@@ -811,18 +811,40 @@ def rerun_executable() -> str:
     return found
 
 
-def optimize_rrd(path: str, timeout: float = 600.0) -> None:
-    """`rerun rrd optimize` in place: compact chunks and write a footer (manifest) for random access."""
+# `rerun rrd optimize` speed on the 2-core reference machine: ~0.08 s per MB of .rrd (64 s for the 785 MiB
+# of an LP1 `make run`); the budget allows three times that, and at least 60 s
+OPTIMIZE_S_PER_MB = 0.25
+OPTIMIZE_MIN_S = 60.0
+
+
+def optimize_budget_s(path: str) -> float:
+    """Seconds to allow `optimize_rrd(path)` (from the file's size now)."""
+    try:
+        mb = os.path.getsize(path) / 1e6
+    except OSError:
+        mb = 0.0
+    return max(OPTIMIZE_MIN_S, OPTIMIZE_S_PER_MB * mb)
+
+
+def optimize_rrd(path: str, timeout: float | None = None) -> None:
+    """`rerun rrd optimize` in place: compact chunks and write a footer (manifest) for random access.
+    The result goes to `<path>.optimizing` and replaces `path` only when complete; on failure, timeout
+    (default optimize_budget_s) or interruption (KeyboardInterrupt, SystemExit) the child is killed,
+    the partial file removed and `path` left as it was."""
     import subprocess
     tmp = f"{path}.optimizing"
-    r = subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", tmp], env=analytics_off_env(),
-                       capture_output=True, text=True, timeout=timeout)
-    if r.returncode != 0:
+    timeout = optimize_budget_s(path) if timeout is None else timeout
+    try:
+        r = subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", tmp], env=analytics_off_env(),
+                           capture_output=True, text=True, timeout=timeout, preexec_fn=_die_with_parent)
+        if r.returncode != 0:
+            raise RuntimeError(f"rerun rrd optimize failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+    except BaseException:
         try:
             os.unlink(tmp)
         except OSError:
             pass
-        raise RuntimeError(f"rerun rrd optimize failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+        raise
     os.replace(tmp, path)
 
 

@@ -713,3 +713,25 @@ def test_connect_streams_to_a_running_server(tmp_path, _quiet_home):
         data = read_rrd(out)
     assert len(data["/can/Batt_Status/Vbatt"]["v"]) == counts["Batt_Status"]
     assert len(data["/can/SimClock/SimTime"]["v"]) == counts["SimClock"]
+
+
+def test_optimize_that_cannot_finish_leaves_the_recording_as_it_was(run300, tmp_path):
+    """A compaction cut short (here: a timeout far below what `rerun rrd optimize` needs) kills the
+    child, removes the partial `.optimizing` file and keeps the live file byte for byte; the budget the
+    launcher waits for grows with the file."""
+    import subprocess
+
+    from rt.telemetry import OPTIMIZE_MIN_S, optimize_budget_s, optimize_rrd
+    raw = run300[4].parent / "raw.rrd"
+    path = tmp_path / "live.rrd"
+    shutil.copy(raw, path)
+    before = path.read_bytes()
+    with pytest.raises(subprocess.TimeoutExpired):
+        optimize_rrd(str(path), timeout=0.001)
+    assert path.read_bytes() == before
+    assert not (tmp_path / "live.rrd.optimizing").exists()
+    assert optimize_budget_s(str(path)) == OPTIMIZE_MIN_S          # small file: the floor
+    big = tmp_path / "big.rrd"
+    with open(big, "wb") as f:
+        f.truncate(1_000_000_000)                                  # 1 GB (sparse)
+    assert optimize_budget_s(str(big)) > 3 * 0.08 * 1000           # 3x the ~0.08 s/MB measured here

@@ -136,8 +136,37 @@ def run(args) -> int:
             for s, h in old.items():
                 signal.signal(s, h)
         if not args.no_optimize and sinks is not None and sinks.save:
-            from rt.telemetry import optimize_rrd
-            try:
-                optimize_rrd(sinks.save)
-            except (OSError, RuntimeError) as exc:
-                print(f"beips telemetry: {exc} (the unoptimized file is kept)", file=sys.stderr)
+            _optimize(sinks.save)
+
+
+def _optimize(path: str) -> None:
+    """Compact the recording and add its footer, saying so (an LP1 run's file takes about a minute);
+    SIGTERM/SIGINT meanwhile stop the compaction and keep the valid, unoptimized file."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rt.telemetry import optimize_budget_s, optimize_rrd
+
+    def _interrupt(signum, _frame):
+        raise KeyboardInterrupt
+
+    mb = os.path.getsize(path) / 1e6 if os.path.exists(path) else 0.0
+    print(f"beips telemetry: compacting {path} ({mb:.0f} MB; `rerun rrd optimize`, allowing "
+          f"{optimize_budget_s(path):.0f} s)", file=sys.stderr, flush=True)
+    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.monotonic()
+    try:
+        optimize_rrd(path)
+    except (OSError, RuntimeError, subprocess.TimeoutExpired) as exc:
+        print(f"beips telemetry: {exc} (the unoptimized file is kept)", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("beips telemetry: compaction interrupted (the unoptimized file is kept)", file=sys.stderr)
+    else:
+        print(f"beips telemetry: compacted in {time.monotonic() - t0:.0f} s to "
+              f"{os.path.getsize(path) / 1e6:.0f} MB", file=sys.stderr)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -1,0 +1,47 @@
+"""rt.procs.Supervisor: per-process stop timeouts (the telemetry node compacts its recording at exit)."""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+from rt.procs import Supervisor
+
+# exits 0 one second after SIGTERM (as a node that finishes a file at exit), prints when it got it
+SLOW_EXIT = ("import signal, sys, time\n"
+             "def h(*a):\n"
+             "    print('term', flush=True); time.sleep(1.0); sys.exit(0)\n"
+             "signal.signal(signal.SIGTERM, h)\n"
+             "print('ready', flush=True)\n"
+             "while True: time.sleep(0.05)\n")
+
+
+def _start(sup, name, tmp_path, **kw):
+    log = tmp_path / f"{name}.log"
+    p = sup.start(name, [sys.executable, "-c", SLOW_EXIT], log_path=str(log), **kw)
+    deadline = time.monotonic() + 10
+    while "ready" not in log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return p
+
+
+def test_a_process_gets_its_own_stop_timeout(tmp_path):
+    said = []
+    sup = Supervisor(stop_timeout_s=0.2, echo=said.append)
+    hurried = _start(sup, "HURRIED", tmp_path)                        # the supervisor's 0.2 s
+    patient = _start(sup, "PATIENT", tmp_path, stop_timeout_s=5.0)
+    asked = []
+    estimated = _start(sup, "ESTIMATED", tmp_path, stop_timeout_s=lambda: asked.append(1) or 5.0)
+    sup.stop_all()
+    assert patient.returncode == 0 and estimated.returncode == 0      # finished their exit work
+    assert asked == [1]                                               # asked at stop time, once
+    assert hurried.returncode == -signal.SIGKILL
+    assert said == ["[launcher] HURRIED did not stop within 0 s: killing it"]
+
+
+def test_a_broken_estimate_falls_back_to_the_supervisor_timeout(tmp_path):
+    said = []
+    sup = Supervisor(stop_timeout_s=0.2, echo=said.append)
+    p = _start(sup, "BROKEN", tmp_path, stop_timeout_s=lambda: 1 / 0)
+    sup.stop_all()
+    assert p.returncode == -signal.SIGKILL and said and "BROKEN" in said[0]
