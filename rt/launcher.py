@@ -76,6 +76,12 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
     return f"{url}&lane={lane}" if lane else f"{url}&accept_from={PLANT_TAG}"
 
 
+# The telemetry node is an observer: at nice +10 it yields the CPU to the plant and the controllers when
+# they compete for it (lockstep `make run` on 2 cores: median 7.2x vs 6.55x real time at nice 0, six
+# interleaved pairs) and catches up in their idle time; it still records every frame.
+TELEMETRY_NICE = 10
+
+
 class Launcher:
     def __init__(self, cfg: RunConfig, echo=print):
         self.cfg = cfg
@@ -123,7 +129,7 @@ class Launcher:
                 # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
                 self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd),
                                essential=False, log_path=str(logs / "telemetry.log"),
-                               stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd))
+                               stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)
         for node, a in CONTROLLER_ARGS.items():
             if node in cfg.external:
                 continue

@@ -6,6 +6,7 @@ Children get PR_SET_PDEATHSIG(SIGTERM) so a SIGKILLed launcher leaves no orphans
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import signal
 import subprocess
@@ -17,13 +18,15 @@ from typing import Callable
 _PR_SET_PDEATHSIG = 1
 
 
-def _child_setup() -> None:  # runs in the child between fork and exec
+def _child_setup(nice: int = 0) -> None:  # runs in the child between fork and exec
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except Exception:  # noqa: BLE001 - best effort (non-Linux)
         pass
     os.setpgrp()  # own process group: Ctrl-C at the terminal reaches the launcher only
+    if nice:
+        os.nice(nice)
 
 
 @dataclass
@@ -39,6 +42,7 @@ class Proc:
     # seconds stop_all() waits for this process after SIGTERM before SIGKILL: a number, a callable asked
     # at stop time (e.g. from the size of a file the process finishes at exit), or None: the supervisor's
     stop_timeout_s: float | Callable[[], float] | None = None
+    nice: int = 0          # added to the process's nice value (an observer yields the CPU to the loop)
     _log_file: object = field(default=None, repr=False)
 
 
@@ -57,9 +61,10 @@ class Supervisor:
         self.failures: list[tuple[str, int]] = []
 
     def start(self, name: str, argv: list[str], *, essential: bool = True, log_path: str | None = None,
-              env: dict | None = None, stop_timeout_s: float | Callable[[], float] | None = None) -> Proc:
+              env: dict | None = None, stop_timeout_s: float | Callable[[], float] | None = None,
+              nice: int = 0) -> Proc:
         p = Proc(name=name, argv=argv, essential=essential, log_path=log_path, env=env,
-                 stop_timeout_s=stop_timeout_s)
+                 stop_timeout_s=stop_timeout_s, nice=nice)
         self.procs[name] = p
         self._spawn(p)
         return p
@@ -73,7 +78,7 @@ class Supervisor:
         if p.env:
             env.update(p.env)
         p.popen = subprocess.Popen(p.argv, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                   preexec_fn=_child_setup, env=env)
+                                   preexec_fn=functools.partial(_child_setup, p.nice), env=env)
         p.returncode = None
 
     def restart(self, name: str) -> None:

@@ -45,3 +45,15 @@ def test_a_broken_estimate_falls_back_to_the_supervisor_timeout(tmp_path):
     p = _start(sup, "BROKEN", tmp_path, stop_timeout_s=lambda: 1 / 0)
     sup.stop_all()
     assert p.returncode == -signal.SIGKILL and said and "BROKEN" in said[0]
+
+
+def test_nice_is_added_to_the_child_only(tmp_path):
+    import os
+    sup = Supervisor(stop_timeout_s=5.0, echo=lambda *a: None)
+    log = tmp_path / "n.log"
+    base = os.nice(0)
+    sup.start("OBSERVER", [sys.executable, "-c", "import os; print(os.nice(0))"], log_path=str(log), nice=7)
+    assert sup.wait("OBSERVER", timeout=20) == 0
+    sup.stop_all()
+    assert int(log.read_text().split()[-1]) == min(base + 7, 19)
+    assert os.nice(0) == base

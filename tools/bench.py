@@ -475,7 +475,7 @@ def ph_lockstep_zenoh_telemetry(cfg) -> dict:
 def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
-    from rt.launcher import PLANT_TAG, controller_url
+    from rt.launcher import PLANT_TAG, TELEMETRY_NICE, controller_url
     from rt.plant_node import PlantNode, PlantNodeConfig
     from rt.procs import Supervisor
     dur = load_profile("LP1").duration
@@ -494,7 +494,7 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
                 from rt.procs import beips_argv
                 sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
                                                   str(Path(td) / "tel.rrd")),
-                          essential=False, log_path=str(Path(td) / "telemetry.log"))
+                          essential=False, log_path=str(Path(td) / "telemetry.log"), nice=TELEMETRY_NICE)
             for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120")).items():
                 if tagged:
                     i = argv.index("--bus") + 1
