@@ -577,7 +577,7 @@ class Codec:
                         events.append("nan")
                         self._event("nan", info, fid, f"{info.name}.{sname} is NaN", ch, ts, sname, v)
                     elif v < s.lo or v > s.hi:
-                        self._out_of_range(info, s, v, events, ch, ts)
+                        self._out_of_range(info, s, v, events, ch, ts, unit=False)
                     values[sname] = v
                     continue
                 v = r if s.integral else r * s.scale + s.offset
@@ -589,10 +589,10 @@ class Codec:
             st.rx_ok += 1
         return Decoded(info.name, fid, values, ts, ch, info.sender, counter, tuple(events))
 
-    def _out_of_range(self, info: _Msg, s: _Sig, v, events: list[str], ch, ts) -> None:
+    def _out_of_range(self, info: _Msg, s: _Sig, v, events: list[str], ch, ts, unit: bool = True) -> None:
         events.append("out_of_range")
-        unit = f" {s.unit}" if s.unit else ""
-        self._event("out_of_range", info, info.frame_id, f"{info.name}.{s.name} = {v:g}{unit} outside "
+        value = f"{v:g} {s.unit}" if unit else f"{v:g}"
+        self._event("out_of_range", info, info.frame_id, f"{info.name}.{s.name} = {value} outside "
                     f"[{s.lo:g}, {s.hi:g}]", ch, ts, s.name, v)
 
     def _check_counter(self, info: _Msg, key, c: int, events: list[str], ch, ts) -> None:

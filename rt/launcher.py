@@ -77,8 +77,9 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
 
 
 # The telemetry node is an observer: at nice +10 it yields the CPU to the plant and the controllers when
-# they compete for it (lockstep `make run` on 2 cores: median 7.2x vs 6.55x real time at nice 0, six
-# interleaved pairs) and catches up in their idle time; it still records every frame.
+# they compete for it (lockstep `make run` topology on 2 cores: median 6.25x vs 5.85x real time at nice 0,
+# four interleaved pairs, tools/bench.py lockstep_zenoh_telemetry) and catches up in their idle time; it
+# still records every frame (the plant waits for it to subscribe before the first step).
 TELEMETRY_NICE = 10
 
 
@@ -90,9 +91,12 @@ class Launcher:
         self.record = Path(cfg.record or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{cfg.profile}")
         self.record.mkdir(parents=True, exist_ok=True)
         self._stop = False
+        self._stopping = False
         self.died: list[str] = []
 
     def _on_signal(self, signum, frame):
+        if self._stopping:     # a second Ctrl-C / SIGTERM while the nodes finish: tell them to hurry
+            self.sup.signal_all(signal.SIGTERM)   # (the telemetry node then keeps its unoptimized .rrd)
         self._stop = True
 
     def start(self) -> None:
@@ -111,25 +115,30 @@ class Launcher:
             plant_args += ["--external", *cfg.external]
         if not cfg.progress:
             plant_args.append("--no-progress")
+        telemetry = cfg.telemetry
+        if telemetry:
+            try:
+                import rt.commands.telemetry  # noqa: F401
+            except ModuleNotFoundError:
+                telemetry = False
+        if telemetry and cfg.bus is None:
+            # on the private bus the telemetry node reads the plant's log stream, which carries only what is
+            # sent after it subscribed: the plant waits for it (it starts at nice +10, importing Rerun)
+            plant_args += ["--wait-log-reader", "120"]
         plant_args += list(cfg.extra_plant_args)
         # the plant listens first (it owns the Zenoh endpoint); the others connect to it
         self.sup.start("PLANT", beips_argv(*plant_args))
         time.sleep(0.3)
-        if cfg.telemetry:
-            try:
-                import rt.commands.telemetry  # noqa: F401
-            except ModuleNotFoundError:
-                pass
-            else:
-                # on the private bus the telemetry node reads the plant's batched log stream (the same
-                # frames in the same order, rt/zenoh_can.py `stream="log"`) instead of every Zenoh sample
-                tel_url = f"{node_url}&stream=log" if cfg.bus is None else node_url
-                from rt.telemetry import optimize_budget_s
-                rrd = str(self.record / "telemetry.rrd")
-                # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
-                self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd),
-                               essential=False, log_path=str(logs / "telemetry.log"),
-                               stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)
+        if telemetry:
+            # on the private bus the telemetry node reads the plant's batched log stream (the same
+            # frames in the same order, rt/zenoh_can.py `stream="log"`) instead of every Zenoh sample
+            tel_url = f"{node_url}&stream=log" if cfg.bus is None else node_url
+            from rt.telemetry import optimize_budget_s
+            rrd = str(self.record / "telemetry.rrd")
+            # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
+            self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd),
+                           essential=False, log_path=str(logs / "telemetry.log"),
+                           stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)
         for node, a in CONTROLLER_ARGS.items():
             if node in cfg.external:
                 continue
@@ -181,6 +190,7 @@ class Launcher:
                     break
                 time.sleep(0.2)
         finally:
+            self._stopping = True
             self._say_telemetry_compacts()
             self.sup.stop_all(order=["PLANT"])
             signal.signal(signal.SIGINT, old_int)
@@ -198,7 +208,7 @@ class Launcher:
         rrd = self.record / "telemetry.rrd"
         if "TELEMETRY" in self.sup.procs and self.sup.alive("TELEMETRY") and rrd.exists():
             self.echo(f"[launcher] TELEMETRY compacts {rrd} ({rrd.stat().st_size / 1e6:.0f} MB) before it "
-                      f"exits: about 0.1 s per MB")
+                      f"exits: about 0.1 s per MB (Ctrl-C: skip, keeping the unoptimized file)")
 
     def write_summary(self, rc: int) -> dict | None:
         from rt.summary import write_summary

@@ -91,6 +91,9 @@ class PlantNodeConfig:
     progress: bool = True
     startup_timeout_s: float = 60.0        # lockstep: time for the controllers to join at step 0
     resend_s: float = 1.0                  # lockstep: re-send the first step's burst this often
+    wait_log_s: float = 0.0                # before the first step, wait up to this long for a reader of the
+                                           # zenoh log stream (the launcher's telemetry node), so that it
+                                           # records from t = 0
     faults: str | None = None              # fault scenario file (rt/faults.py), timed events
     control: bool | None = None            # answer `beips fault` on the Zenoh control key (None: on zenoh buses)
     az_stuck_s: float = 2.0                # azimuth monitor: servo not moving with an error > az_stuck_deg
@@ -684,6 +687,8 @@ class PlantNode:
             bar = tqdm(total=round(t_end), initial=round(self.t), unit="sim-s", file=sys.stderr,
                        desc=f"plant {self.profile.name} {self.cfg.mode}", dynamic_ncols=True, mininterval=1.0)
         try:
+            if self.k == self._first_step:
+                self._wait_log_reader()
             if self.cfg.mode == "lockstep":
                 while self.k < n_end and not self.stopped:
                     self.lockstep_step()
@@ -707,6 +712,15 @@ class PlantNode:
             if bar is not None:
                 bar.update(round(self.t) - bar.n)
                 bar.close()
+
+    def _wait_log_reader(self) -> None:
+        wait = getattr(self.bus, "wait_log_subscriber", None)
+        if self.cfg.wait_log_s <= 0 or wait is None:
+            return
+        if not wait(self.cfg.wait_log_s):
+            self.fault_log.append(f"no log-stream reader after {self.cfg.wait_log_s:g} s: started without it")
+            print(f"plant: no log-stream reader (telemetry) after {self.cfg.wait_log_s:g} s: starting without it",
+                  file=sys.stderr)
 
     def stop(self) -> None:
         self.stopped = True

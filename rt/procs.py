@@ -40,9 +40,12 @@ class Proc:
     log_path: str | None = None
     env: dict | None = None
     # seconds stop_all() waits for this process after SIGTERM before SIGKILL: a number, a callable asked
-    # at stop time (e.g. from the size of a file the process finishes at exit), or None: the supervisor's
+    # at stop time (e.g. from the size of a file the process finishes at exit), or None for the
+    # supervisor's default
     stop_timeout_s: float | Callable[[], float] | None = None
-    nice: int = 0          # added to the process's nice value (an observer yields the CPU to the loop)
+    # added to the child's nice value (an observer yields the CPU to the loop); a negative one needs
+    # CAP_SYS_NICE, without it starting the process fails
+    nice: int = 0
     _log_file: object = field(default=None, repr=False)
 
 
@@ -135,14 +138,13 @@ class Supervisor:
             try:
                 p.returncode = p.popen.wait(max(0.0, t0 + limit - time.monotonic()))
             except subprocess.TimeoutExpired:
-                self.echo(f"[launcher] {p.name} did not stop within {limit:.0f} s: killing it")
+                self.echo(f"[launcher] {p.name} did not stop within {limit:g} s: killing it")
                 p.popen.kill()
                 p.returncode = p.popen.wait()
         for p in self.procs.values():
             if p._log_file:
                 p._log_file.close()
                 p._log_file = None
-
 
     def _stop_timeout(self, p: Proc) -> float:
         t = p.stop_timeout_s

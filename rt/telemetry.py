@@ -834,17 +834,23 @@ def optimize_rrd(path: str, timeout: float | None = None) -> None:
     import subprocess
     tmp = f"{path}.optimizing"
     timeout = optimize_budget_s(path) if timeout is None else timeout
+    p = subprocess.Popen([rerun_executable(), "rrd", "optimize", str(path), "-o", tmp], env=analytics_off_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        r = subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", tmp], env=analytics_off_env(),
-                           capture_output=True, text=True, timeout=timeout, preexec_fn=_die_with_parent)
-        if r.returncode != 0:
-            raise RuntimeError(f"rerun rrd optimize failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+        _, err = p.communicate(timeout=timeout)
+        if p.returncode != 0:
+            raise RuntimeError(f"rerun rrd optimize failed ({p.returncode}): {err.strip()[-500:]}")
     except BaseException:
+        p.kill()
+        p.wait()
         try:
             os.unlink(tmp)
         except OSError:
             pass
         raise
+    finally:
+        for f in (p.stdout, p.stderr):
+            f.close()
     os.replace(tmp, path)
 
 

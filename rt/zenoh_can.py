@@ -781,11 +781,7 @@ class ZenohBus(BusABC):
         no `stream="log"` bus subscribes - nothing is encoded then)."""
         if self._closed:
             raise CanOperationError("zenoh bus is shut down: cannot publish")
-        if self._log_pub is None:
-            self._log_pub = self._shared.session.declare_publisher(
-                self.log_key, congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE)
-        if not frames or not self._log_pub.matching_status.matching:
+        if not frames or not self._log_publisher().matching_status.matching:
             return 0
         seq, sender = self._log_seq, self._log_sender
         payload = b"".join(encode_frame(m, sender, seq + i, ts) for i, (m, ts) in enumerate(frames))
@@ -795,6 +791,26 @@ class ZenohBus(BusABC):
             raise CanOperationError(f"zenoh put failed: {exc}") from exc
         self._log_seq = (seq + len(frames)) & 0xFFFFFFFF
         return len(frames)
+
+    def _log_publisher(self):
+        if self._log_pub is None:
+            self._log_pub = self._shared.session.declare_publisher(
+                self.log_key, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+        return self._log_pub
+
+    def wait_log_subscriber(self, timeout: float = 10.0) -> bool:
+        """Block until a `stream="log"` bus subscribes to this segment's log stream (publish_log publishes
+        nothing before that); True if one did within `timeout` s."""
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down")
+        pub = self._log_publisher()
+        deadline = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
+        return True
 
     def send_many(self, msgs) -> None:
         """Send several frames in one Zenoh sample (one network message, one callback on each receiver),

@@ -32,11 +32,12 @@ def test_a_process_gets_its_own_stop_timeout(tmp_path):
     patient = _start(sup, "PATIENT", tmp_path, stop_timeout_s=5.0)
     asked = []
     estimated = _start(sup, "ESTIMATED", tmp_path, stop_timeout_s=lambda: asked.append(1) or 5.0)
+    assert asked == []                                                # not at start
     sup.stop_all()
     assert patient.returncode == 0 and estimated.returncode == 0      # finished their exit work
     assert asked == [1]                                               # asked at stop time, once
     assert hurried.returncode == -signal.SIGKILL
-    assert said == ["[launcher] HURRIED did not stop within 0 s: killing it"]
+    assert said == ["[launcher] HURRIED did not stop within 0.2 s: killing it"]
 
 
 def test_a_broken_estimate_falls_back_to_the_supervisor_timeout(tmp_path):
@@ -57,3 +58,20 @@ def test_nice_is_added_to_the_child_only(tmp_path):
     sup.stop_all()
     assert int(log.read_text().split()[-1]) == min(base + 7, 19)
     assert os.nice(0) == base
+
+
+def test_a_signal_while_the_launcher_stops_its_nodes_is_forwarded(tmp_path):
+    """`beips run`: the first Ctrl-C/SIGTERM only asks the launcher to stop; one arriving while it waits
+    for the nodes to finish (the telemetry node compacting its recording) is passed on as SIGTERM, so
+    they stop at once."""
+    from rt.launcher import Launcher, RunConfig
+    la = Launcher(RunConfig(record=str(tmp_path / "rec")), echo=lambda *a: None)
+    node = _start(la.sup, "SLOW", tmp_path)
+    log = tmp_path / "SLOW.log"
+    la._on_signal(signal.SIGINT, None)          # running: only flags the stop
+    time.sleep(0.3)
+    assert la._stop and "term" not in log.read_text()
+    la._stopping = True                         # as supervise() does before stop_all()
+    la._on_signal(signal.SIGINT, None)
+    assert la.sup.wait("SLOW", timeout=10) == 0 and "term" in log.read_text()
+    assert node.returncode == 0

@@ -715,23 +715,88 @@ def test_connect_streams_to_a_running_server(tmp_path, _quiet_home):
     assert len(data["/can/SimClock/SimTime"]["v"]) == counts["SimClock"]
 
 
-def test_optimize_that_cannot_finish_leaves_the_recording_as_it_was(run300, tmp_path):
-    """A compaction cut short (here: a timeout far below what `rerun rrd optimize` needs) kills the
-    child, removes the partial `.optimizing` file and keeps the live file byte for byte; the budget the
-    launcher waits for grows with the file."""
+# stands in for the rerun CLI in the compaction tests below: writes part of its `-o` file, records its pid,
+# then works "forever" - the process handling around it is what is tested, not rerun
+_SLOW_RERUN = """#!{python}
+import os, sys, time
+out = sys.argv[sys.argv.index("-o") + 1]
+open(out + ".pid", "w").write(str(os.getpid()))
+with open(out, "wb") as f:
+    f.write(b"partial")
+time.sleep(60)
+"""
+
+
+def _slow_rerun(tmp_path, monkeypatch):
+    import sys
+
+    import rt.telemetry as tel
+    exe = tmp_path / "slow-rerun"
+    exe.write_text(_SLOW_RERUN.format(python=sys.executable))
+    exe.chmod(0o755)
+    monkeypatch.setattr(tel, "rerun_executable", lambda: str(exe))
+    path = tmp_path / "live.rrd"
+    path.write_bytes(b"live recording " * 1000)
+    return path, path.read_bytes()
+
+
+def _gone(pid_file) -> bool:
+    """The compactor process no longer exists (killed and reaped)."""
+    pid = int(pid_file.read_text())
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_compaction_that_times_out_leaves_the_recording_as_it_was(tmp_path, monkeypatch):
+    """optimize_rrd past its budget: the compactor is killed, its partial output removed and the live
+    file left byte for byte; the budget the launcher waits for grows with the file."""
     import subprocess
 
     from rt.telemetry import OPTIMIZE_MIN_S, optimize_budget_s, optimize_rrd
-    raw = run300[4].parent / "raw.rrd"
-    path = tmp_path / "live.rrd"
-    shutil.copy(raw, path)
-    before = path.read_bytes()
+    path, before = _slow_rerun(tmp_path, monkeypatch)
     with pytest.raises(subprocess.TimeoutExpired):
-        optimize_rrd(str(path), timeout=0.001)
+        optimize_rrd(str(path), timeout=2.0)
     assert path.read_bytes() == before
     assert not (tmp_path / "live.rrd.optimizing").exists()
+    assert _gone(tmp_path / "live.rrd.optimizing.pid")
     assert optimize_budget_s(str(path)) == OPTIMIZE_MIN_S          # small file: the floor
     big = tmp_path / "big.rrd"
     with open(big, "wb") as f:
         f.truncate(1_000_000_000)                                  # 1 GB (sparse)
     assert optimize_budget_s(str(big)) > 3 * 0.08 * 1000           # 3x the ~0.08 s/MB measured here
+
+
+def test_sigterm_during_compaction_keeps_the_unoptimized_file(tmp_path, monkeypatch, capsys):
+    """`beips telemetry` stopping: a SIGTERM while the recording is compacted (the launcher's second
+    Ctrl-C) ends the compaction - compactor killed, partial output removed, the live file kept - and the
+    node says so; the previous SIGTERM handler is back afterwards."""
+    import signal
+    import threading
+
+    from rt.commands.telemetry import _optimize
+    path, before = _slow_rerun(tmp_path, monkeypatch)
+    partial = tmp_path / "live.rrd.optimizing"
+
+    def _term_when_started():
+        deadline = time.monotonic() + 20
+        while not partial.exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    before_handler = signal.getsignal(signal.SIGTERM)
+    t = threading.Thread(target=_term_when_started)
+    t0 = time.monotonic()
+    t.start()
+    _optimize(str(path))
+    t.join()
+    assert time.monotonic() - t0 < 30                              # not the compactor's 60 s
+    assert "compaction interrupted (the unoptimized file is kept)" in capsys.readouterr().err
+    assert path.read_bytes() == before and not partial.exists()
+    assert _gone(tmp_path / "live.rrd.optimizing.pid")
+    assert signal.getsignal(signal.SIGTERM) is before_handler

@@ -394,11 +394,12 @@ def test_log_stream_across_processes():
                1.7e9 + 0.001 * i) for i in range(300)]
     try:
         assert bus.publish_log(frames[:5]) == 0          # no log subscriber yet: nothing published
+        t0 = time.monotonic()
+        assert not bus.wait_log_subscriber(0.3)          # ... and waiting for one times out
+        assert time.monotonic() - t0 >= 0.3
         with Child.script(PEER, "logread", ch, json.dumps(connect_opts(port)), len(frames)) as c:
             assert c.json(key="ready")
-            deadline = time.monotonic() + 10
-            while not bus._log_pub.matching_status.matching and time.monotonic() < deadline:   # noqa: SLF001
-                time.sleep(0.05)
+            assert bus.wait_log_subscriber(10)           # what the plant does before its first step
             for i in range(0, len(frames), 100):
                 assert bus.publish_log(frames[i:i + 100]) == 100
             rep = c.json(key="frames", timeout=30)

@@ -502,7 +502,8 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
                                              mode="lockstep" if lanes else None)
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
             node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
-                                                  progress=False, ack_timeout_s=30.0), echo=lambda *a: None)
+                                                  progress=False, ack_timeout_s=30.0,
+                                                  wait_log_s=120.0 if telemetry else 0.0), echo=lambda *a: None)
             acc = _Acc(node)
             # startup = process start until the first step was acknowledged by all four
             node.run(until=0.01)

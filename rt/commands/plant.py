@@ -39,6 +39,10 @@ def add_arguments(p) -> None:
                    help="lockstep: seconds to wait for a controller's acknowledge before failing (default 5)")
     p.add_argument("--startup-timeout", type=float, default=120.0,
                    help="lockstep: seconds to wait at step 0 for every controller to join (default 120)")
+    p.add_argument("--wait-log-reader", type=float, default=0.0, metavar="S",
+                   help="zenoh: before the first step wait up to S s for a reader of the plant's log stream "
+                        "(`beips telemetry --bus zenoh:...&stream=log`), so that it records from t = 0 "
+                        "(the launcher sets this when it starts the telemetry node; default 0: do not wait)")
     p.add_argument("--faults", default=None, metavar="FILE",
                    help="fault scenario (JSON or TOML, timed events; see rt/faults.py)")
     p.add_argument("--overrun", choices=("continue", "skip", "halt"), default="continue",
@@ -69,7 +73,8 @@ def run(args) -> int:
                           external=tuple(args.external),
                           dynamics="1dof" if args.vessel_dynamics else "prescribed", damping=args.damping,
                           soc0=args.soc0, until=args.until, ack_timeout_s=args.ack_timeout,
-                          startup_timeout_s=args.startup_timeout, faults=args.faults,
+                          startup_timeout_s=args.startup_timeout, wait_log_s=args.wait_log_reader,
+                          faults=args.faults,
                           record_dir=args.record, overrun_policy=args.overrun, progress=not args.no_progress)
     try:
         bus = open_bus(args.bus)

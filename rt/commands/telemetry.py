@@ -122,7 +122,7 @@ def run(args) -> int:
         return 0
     finally:
         if node is not None:
-            st = node.stop(drain_s=0.2)   # frames still queued in the bus are logged too
+            st = node.stop(drain_s=5.0)   # frames still queued in the bus are logged too (until 50 ms quiet)
             if args.stats:
                 print(json.dumps(st, indent=2))
             print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
@@ -150,8 +150,11 @@ def _optimize(path: str) -> None:
 
     from rt.telemetry import optimize_budget_s, optimize_rrd
 
+    busy = [True]
+
     def _interrupt(signum, _frame):
-        raise KeyboardInterrupt
+        if busy[0]:                   # only while rerun runs: optimize_rrd then kills it, removes its output
+            raise KeyboardInterrupt
 
     mb = os.path.getsize(path) / 1e6 if os.path.exists(path) else 0.0
     print(f"beips telemetry: compacting {path} ({mb:.0f} MB; `rerun rrd optimize`, allowing "
@@ -159,14 +162,16 @@ def _optimize(path: str) -> None:
     old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
     try:
-        optimize_rrd(path)
+        try:
+            optimize_rrd(path)
+        finally:
+            busy[0] = False
+        print(f"beips telemetry: compacted in {time.monotonic() - t0:.0f} s to "
+              f"{os.path.getsize(path) / 1e6:.0f} MB", file=sys.stderr)
     except (OSError, RuntimeError, subprocess.TimeoutExpired) as exc:
         print(f"beips telemetry: {exc} (the unoptimized file is kept)", file=sys.stderr)
     except KeyboardInterrupt:
         print("beips telemetry: compaction interrupted (the unoptimized file is kept)", file=sys.stderr)
-    else:
-        print(f"beips telemetry: compacted in {time.monotonic() - t0:.0f} s to "
-              f"{os.path.getsize(path) / 1e6:.0f} MB", file=sys.stderr)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
