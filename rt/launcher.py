@@ -222,7 +222,7 @@ class Launcher:
         if self.died:
             s.setdefault("faults", {})["processes_died"] = self.died
         s["record"] = {"dir": str(self.record), "can_blf": "can.blf", "can_log": "can.log"}
-        if (self.record / "telemetry.rrd").exists():
+        if "TELEMETRY" in self.sup.procs and (self.record / "telemetry.rrd").exists():
             s["record"]["telemetry_rrd"] = "telemetry.rrd"
         write_summary(s, self.record)
         return s
