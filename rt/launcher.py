@@ -77,7 +77,7 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
 
 
 # The telemetry node is an observer: at nice +10 it yields the CPU to the plant and the controllers when
-# they compete for it (lockstep `make run` topology on 2 cores: median 6.25x vs 5.85x real time at nice 0,
+# they compete for it (lockstep `make run` topology on 2 cores: median 8.0x vs 7.6x real time at nice 0,
 # four interleaved pairs, tools/bench.py lockstep_zenoh_telemetry) and catches up in their idle time; it
 # still records every frame (the plant waits for it to subscribe before the first step).
 TELEMETRY_NICE = 10
