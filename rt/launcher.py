@@ -81,6 +81,7 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
 # four interleaved pairs, tools/bench.py lockstep_zenoh_telemetry) and catches up in their idle time; it
 # still records every frame (the plant waits for it to subscribe before the first step).
 TELEMETRY_NICE = 10
+TELEMETRY_JOIN_S = 120.0    # how long the plant waits for it to subscribe to the log stream (Rerun import)
 
 
 class Launcher:
@@ -124,7 +125,7 @@ class Launcher:
         if telemetry and cfg.bus is None:
             # on the private bus the telemetry node reads the plant's log stream, which carries only what is
             # sent after it subscribed: the plant waits for it (it starts at nice +10, importing Rerun)
-            plant_args += ["--wait-log-reader", "120"]
+            plant_args += ["--wait-log-reader", f"{TELEMETRY_JOIN_S:g}"]
         plant_args += list(cfg.extra_plant_args)
         # the plant listens first (it owns the Zenoh endpoint); the others connect to it
         self.sup.start("PLANT", beips_argv(*plant_args))
@@ -207,8 +208,10 @@ class Launcher:
     def _say_telemetry_compacts(self) -> None:
         rrd = self.record / "telemetry.rrd"
         if "TELEMETRY" in self.sup.procs and self.sup.alive("TELEMETRY") and rrd.exists():
+            from rt.telemetry import optimize_budget_s
             self.echo(f"[launcher] TELEMETRY compacts {rrd} ({rrd.stat().st_size / 1e6:.0f} MB) before it "
-                      f"exits: about 0.1 s per MB (Ctrl-C: skip, keeping the unoptimized file)")
+                      f"exits, allowing up to {optimize_budget_s(str(rrd)):.0f} s (Ctrl-C: skip, keeping the "
+                      f"unoptimized file)")
 
     def write_summary(self, rc: int) -> dict | None:
         from rt.summary import write_summary

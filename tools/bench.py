@@ -475,7 +475,7 @@ def ph_lockstep_zenoh_telemetry(cfg) -> dict:
 def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
-    from rt.launcher import PLANT_TAG, TELEMETRY_NICE, controller_url
+    from rt.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
     from rt.plant_node import PlantNode, PlantNodeConfig
     from rt.procs import Supervisor
     dur = load_profile("LP1").duration
@@ -503,7 +503,8 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
             node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
                                                   progress=False, ack_timeout_s=30.0,
-                                                  wait_log_s=120.0 if telemetry else 0.0), echo=lambda *a: None)
+                                                  wait_log_s=TELEMETRY_JOIN_S if telemetry else 0.0),
+                             echo=lambda *a: None)
             acc = _Acc(node)
             # startup = process start until the first step was acknowledged by all four
             node.run(until=0.01)
