@@ -41,6 +41,7 @@ class RunConfig:
     restart: bool = False
     ack_timeout: float = 5.0
     progress: bool = True
+    rt_priority: int | None = None    # the plant's SCHED_FIFO priority (None: `beips plant`'s default)
     extra_plant_args: list = field(default_factory=list)
 
 
@@ -116,6 +117,8 @@ class Launcher:
             plant_args += ["--external", *cfg.external]
         if not cfg.progress:
             plant_args.append("--no-progress")
+        if cfg.rt_priority is not None:
+            plant_args += ["--rt-priority", str(cfg.rt_priority)]
         telemetry = cfg.telemetry
         if telemetry:
             try:

@@ -22,6 +22,11 @@
 * ``timer_slack_ns`` ``prctl(PR_SET_TIMERSLACK)`` for the calling thread (default timer slack is 50 us, which
                      adds to every sleep of a SCHED_OTHER thread); restored on exit.
 
+``process_priority(priority)`` is the process-wide SCHED_FIFO: every thread of the process (the caller's,
+and the ones already running, e.g. a Zenoh session's runtime threads) and, by inheritance, every thread
+they start later. The lockstep plant uses it (`beips plant --rt-priority`): its critical path runs through
+Zenoh's receive and transmit threads as much as through the Python thread.
+
 The context yields an :class:`RTReport`: ``applied`` (knob -> what was done), ``refused`` (knob -> reason,
 with the errno name for OS refusals), ``idle`` (callable or None). Nothing raises for a refused knob.
 """
@@ -33,10 +38,11 @@ import ctypes.util
 import errno
 import gc as _gc
 import os
+import threading
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
-__all__ = ["RTReport", "realtime_context", "GcIdleCollector"]
+__all__ = ["RTReport", "realtime_context", "process_priority", "fifo_permitted", "GcIdleCollector"]
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -55,6 +61,12 @@ class RTReport:
     def to_dict(self) -> dict:
         return {"applied": dict(self.applied), "refused": dict(self.refused),
                 "restored": dict(self.restored)}
+
+    def sched_label(self) -> str:
+        """One line for a summary: the SCHED_FIFO applied, or normal priority (and why)."""
+        if "sched" in self.applied:
+            return self.applied["sched"]
+        return f"normal (SCHED_FIFO refused: {self.refused['sched']})" if "sched" in self.refused else "normal"
 
     def __str__(self) -> str:
         parts = [f"{k}: {v}" for k, v in self.applied.items()]
@@ -98,6 +110,77 @@ class GcIdleCollector:
         gen = max(gen, self.min_generation)
         _gc.collect(gen)
         self.collections[gen] += 1
+
+
+def _thread_ids() -> list[int]:
+    try:
+        return sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:           # no /proc: the calling thread only
+        return [0]
+
+
+def fifo_permitted() -> bool:
+    """Can this process use SCHED_FIFO? (Tried on the calling thread at priority 1 and undone.)"""
+    try:
+        pol, par = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (OSError, AttributeError):
+        return False
+    os.sched_setscheduler(0, pol, par)
+    return True
+
+
+@contextlib.contextmanager
+def process_priority(priority: int | None):
+    """SCHED_FIFO at ``priority`` (clamped to 1..99) for every thread of this process; yields an
+    :class:`RTReport` (``applied["sched"]`` or ``refused["sched"]`` with the errno name, e.g. EPERM for a
+    user without CAP_SYS_NICE or an RLIMIT_RTPRIO). ``None`` or 0: nothing is changed. On exit every thread
+    gets its previous policy back, and threads started meanwhile (which inherited SCHED_FIFO) the policy
+    the calling thread had."""
+    rep = RTReport()
+    if not priority:
+        yield rep
+        return
+    old: dict[int, tuple[int, os.sched_param]] = {}
+    try:
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        prio = min(max(int(priority), lo), hi)
+        base = (os.sched_getscheduler(0), os.sched_getparam(0))
+        # the calling thread first: if that is refused, nothing was changed
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        old[0] = base
+        me = threading.get_native_id()
+        for tid in _thread_ids():
+            if tid in (0, me):
+                continue
+            try:
+                prev = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+                old[tid] = prev
+            except OSError:   # the thread ended meanwhile (ESRCH)
+                continue
+        rep.applied["sched"] = f"SCHED_FIFO priority {prio} (all {len(old)} threads of the process)"
+    except (OSError, AttributeError) as e:
+        rep.refused["sched"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
+    try:
+        yield rep
+    finally:
+        if old:
+            base = old.pop(0)
+            me = threading.get_native_id()
+            for tid in _thread_ids():
+                if tid == me:
+                    continue
+                pol, par = old.get(tid, base)
+                try:
+                    os.sched_setscheduler(tid, pol, par)
+                except OSError:
+                    pass
+            try:
+                os.sched_setscheduler(0, *base)
+            except OSError:
+                pass
+            rep.restored["sched"] = f"policy {base[0]} priority {base[1].sched_priority}"
 
 
 @contextlib.contextmanager

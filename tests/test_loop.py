@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from rt.loop import FixedStepLoop, OverrunError
-from rt.rtutil import realtime_context
+from rt.rtutil import fifo_permitted, realtime_context
 
 MS = 1_000_000  # ns
 
@@ -390,3 +390,79 @@ def test_realtime_context_refusals_as_unprivileged_user():
     assert out.returncode == 0, out.stderr
     assert "'sched': 'EPERM" in out.stdout
     assert "'mlockall': 'E" in out.stdout          # ENOMEM or EPERM depending on the kernel
+
+
+# ---------------------------------------------------------------- process_priority (process-wide SCHED_FIFO)
+def _policies() -> dict[int, tuple[int, int]]:
+    out = {}
+    for t in os.listdir("/proc/self/task"):
+        try:
+            out[int(t)] = (os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
+        except OSError:
+            pass
+    return out
+
+
+@pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO not permitted here")
+def test_process_priority_every_thread_inherited_and_restored():
+    import threading
+    from rt.rtutil import process_priority
+    stop = threading.Event()
+    before_thread = threading.Thread(target=stop.wait, daemon=True)
+    before_thread.start()                     # running before: like a Zenoh session's runtime threads
+    assert all(p == (os.SCHED_OTHER, 0) for p in _policies().values())
+    seen = {}
+    try:
+        with process_priority(200) as rep:    # clamped to the maximum
+            hi = os.sched_get_priority_max(os.SCHED_FIFO)
+            late = threading.Thread(target=lambda: (seen.update(p=(os.sched_getscheduler(0),
+                                                                  os.sched_getparam(0).sched_priority)),
+                                                    stop.wait()), daemon=True)
+            late.start()                      # started inside: inherits the policy of its creator
+            time.sleep(0.05)
+            now = _policies()
+            assert {threading.get_native_id(), before_thread.native_id, late.native_id} <= set(now)
+            # every thread (others of this pytest process too, e.g. Zenoh's from earlier tests)
+            assert all(p == (os.SCHED_FIFO, hi) for p in now.values()), now
+            assert seen["p"] == (os.SCHED_FIFO, hi)
+            assert rep.applied["sched"].startswith(f"SCHED_FIFO priority {hi} ")
+            assert rep.sched_label() == rep.applied["sched"] and not rep.refused
+        after = _policies()
+        assert all(p == (os.SCHED_OTHER, 0) for p in after.values()), after   # the late thread too
+        assert "sched" in rep.restored
+    finally:
+        stop.set()
+
+
+def test_process_priority_zero_changes_nothing():
+    from rt.rtutil import process_priority
+    base = _policies()
+    with process_priority(0) as rep:
+        now = _policies()             # (threads of earlier tests may end meanwhile)
+        assert all(now[t] == base[t] for t in now.keys() & base.keys()) and now.keys() & base.keys()
+    assert rep.sched_label() == "normal" and not rep.applied and not rep.refused
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop privileges in a child")
+def test_process_priority_refused_as_unprivileged_user():
+    code = (
+        "import os, resource, threading\n"
+        "resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))\n"
+        "from rt.rtutil import process_priority\n"
+        "os.setgroups([]); os.setgid(65534); os.setuid(65534)\n"
+        "threading.Thread(target=lambda: None).start()\n"
+        "with process_priority(10) as rep:\n"
+        "    pols = {os.sched_getscheduler(int(t)) for t in os.listdir('/proc/self/task')}\n"
+        "print(pols == {os.SCHED_OTHER}, rep.sched_label())\n"
+    )
+    cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("True normal (SCHED_FIFO refused: EPERM"), out.stdout
+
+
+def test_plant_cli_rejects_bad_rt_priority():
+    cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:x", "--rt-priority", "100"],
+                         cwd=cwd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--rt-priority 100 outside 0..99" in out.stderr

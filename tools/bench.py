@@ -36,6 +36,11 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    the same with every zenoh bus in callback receive mode (rx_mode=callback: zenoh-python's
                    dispatch thread hands each frame to the receiver through a queue - the receive path
                    before the channel mode). Baseline row: channel vs callback.
+  lockstep_zenoh_normal_prio
+                   the same with the plant at normal priority (SCHED_OTHER) instead of `beips plant`'s
+                   default SCHED_FIFO for all its threads (rt/rtutil.py process_priority; the lockstep phases
+                   run the plant in this process at that priority, as `beips run` does, where permitted).
+                   Baseline row: SCHED_FIFO vs normal.
   lockstep_zenoh_telemetry
                    the same plus the telemetry node (`beips telemetry`, reading the plant's log stream):
                    the topology of `make run`.
@@ -79,7 +84,7 @@ if str(ROOT) not in sys.path:
 TOOLS = ROOT / "tools"
 
 PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
-          "lockstep_zenoh_nolane", "lockstep_zenoh_callback",
+          "lockstep_zenoh_nolane", "lockstep_zenoh_callback", "lockstep_zenoh_normal_prio",
           "lockstep_zenoh_telemetry", "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
 
@@ -368,6 +373,15 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path) -
 
 
 def ph_plant_rt(cfg) -> dict:
+    from rt.commands.plant import DEFAULT_RT_PRIORITY
+    from rt.rtutil import process_priority
+    with process_priority(DEFAULT_RT_PRIORITY) as rep:     # as `beips plant` runs (where permitted)
+        res = _plant_rt(cfg)
+    res["plant_sched"] = rep.sched_label()
+    return res
+
+
+def _plant_rt(cfg) -> dict:
     s = cfg["plant_rt_s"]
     res = {"rate_hz": 1000.0, "bus": "zenoh loopback"}
     with tempfile.TemporaryDirectory(prefix="bench_prt_") as td:
@@ -468,11 +482,27 @@ def ph_lockstep_zenoh_callback(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=True, rx_mode="callback")
 
 
+def ph_lockstep_zenoh_normal_prio(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, rt_priority=0)
+
+
 def ph_lockstep_zenoh_telemetry(cfg) -> dict:
     return _lockstep_zenoh(cfg, tagged=True, telemetry=True)
 
 
-def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None) -> dict:
+def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None,
+                    rt_priority: int | None = None) -> dict:
+    """`rt_priority`: the plant's (this process's) SCHED_FIFO priority; None: `beips plant`'s default."""
+    from rt.commands.plant import DEFAULT_RT_PRIORITY
+    from rt.rtutil import process_priority
+    prio = DEFAULT_RT_PRIORITY if rt_priority is None else rt_priority
+    with process_priority(prio) as rep:     # before the bus opens, as `beips plant` does
+        out = _lockstep_zenoh_run(cfg, tagged, telemetry, lanes, rx_mode)
+    out["plant_sched"] = rep.sched_label()
+    return out
+
+
+def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode: str | None) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
     from rt.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
@@ -800,6 +830,7 @@ PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_of
             "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged,
             "lockstep_zenoh_nolane": ph_lockstep_zenoh_nolane,
             "lockstep_zenoh_callback": ph_lockstep_zenoh_callback,
+            "lockstep_zenoh_normal_prio": ph_lockstep_zenoh_normal_prio,
             "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
 
@@ -901,8 +932,9 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     lz, lv, lu = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {}), R.get("lockstep_zenoh_untagged", {})
     lt = R.get("lockstep_zenoh_telemetry", {})
     ln, lc = R.get("lockstep_zenoh_nolane", {}), R.get("lockstep_zenoh_callback", {})
+    lp = R.get("lockstep_zenoh_normal_prio", {})
     for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (ln, "Zenoh without the lane"),
-                   (lc, "Zenoh, callback receive mode"),
+                   (lc, "Zenoh, callback receive mode"), (lp, "Zenoh, plant at normal priority"),
                    (lt, "Zenoh + telemetry (make run)"), (lv, "virtual bus, 1 process")):
         if "real_time_factor" not in d:
             na(f"lockstep LP1 {lab}", d)
@@ -934,6 +966,10 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     vs(lc, "channel vs callback receive mode", "DRV1_CTRL", "drive 1 controller")
     vs(lc, "channel vs callback receive mode", "PLANT", "plant process", rtf=False)
     vs(ln, "with vs without the charger's lane", "CHG_CTRL", "charger")
+    if "real_time_factor" in lz and "real_time_factor" in lp:
+        add(f"lockstep RTF: Zenoh, plant {lz.get('plant_sched', '?').split(' (')[0]} vs normal priority",
+            f"{_f(lz['real_time_factor'])}x", f"{_f(lp['real_time_factor'])}x",
+            _ratio(lz["real_time_factor"], lp["real_time_factor"]))
     if "real_time_factor" in lz and "real_time_factor" in lv:
         add("lockstep RTF: Zenoh vs virtual-bus floor", f"{_f(lz['real_time_factor'])}x",
             f"{_f(lv['real_time_factor'])}x", _ratio(lz["real_time_factor"], lv["real_time_factor"]))

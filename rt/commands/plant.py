@@ -5,6 +5,8 @@ import signal
 import sys
 from pathlib import Path
 
+DEFAULT_RT_PRIORITY = 10        # SCHED_FIFO priority of the plant process (rt/rtutil.py process_priority)
+
 HELP = "run the plant process (fixed-step loop, rest-bus, command supervision) on a bus"
 DESCRIPTION = """\
 Run the Klitsa plant as a node on a bus. Every step it decodes the commands (counter/CRC/timeout checked),
@@ -49,16 +51,19 @@ def add_arguments(p) -> None:
                    help="realtime overrun policy (default continue)")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="write can.blf, can.log and plant_summary.json into DIR")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, when "
+                        "permitted (root or CAP_SYS_NICE; otherwise reported and ignored); 0: normal priority "
+                        f"(default {DEFAULT_RT_PRIORITY}: a lockstep run is about 20 %% faster on a busy 2-core box)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-summary", action="store_true", help="do not print the summary at the end")
 
 
 def run(args) -> int:
-    from rt.busurl import BusURLError, open_bus
     from rt import lockstep
-    from rt.lockstep import CONTROLLER_NODES, LockstepTimeout
-    from rt.plant_node import PlantNode, PlantNodeConfig, write_json
-    from rt.summary import format_summary
+    from rt.lockstep import CONTROLLER_NODES
+    from rt.plant_node import PlantNodeConfig
+    from rt.rtutil import process_priority
 
     known = set(CONTROLLER_NODES) | {"HELM"}
     bad = [n for n in args.external if n not in known]
@@ -76,6 +81,23 @@ def run(args) -> int:
                           startup_timeout_s=args.startup_timeout, wait_log_s=args.wait_log_reader,
                           faults=args.faults,
                           record_dir=args.record, overrun_policy=args.overrun, progress=not args.no_progress)
+    prio = DEFAULT_RT_PRIORITY if args.rt_priority is None else args.rt_priority
+    if not 0 <= prio <= 99:
+        print(f"beips plant: --rt-priority {prio} outside 0..99", file=sys.stderr)
+        return 2
+    # before the bus opens: the Zenoh session's threads then start at that priority too
+    with process_priority(prio) as rt:
+        if rt.refused:
+            print(f"beips plant: SCHED_FIFO priority {prio} refused ({rt.refused['sched']}): running at normal "
+                  "priority (--rt-priority 0 silences this)", file=sys.stderr)
+        return _run(args, cfg, rt)
+
+
+def _run(args, cfg, rt) -> int:
+    from rt.busurl import BusURLError, open_bus
+    from rt.lockstep import LockstepTimeout
+    from rt.plant_node import PlantNode, write_json
+    from rt.summary import format_summary
     try:
         bus = open_bus(args.bus)
     except (BusURLError, OSError, ValueError) as exc:
@@ -100,6 +122,7 @@ def run(args) -> int:
         rc = 3
     finally:
         summary = node.summary()
+        summary["timing"]["sched"] = rt.sched_label()
         summary["exit"] = "stopped" if node.stopped else ("lockstep timeout" if rc == 3 else "completed")
         node.close()
         bus.shutdown()

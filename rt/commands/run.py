@@ -33,6 +33,9 @@ def add_arguments(p) -> None:
     p.add_argument("--no-telemetry", action="store_true", help="do not start the telemetry node")
     p.add_argument("--restart", action="store_true", help="restart a controller process that dies")
     p.add_argument("--ack-timeout", type=float, default=5.0, help="lockstep acknowledge timeout [s]")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="the plant process's SCHED_FIFO priority, 0 for normal priority (default: `beips plant`'s, "
+                        "10, when permitted - root or CAP_SYS_NICE; otherwise the summary's timing says so)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -41,5 +44,5 @@ def run(args) -> int:
     cfg = RunConfig(profile=args.profile, bus=args.bus, mode=args.mode, speed=args.speed, rate=args.rate,
                     external=tuple(args.external), record=args.record, until=args.until,
                     telemetry=not args.no_telemetry, restart=args.restart, ack_timeout=args.ack_timeout,
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, rt_priority=args.rt_priority)
     return launch(cfg)
