@@ -45,6 +45,7 @@ from plant.profiles import load_profile
 from rt import lockstep
 from rt.codec import Codec
 from rt.recorder import CanRecorder
+from rt.rtutil import GcIdleCollector, realtime_context
 from rt.sim import accumulate
 from rt.summary import PhaseAccumulator, build_summary
 
@@ -94,6 +95,11 @@ class PlantNodeConfig:
     wait_log_s: float = 0.0                # before the first step, wait up to this long for a reader of the
                                            # zenoh log stream (the launcher's telemetry node), so that it
                                            # records from t = 0
+    # real-time mode: OS knobs for the loop thread (rt/rtutil.py realtime_context; each applied when
+    # permitted, never required; the process-wide SCHED_FIFO is `beips plant --rt-priority`)
+    gc: str | None = None                  # None/"off", "freeze" (collections in idle time), "gen0", "disable"
+    lock_memory: bool = False              # mlockall(MCL_CURRENT | MCL_FUTURE)
+    cpus: tuple | None = None              # CPU affinity of the loop thread
     faults: str | None = None              # fault scenario file (rt/faults.py), timed events
     control: bool | None = None            # answer `beips fault` on the Zenoh control key (None: on zenoh buses)
     az_stuck_s: float = 2.0                # azimuth monitor: servo not moving with an error > az_stuck_deg
@@ -156,6 +162,7 @@ class PlantNode:
         self._charge_mode_last = None
         self._chg_mode = 0
         self.loop = None
+        self.rt_report = None                   # real-time mode: what realtime_context applied/refused
         self.stopped = False
         self._first_step = 0
         self._burst: list = []
@@ -704,9 +711,12 @@ class PlantNode:
                     if bar is not None and self.k % 100 == 0:
                         bar.update(round(self.t) - bar.n)
                     return self.stopped or self.k >= n_end or (condition is not None and condition())
-                self.loop = FixedStepLoop(self.dt, self.realtime_step, speed=self.cfg.speed,
-                                          overrun_policy=self.cfg.overrun_policy)
-                self.loop.run(until=until_fn)
+                cfg = self.cfg
+                with realtime_context(cpus=cfg.cpus, lock_memory=cfg.lock_memory, gc=cfg.gc) as rep:
+                    self.rt_report = rep
+                    self.loop = FixedStepLoop(self.dt, self.realtime_step, speed=cfg.speed,
+                                              overrun_policy=cfg.overrun_policy, idle_fn=rep.idle)
+                    self.loop.run(until=until_fn)
                 self.overruns = self.loop.stats().overruns
         finally:
             if bar is not None:
@@ -742,6 +752,10 @@ class PlantNode:
              "overruns": self.overruns, "mode": self.cfg.mode, "dt_s": self.dt}
         if self.loop is not None:
             d["loop"] = self.loop.stats().to_dict()
+        if self.rt_report is not None and (self.rt_report.applied or self.rt_report.refused):
+            d["loop_knobs"] = self.rt_report.to_dict()
+            if isinstance(self.rt_report.idle, GcIdleCollector):
+                d["loop_knobs"]["idle_gc_collections"] = list(self.rt_report.idle.collections)
         return d
 
     def fault_summary(self) -> dict:

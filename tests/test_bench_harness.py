@@ -19,8 +19,9 @@ EXPECTED = {
     "step_cost": ["dt_1ms", "dt_10ms", "baseline"],
     "offline": ["LP1", "day"],
     "rt_loop": ["naive", "fixed_step_loop", "work_us", "rate_hz"],
-    "plant_rt": ["alone", "with_controllers", "with_controllers_telemetry"],
-    "lockstep_zenoh": ["wall_s", "sim_s", "real_time_factor", "where_time_goes", "startup_s"],
+    "plant_rt": ["alone", "with_controllers", "with_controllers_telemetry", "plant_sched"],
+    "lockstep_zenoh": ["wall_s", "sim_s", "real_time_factor", "where_time_goes", "startup_s", "plant_sched"],
+    "lockstep_zenoh_normal_prio": ["wall_s", "sim_s", "real_time_factor", "plant_sched"],
     "lockstep_virtual": ["wall_s", "sim_s", "real_time_factor", "where_time_goes"],
     "rtt": ["ours_zenoh_interface", "raw_zenoh"],
     "vcan_rtt": [],
@@ -33,7 +34,7 @@ PLANT_RT_KEYS = ["exec_median_us", "exec_p99_us", "exec_max_us", "late_p50_us", 
 SUBSYSTEMS = ["battery", "charger", "grid", "islanding", "drive1", "drive2", "ship", "plant_total",
               "electrical_plus_drives"]
 ROW_PREFIXES = ["step cost 1 ms", "step cost 10 ms", "offline LP1", "offline day", "1 kHz loop",
-                "plant realtime 1 kHz", "lockstep LP1", "frame round trip", "frame round trip vcan",
+                "plant realtime 1 kHz", "lockstep LP1", "lockstep RTF: Zenoh, plant", "frame round trip", "frame round trip vcan",
                 "telemetry", "bus load"]
 
 
@@ -92,6 +93,10 @@ def test_phase_keys(smoke, phase):
     if phase == "rtt":
         for side in ("ours_zenoh_interface", "raw_zenoh"):
             assert {"p50_us", "p99_us"} <= set(res[side])
+    if phase in ("lockstep_zenoh", "plant_rt"):          # the plant at `beips plant`'s SCHED_FIFO default
+        assert res["plant_sched"].startswith("SCHED_FIFO priority 10") or res["plant_sched"].startswith("normal (")
+    if phase == "lockstep_zenoh_normal_prio":
+        assert res["plant_sched"] == "normal"
     if phase.startswith("lockstep"):
         assert res["sim_s"] > 0 and res["steps"] > 0
         assert res["faults"]["command_timeouts"] == 0

@@ -466,3 +466,31 @@ def test_plant_cli_rejects_bad_rt_priority():
     out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:x", "--rt-priority", "100"],
                          cwd=cwd, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "--rt-priority 100 outside 0..99" in out.stderr
+
+
+def test_plant_cli_realtime_loop_knobs(tmp_path):
+    """`beips plant --mode realtime --gc freeze --cpus 0`: the loop runs with the garbage collector frozen
+    and collecting in idle time, pinned, and the summary says what was applied."""
+    cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:knobs", "--mode", "realtime",
+                          "--rate", "1000", "--until", "2", "--gc", "freeze", "--cpus", "0", "--record", str(tmp_path),
+                          "--no-progress", "--no-summary"], cwd=cwd, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    import json
+    tm = json.loads((tmp_path / "plant_summary.json").read_text())["timing"]
+    assert tm["steps"] == 2000
+    kn = tm["loop_knobs"]
+    assert "gc" in kn["applied"] and kn["applied"]["affinity"] == "cpus [0]", kn
+    assert sum(kn["idle_gc_collections"]) > 100        # collections ran in idle time, not automatically
+    assert "gc" in kn["restored"] and "affinity" in kn["restored"]
+    assert tm["sched"].startswith("SCHED_FIFO") if fifo_permitted() else tm["sched"].startswith("normal")
+
+
+def test_plant_cli_loop_knobs_rejected_in_lockstep():
+    cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:x", "--mode", "lockstep",
+                          "--gc", "freeze"], cwd=cwd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "apply to the real-time loop" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:x", "--mode", "realtime",
+                          "--cpus", "a,b"], cwd=cwd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--cpus 'a,b'" in out.stderr

@@ -54,7 +54,14 @@ def add_arguments(p) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, when "
                         "permitted (root or CAP_SYS_NICE; otherwise reported and ignored); 0: normal priority "
-                        f"(default {DEFAULT_RT_PRIORITY}: a lockstep run is about 20 %% faster on a busy 2-core box)")
+                        f"(default {DEFAULT_RT_PRIORITY}: lockstep LP1 ran 1.18-1.26x faster with it on a 2-core box)")
+    p.add_argument("--gc", choices=("off", "freeze", "gen0", "disable"), default="off",
+                   help="realtime: garbage collector of the loop (freeze: start-up heap frozen, automatic "
+                        "collection off, collections in each step's idle time; gen0: automatic gen-0 only; "
+                        "default off: Python's own)")
+    p.add_argument("--mlock", action="store_true", help="realtime: mlockall the process (when permitted)")
+    p.add_argument("--cpus", default=None, metavar="LIST",
+                   help="realtime: pin the loop thread to these CPUs, e.g. 1 or 0,1 (when permitted)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-summary", action="store_true", help="do not print the summary at the end")
 
@@ -81,6 +88,15 @@ def run(args) -> int:
                           startup_timeout_s=args.startup_timeout, wait_log_s=args.wait_log_reader,
                           faults=args.faults,
                           record_dir=args.record, overrun_policy=args.overrun, progress=not args.no_progress)
+    try:
+        cpus = tuple(int(c) for c in args.cpus.split(",")) if args.cpus else None
+    except ValueError:
+        print(f"beips plant: --cpus {args.cpus!r}: give CPU numbers separated by commas, e.g. 0,1", file=sys.stderr)
+        return 2
+    if args.mode == "lockstep" and (args.gc != "off" or args.mlock or cpus):
+        print("beips plant: --gc, --mlock and --cpus apply to the real-time loop (--mode realtime)", file=sys.stderr)
+        return 2
+    cfg.gc, cfg.lock_memory, cfg.cpus = args.gc, args.mlock, cpus
     prio = DEFAULT_RT_PRIORITY if args.rt_priority is None else args.rt_priority
     if not 0 <= prio <= 99:
         print(f"beips plant: --rt-priority {prio} outside 0..99", file=sys.stderr)
