@@ -27,6 +27,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+# SCHED_FIFO priority of the plant and the built-in controllers (`--rt-priority`; 0: normal). Measured side
+# by side: tools/bench.py lockstep_zenoh vs lockstep_zenoh_normal_prio.
+NODE_RT_PRIORITY = 10
+
+
 @dataclass
 class RunConfig:
     profile: str = "LP1"
@@ -41,7 +46,7 @@ class RunConfig:
     restart: bool = False
     ack_timeout: float = 5.0
     progress: bool = True
-    rt_priority: int | None = None    # the plant's SCHED_FIFO priority (None: `beips plant`'s default)
+    rt_priority: int = NODE_RT_PRIORITY
     extra_plant_args: list = field(default_factory=list)
 
 
@@ -117,8 +122,10 @@ class Launcher:
             plant_args += ["--external", *cfg.external]
         if not cfg.progress:
             plant_args.append("--no-progress")
-        if cfg.rt_priority is not None:
-            plant_args += ["--rt-priority", str(cfg.rt_priority)]
+        # the plant and the built-in controllers at one SCHED_FIFO priority (where permitted): none of them
+        # then preempts another, and together they preempt the observer and everything else on the machine.
+        # The plant alone at SCHED_FIFO is slower than none (it preempts the controllers it waits for).
+        plant_args += ["--rt-priority", str(cfg.rt_priority)]
         telemetry = cfg.telemetry
         if telemetry:
             try:
@@ -149,7 +156,8 @@ class Launcher:
             url = controller_url(node_url, node, private_bus=cfg.bus is None, external=tuple(cfg.external),
                                  mode=cfg.mode, plant_dt_ms=1000.0 / lockstep.plant_rate_hz(cfg.mode, cfg.rate))
             self.sup.start(node, beips_argv("ctrl", *a, "--bus", url, "--mode", cfg.mode,
-                                            "--speed", str(cfg.speed), "--quiet"),
+                                            "--speed", str(cfg.speed), "--quiet",
+                                            "--rt-priority", str(cfg.rt_priority)),
                            log_path=str(logs / f"{node.lower()}.log"))
         self.write_pids()
         if cfg.bus is None:

@@ -623,6 +623,12 @@ class PlantNode:
             self.send_due(k)
             if k == self._first_step:
                 self._startup(k)
+        # the previous step's recording and log-stream batch, now that the controllers have this step's
+        # frames (off the critical path: between the last acknowledge and the next burst)
+        if self.recorder:
+            self.recorder.write_deferred()
+        if self._log_publish is not None:
+            self.publish_log()
         resend = time.monotonic() + self.cfg.resend_s
         while not self.tracker.complete:
             m = self.bus.recv(min(0.2, max(self.tracker.remaining(), 1e-3)))
@@ -635,14 +641,12 @@ class PlantNode:
                 resend = time.monotonic() + self.cfg.resend_s
             self.tracker.raise_if_expired()
         if self.recorder:
-            self.recorder.end_step()
+            self.recorder.end_step(defer=True)      # written during the next step's wait
         for node, f in self.tracker.faults.items():
             if f:
                 self.ctrl_fault_acks[node] = self.ctrl_fault_acks.get(node, 0) + 1
         self.apply_commands()
         self.physics_step()
-        if self._log_publish is not None:
-            self.publish_log()
 
     def _startup(self, k: int) -> None:
         """First lockstep step: controllers may still be connecting. Re-send the step's burst every

@@ -1,7 +1,8 @@
 """Process supervision for the bench: start nodes as separate OS processes, watch them, forward
 Ctrl-C/SIGTERM for a clean shutdown, and report which process died with which exit status.
 
-Children get PR_SET_PDEATHSIG(SIGTERM) so a SIGKILLed launcher leaves no orphans behind.
+Children get PR_SET_PDEATHSIG(SIGTERM) so a SIGKILLed launcher leaves no orphans behind, and start at normal
+scheduling priority even when the parent runs SCHED_FIFO.
 """
 from __future__ import annotations
 
@@ -25,6 +26,13 @@ def _child_setup(nice: int = 0) -> None:  # runs in the child between fork and e
     except Exception:  # noqa: BLE001 - best effort (non-Linux)
         pass
     os.setpgrp()  # own process group: Ctrl-C at the terminal reaches the launcher only
+    # normal scheduling, whatever the parent runs at (a SCHED_FIFO test or bench process): a node raises
+    # its own priority (`--rt-priority`), an observer does not inherit one
+    try:
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
     if nice:
         os.nice(nice)
 

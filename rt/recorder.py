@@ -30,6 +30,7 @@ class CanRecorder:
         self.canonical = canonical
         self.flush_every_s = flush_every_s
         self._bucket: list[tuple[int, int, can.Message]] = []
+        self._deferred: list[can.Message] = []        # closed steps not written yet (end_step(defer=True))
         self._seq = 0
         self._last_flush = time.monotonic()
         self.frames = 0
@@ -49,15 +50,32 @@ class CanRecorder:
             self._emit(msg)
         self._maybe_flush()
 
-    def end_step(self) -> None:
-        """Close the current lockstep step: write its frames in canonical order."""
+    def end_step(self, defer: bool = False) -> None:
+        """Close the current lockstep step: its frames in canonical order are written now or, with
+        `defer`, kept in that order until `write_deferred()` (or the next write to the files). The
+        lockstep plant defers: it writes a step's frames while it waits for the next step's acknowledges
+        instead of between the last acknowledge and its next step (its critical path)."""
         if not self._bucket:
+            if not defer:
+                self.write_deferred()
             return
         self._bucket.sort(key=lambda e: (e[0], e[1]))
-        for _, _, m in self._bucket:
-            self._emit(m)
+        if defer:
+            self._deferred.extend(m for _, _, m in self._bucket)
+        else:
+            self.write_deferred()
+            for _, _, m in self._bucket:
+                self._emit(m)
         self._bucket.clear()
         self._seq = 0
+
+    def write_deferred(self) -> None:
+        """Write the frames of the steps closed with `end_step(defer=True)`, in order."""
+        d = self._deferred
+        if d:
+            self._deferred = []
+            for m in d:
+                self._emit(m)
 
     def discard_step(self) -> None:
         """Drop the frames of the current (canonical) step, e.g. a repeated start-up burst."""
@@ -76,6 +94,7 @@ class CanRecorder:
             self._last_flush = now
 
     def flush(self) -> None:
+        self.write_deferred()
         self._log.file.flush()
         # BLFWriter keeps frames in memory until a container fills; write the container now.
         self._blf._flush()  # noqa: SLF001 - python-can has no public flush for BLF

@@ -159,7 +159,8 @@ def process_priority(priority: int | None):
                 old[tid] = prev
             except OSError:   # the thread ended meanwhile (ESRCH)
                 continue
-        rep.applied["sched"] = f"SCHED_FIFO priority {prio} (all {len(old)} threads of the process)"
+        rep.applied["sched"] = (f"SCHED_FIFO priority {prio} (every thread of the process: {len(old)} now, "
+                                "later ones inherit it)")
     except (OSError, AttributeError) as e:
         rep.refused["sched"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
     try:

@@ -34,7 +34,7 @@ PLANT_RT_KEYS = ["exec_median_us", "exec_p99_us", "exec_max_us", "late_p50_us", 
 SUBSYSTEMS = ["battery", "charger", "grid", "islanding", "drive1", "drive2", "ship", "plant_total",
               "electrical_plus_drives"]
 ROW_PREFIXES = ["step cost 1 ms", "step cost 10 ms", "offline LP1", "offline day", "1 kHz loop",
-                "plant realtime 1 kHz", "lockstep LP1", "lockstep RTF: Zenoh, plant", "frame round trip", "frame round trip vcan",
+                "plant realtime 1 kHz", "lockstep LP1", "lockstep RTF: Zenoh, plant + controllers at", "frame round trip", "frame round trip vcan",
                 "telemetry", "bus load"]
 
 
@@ -93,7 +93,7 @@ def test_phase_keys(smoke, phase):
     if phase == "rtt":
         for side in ("ours_zenoh_interface", "raw_zenoh"):
             assert {"p50_us", "p99_us"} <= set(res[side])
-    if phase in ("lockstep_zenoh", "plant_rt"):          # the plant at `beips plant`'s SCHED_FIFO default
+    if phase in ("lockstep_zenoh", "plant_rt"):          # the plant at `beips run`'s SCHED_FIFO default
         assert res["plant_sched"].startswith("SCHED_FIFO priority 10") or res["plant_sched"].startswith("normal (")
     if phase == "lockstep_zenoh_normal_prio":
         assert res["plant_sched"] == "normal"

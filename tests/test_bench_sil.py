@@ -180,7 +180,7 @@ def test_realtime_smoke(tmp_path):
     assert loop["exec_max_us"] >= loop["exec_p99_us"] >= loop["exec_median_us"] >= 0
     msgs = [m for m in can.LogReader(str(tmp_path / "can.log")) if m.arbitration_id == 0x080]   # Plant_Timing
     assert len(msgs) > 250
-    assert tm["sched"].startswith("SCHED_FIFO priority 10 (all ") if fifo_permitted() else \
+    assert tm["sched"].startswith("SCHED_FIFO priority 10 (every thread of the process") if fifo_permitted() else \
         tm["sched"].startswith("normal (SCHED_FIFO refused: ")
 
 
@@ -204,12 +204,11 @@ def test_sigterm_leaves_no_process(short_profile, tmp_path):
     while time.monotonic() < deadline and not ((rec / "can.log").exists() and (rec / "can.log").stat().st_size > 10000):
         time.sleep(0.5)
     time.sleep(2)
-    # only the plant runs at SCHED_FIFO (`beips plant --rt-priority`, default 10), every one of its threads
+    # the plant and the controllers run every thread at SCHED_FIFO (`beips run --rt-priority`, default 10)
     pids = json.loads((rec / "pids.json").read_text())
     want = os.SCHED_FIFO if fifo_permitted() else os.SCHED_OTHER
-    assert _thread_policies(pids["PLANT"]) == {want}
-    for node in ("CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL"):
-        assert _thread_policies(pids[node]) == {os.SCHED_OTHER}, node
+    for node in ("PLANT", "CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL"):
+        assert _thread_policies(pids[node]) == {want}, node
     p.send_signal(signal.SIGTERM)
     p.wait(60)
     time.sleep(1)

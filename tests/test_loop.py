@@ -469,11 +469,12 @@ def test_plant_cli_rejects_bad_rt_priority():
 
 
 def test_plant_cli_realtime_loop_knobs(tmp_path):
-    """`beips plant --mode realtime --gc freeze --cpus 0`: the loop runs with the garbage collector frozen
-    and collecting in idle time, pinned, and the summary says what was applied."""
+    """`beips plant --mode realtime --gc freeze --cpus 0 --rt-priority 10`: the loop runs with the garbage
+    collector frozen and collecting in idle time, pinned, at SCHED_FIFO, and the summary says so."""
     cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:knobs", "--mode", "realtime",
-                          "--rate", "1000", "--until", "2", "--gc", "freeze", "--cpus", "0", "--record", str(tmp_path),
+                          "--rate", "1000", "--until", "2", "--gc", "freeze", "--cpus", "0", "--rt-priority", "10",
+                          "--record", str(tmp_path),
                           "--no-progress", "--no-summary"], cwd=cwd, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     import json

@@ -75,3 +75,23 @@ def test_a_signal_while_the_launcher_stops_its_nodes_is_forwarded(tmp_path):
     la._on_signal(signal.SIGINT, None)
     assert la.sup.wait("SLOW", timeout=10) == 0 and "term" in log.read_text()
     assert node.returncode == 0
+
+
+def test_a_child_of_a_sched_fifo_parent_starts_at_normal_priority(tmp_path):
+    """A bench or test process at SCHED_FIFO starts its nodes at normal priority: each raises its own
+    (`--rt-priority`), an observer (the telemetry node) none."""
+    import os
+
+    import pytest
+
+    from rt.rtutil import fifo_permitted, process_priority
+    if not fifo_permitted():
+        pytest.skip("SCHED_FIFO not permitted here")
+    sup = Supervisor(stop_timeout_s=5.0, echo=lambda *a: None)
+    log = tmp_path / "p.log"
+    with process_priority(10):
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        sup.start("NODE", [sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"], log_path=str(log))
+        assert sup.wait("NODE", timeout=20) == 0
+    sup.stop_all()
+    assert int(log.read_text().split()[-1]) == os.SCHED_OTHER

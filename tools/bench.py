@@ -37,13 +37,14 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    dispatch thread hands each frame to the receiver through a queue - the receive path
                    before the channel mode). Baseline row: channel vs callback.
   lockstep_zenoh_normal_prio
-                   the same with the plant at normal priority (SCHED_OTHER) instead of `beips plant`'s
-                   default SCHED_FIFO for all its threads (rt/rtutil.py process_priority; the lockstep phases
-                   run the plant in this process at that priority, as `beips run` does, where permitted).
-                   Baseline row: SCHED_FIFO vs normal.
+                   the same with the plant and the controllers at normal priority (SCHED_OTHER) instead of
+                   `beips run`'s SCHED_FIFO priority 10 for every thread of each (rt/rtutil.py
+                   process_priority; the other lockstep and plant_rt phases run them so, where permitted:
+                   the plant in this process, the controllers with `--rt-priority`; the telemetry node at
+                   normal priority, nice +10). Baseline row: SCHED_FIFO vs normal.
   lockstep_zenoh_telemetry
-                   the same plus the telemetry node (`beips telemetry`, reading the plant's log stream):
-                   the topology of `make run`.
+                   the same plus the telemetry node (`beips telemetry`, reading the plant's log stream)
+                   and the plant recording the CAN log (can.blf + can.log): what `make run` does.
   lockstep_virtual the same with python-can's in-process `virtual` bus: plant and 4 ControllerNodes as
                    threads in one process (the transport floor). Baseline: the Zenoh figure.
                    Both lockstep figures stop after --budget s of wall time and extrapolate (said so).
@@ -317,7 +318,7 @@ def _ctrl_argvs(url: str, mode: str, extra=()):
             for node, a in CONTROLLER_ARGS.items()}
 
 
-def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path) -> dict:
+def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, prio: int = 0) -> dict:
     from rt.busurl import open_bus
     from rt.plant_node import PlantNode, PlantNodeConfig
     from rt.procs import Supervisor, beips_argv
@@ -334,7 +335,7 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path) -
                       essential=False, log_path=str(tmp / "telemetry.log"))
             peers += 1
         if with_ctrl:
-            for node, argv in _ctrl_argvs(nurl, "realtime").items():
+            for node, argv in _ctrl_argvs(nurl, "realtime", ("--rt-priority", str(prio))).items():
                 i = argv.index("--bus") + 1
                 argv[i] = controller_url(argv[i], node, private_bus=True)
                 sup.start(node, argv, log_path=str(tmp / f"{node}.log"))
@@ -373,28 +374,28 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path) -
 
 
 def ph_plant_rt(cfg) -> dict:
-    from rt.commands.plant import DEFAULT_RT_PRIORITY
+    from rt.launcher import NODE_RT_PRIORITY
     from rt.rtutil import process_priority
-    with process_priority(DEFAULT_RT_PRIORITY) as rep:     # as `beips plant` runs (where permitted)
-        res = _plant_rt(cfg)
+    with process_priority(NODE_RT_PRIORITY) as rep:     # the plant as `beips run` starts it (where permitted)
+        res = _plant_rt(cfg, NODE_RT_PRIORITY)
     res["plant_sched"] = rep.sched_label()
     return res
 
 
-def _plant_rt(cfg) -> dict:
+def _plant_rt(cfg, prio: int) -> dict:
     s = cfg["plant_rt_s"]
     res = {"rate_hz": 1000.0, "bus": "zenoh loopback"}
     with tempfile.TemporaryDirectory(prefix="bench_prt_") as td:
         td = Path(td)
-        res["alone"] = _plant_rt_once(s, False, False, td)
-        res["with_controllers"] = _plant_rt_once(s, True, False, td)
+        res["alone"] = _plant_rt_once(s, False, False, td, prio)
+        res["with_controllers"] = _plant_rt_once(s, True, False, td, prio)
         try:
             import rt.telemetry  # noqa: F401
             import rt.commands.telemetry  # noqa: F401
         except Exception as exc:  # noqa: BLE001
             res["with_controllers_telemetry"] = {"na": f"rt.telemetry not importable: {exc}"}
         else:
-            res["with_controllers_telemetry"] = _plant_rt_once(s, True, True, td)
+            res["with_controllers_telemetry"] = _plant_rt_once(s, True, True, td, prio)
     return res
 
 
@@ -492,17 +493,18 @@ def ph_lockstep_zenoh_telemetry(cfg) -> dict:
 
 def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None,
                     rt_priority: int | None = None) -> dict:
-    """`rt_priority`: the plant's (this process's) SCHED_FIFO priority; None: `beips plant`'s default."""
-    from rt.commands.plant import DEFAULT_RT_PRIORITY
+    """`rt_priority`: SCHED_FIFO priority of the plant (this process) and the controllers (their
+    `--rt-priority`); None: `beips run`'s default. The telemetry node runs at normal priority, nice +10."""
+    from rt.launcher import NODE_RT_PRIORITY
     from rt.rtutil import process_priority
-    prio = DEFAULT_RT_PRIORITY if rt_priority is None else rt_priority
+    prio = NODE_RT_PRIORITY if rt_priority is None else rt_priority
     with process_priority(prio) as rep:     # before the bus opens, as `beips plant` does
-        out = _lockstep_zenoh_run(cfg, tagged, telemetry, lanes, rx_mode)
+        out = _lockstep_zenoh_run(cfg, tagged, telemetry, lanes, rx_mode, prio)
     out["plant_sched"] = rep.sched_label()
     return out
 
 
-def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode: str | None) -> dict:
+def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode: str | None, prio: int) -> dict:
     from plant.profiles import load_profile
     from rt.busurl import open_bus
     from rt.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
@@ -525,15 +527,18 @@ def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode
                 sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
                                                   str(Path(td) / "tel.rrd")),
                           essential=False, log_path=str(Path(td) / "telemetry.log"), nice=TELEMETRY_NICE)
-            for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120")).items():
+            for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120",
+                                                                  "--rt-priority", str(prio))).items():
                 if tagged:
                     i = argv.index("--bus") + 1
                     argv[i] = controller_url(argv[i], node_name, private_bus=True,
                                              mode="lockstep" if lanes else None)
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
+            # the make-run topology records the CAN log too (can.blf + can.log), as `beips run` does
             node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
                                                   progress=False, ack_timeout_s=30.0,
-                                                  wait_log_s=TELEMETRY_JOIN_S if telemetry else 0.0),
+                                                  wait_log_s=TELEMETRY_JOIN_S if telemetry else 0.0,
+                                                  record_dir=str(Path(td) / "rec") if telemetry else None),
                              echo=lambda *a: None)
             acc = _Acc(node)
             # startup = process start until the first step was acknowledged by all four
@@ -934,7 +939,7 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     ln, lc = R.get("lockstep_zenoh_nolane", {}), R.get("lockstep_zenoh_callback", {})
     lp = R.get("lockstep_zenoh_normal_prio", {})
     for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (ln, "Zenoh without the lane"),
-                   (lc, "Zenoh, callback receive mode"), (lp, "Zenoh, plant at normal priority"),
+                   (lc, "Zenoh, callback receive mode"), (lp, "Zenoh, all at normal priority"),
                    (lt, "Zenoh + telemetry (make run)"), (lv, "virtual bus, 1 process")):
         if "real_time_factor" not in d:
             na(f"lockstep LP1 {lab}", d)
@@ -967,7 +972,7 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
     vs(lc, "channel vs callback receive mode", "PLANT", "plant process", rtf=False)
     vs(ln, "with vs without the charger's lane", "CHG_CTRL", "charger")
     if "real_time_factor" in lz and "real_time_factor" in lp:
-        add(f"lockstep RTF: Zenoh, plant {lz.get('plant_sched', '?').split(' (')[0]} vs normal priority",
+        add(f"lockstep RTF: Zenoh, plant + controllers at {lz.get('plant_sched', '?').split(' (')[0]} vs normal priority",
             f"{_f(lz['real_time_factor'])}x", f"{_f(lp['real_time_factor'])}x",
             _ratio(lz["real_time_factor"], lp["real_time_factor"]))
     if "real_time_factor" in lz and "real_time_factor" in lv:

@@ -40,20 +40,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--wait-peers", type=float, default=0.0,
                         help="zenoh: wait up to this many seconds for another bus on the channel first")
     parser.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, when "
+                             "permitted (otherwise reported and ignored); `beips run` gives the plant and each "
+                             "built-in controller the same priority. Default 0: normal priority")
     parser.add_argument("--no-plausibility", action="store_true",
                         help="do not check inputs against the physical plausibility rules of rt/plausibility.toml "
                              "(rate limits, redundant signals, stuck values)")
 
 
 def run(args) -> int:
-    import json
-    import os
-    import signal
     import sys
 
-    from rt import lockstep
-    from rt.busurl import BusOpenError, BusURLError, open_bus
-    from rt.ctrl_node import ControllerNode, make_adapter
+    from rt.ctrl_node import make_adapter
+    from rt.rtutil import process_priority
 
     def say(text: str) -> None:
         if not args.quiet:
@@ -64,6 +64,26 @@ def run(args) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
+    if not 0 <= args.rt_priority <= 99:
+        print(f"beips ctrl: --rt-priority {args.rt_priority} outside 0..99", file=sys.stderr)
+        return 2
+    # before the bus opens: the Zenoh session's threads then start at that priority too
+    with process_priority(args.rt_priority) as rt:
+        if rt.refused:
+            say(f"beips ctrl: SCHED_FIFO priority {args.rt_priority} refused ({rt.refused['sched']}): "
+                "running at normal priority")
+        return _run(args, adapter, say, rt)
+
+
+def _run(args, adapter, say, rt) -> int:
+    import json
+    import os
+    import signal
+    import sys
+
+    from rt import lockstep
+    from rt.busurl import BusOpenError, BusURLError, open_bus
+    from rt.ctrl_node import ControllerNode
     try:
         bus = open_bus(args.bus)
     except (BusURLError, BusOpenError, OSError) as exc:
@@ -104,6 +124,7 @@ def run(args) -> int:
         closed = _shutdown_within(bus, 10.0)
     summary = node.summary()
     summary["reason"] = reason
+    summary["sched"] = rt.sched_label()
     print(json.dumps(summary), flush=True)
     if not closed:
         # the transport did not close (seen once under heavy load: the launcher then SIGKILLs after 60 s

@@ -5,7 +5,6 @@ import signal
 import sys
 from pathlib import Path
 
-DEFAULT_RT_PRIORITY = 10        # SCHED_FIFO priority of the plant process (rt/rtutil.py process_priority)
 
 HELP = "run the plant process (fixed-step loop, rest-bus, command supervision) on a bus"
 DESCRIPTION = """\
@@ -51,10 +50,11 @@ def add_arguments(p) -> None:
                    help="realtime overrun policy (default continue)")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="write can.blf, can.log and plant_summary.json into DIR")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, when "
-                        "permitted (root or CAP_SYS_NICE; otherwise reported and ignored); 0: normal priority "
-                        f"(default {DEFAULT_RT_PRIORITY}: lockstep LP1 ran 1.18-1.26x faster with it on a 2-core box)")
+                        "permitted (root or CAP_SYS_NICE; otherwise reported and ignored). Give the controllers "
+                        "the same (`beips ctrl --rt-priority N`; `beips run` does both): the plant alone at "
+                        "SCHED_FIFO slows lockstep down. Default 0: normal priority")
     p.add_argument("--gc", choices=("off", "freeze", "gen0", "disable"), default="off",
                    help="realtime: garbage collector of the loop (freeze: start-up heap frozen, automatic "
                         "collection off, collections in each step's idle time; gen0: automatic gen-0 only; "
@@ -97,7 +97,7 @@ def run(args) -> int:
         print("beips plant: --gc, --mlock and --cpus apply to the real-time loop (--mode realtime)", file=sys.stderr)
         return 2
     cfg.gc, cfg.lock_memory, cfg.cpus = args.gc, args.mlock, cpus
-    prio = DEFAULT_RT_PRIORITY if args.rt_priority is None else args.rt_priority
+    prio = args.rt_priority
     if not 0 <= prio <= 99:
         print(f"beips plant: --rt-priority {prio} outside 0..99", file=sys.stderr)
         return 2
@@ -105,7 +105,7 @@ def run(args) -> int:
     with process_priority(prio) as rt:
         if rt.refused:
             print(f"beips plant: SCHED_FIFO priority {prio} refused ({rt.refused['sched']}): running at normal "
-                  "priority (--rt-priority 0 silences this)", file=sys.stderr)
+                  "priority", file=sys.stderr)
         return _run(args, cfg, rt)
 
 

@@ -34,15 +34,22 @@ def add_arguments(p) -> None:
     p.add_argument("--restart", action="store_true", help="restart a controller process that dies")
     p.add_argument("--ack-timeout", type=float, default=5.0, help="lockstep acknowledge timeout [s]")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="the plant process's SCHED_FIFO priority, 0 for normal priority (default: `beips plant`'s, "
-                        "10, when permitted - root or CAP_SYS_NICE; otherwise the summary's timing says so)")
+                   help="SCHED_FIFO priority of the plant and the built-in controllers (every thread), when "
+                        "permitted - root or CAP_SYS_NICE; otherwise they run at normal priority and the summary's "
+                        "timing.sched says why. 0: normal priority. The telemetry node always runs at normal "
+                        "priority, nice +10. Default 10 (lockstep LP1 ~1.2x faster on a 2-core box)")
     p.add_argument("--no-progress", action="store_true")
 
 
 def run(args) -> int:
     from rt.launcher import RunConfig, run as launch
+    if args.rt_priority is not None and not 0 <= args.rt_priority <= 99:
+        import sys
+        print(f"beips run: --rt-priority {args.rt_priority} outside 0..99", file=sys.stderr)
+        return 2
     cfg = RunConfig(profile=args.profile, bus=args.bus, mode=args.mode, speed=args.speed, rate=args.rate,
                     external=tuple(args.external), record=args.record, until=args.until,
                     telemetry=not args.no_telemetry, restart=args.restart, ack_timeout=args.ack_timeout,
-                    progress=not args.no_progress, rt_priority=args.rt_priority)
+                    progress=not args.no_progress,
+                    **({} if args.rt_priority is None else {"rt_priority": args.rt_priority}))
     return launch(cfg)
