@@ -82,10 +82,12 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
     return f"{url}&lane={lane}" if lane else f"{url}&accept_from={PLANT_TAG}"
 
 
-# The telemetry node is an observer: at nice +10 it yields the CPU to the plant and the controllers when
-# they compete for it (lockstep `make run` topology on 2 cores: median 8.0x vs 7.6x real time at nice 0,
-# four interleaved pairs, tools/bench.py lockstep_zenoh_telemetry) and catches up in their idle time; it
-# still records every frame (the plant waits for it to subscribe before the first step).
+# The telemetry node is an observer. At normal priority it runs at nice +10: it yields the CPU to the plant
+# and the controllers when they compete for it (median 8.0x vs 7.6x real time at nice 0, four pairs, session
+# 4) and catches up in their idle time. With the nodes at SCHED_FIFO (the default) it gets their priority
+# too: below them it would get only what they leave, fall ~40 % of the frames behind an LP1 run and lose
+# them when the plant closes; at their priority it records every frame (`beips run --until 600`: 84 s vs
+# 103 s with everything at normal priority). It records from t = 0: the plant waits for it to subscribe.
 TELEMETRY_NICE = 10
 TELEMETRY_JOIN_S = 120.0    # how long the plant waits for it to subscribe to the log stream (Rerun import)
 
@@ -147,7 +149,8 @@ class Launcher:
             from rt.telemetry import optimize_budget_s
             rrd = str(self.record / "telemetry.rrd")
             # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
-            self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd),
+            self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd,
+                                                   "--rt-priority", str(cfg.rt_priority)),
                            essential=False, log_path=str(logs / "telemetry.log"),
                            stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)
         for node, a in CONTROLLER_ARGS.items():

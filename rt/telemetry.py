@@ -759,15 +759,16 @@ class TelemetryNode:
         self._thread.start()
         return self
 
-    def stop(self, *, drain_s: float = 0.0, timeout: float = 10.0) -> dict:
-        """Stop the listener, optionally drain the bus for `drain_s`, final flush. Returns stats."""
+    def stop(self, *, drain_s: float = 0.0, quiet_s: float = 0.05, timeout: float = 10.0) -> dict:
+        """Stop the listener, optionally drain the bus (at most `drain_s`, until quiet for `quiet_s`),
+        final flush. Returns stats."""
         if self._closed:
             return self.stats
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
         if drain_s > 0:
-            self.drain(drain_s)
+            self.drain(drain_s, quiet_s)
         self.logger.close()
         if self._own_bus:
             try:

@@ -68,7 +68,10 @@ receives everything and records the CAN log) can republish them in batches with 
 on ``beips/can/X/log``, each frame with the wall time at which that process sent or received it. A bus
 opened with ``stream="log"`` is receive-only and reads that stream instead of the segment: the same
 frames in the same order, timestamps = the publisher's (not the arrival time), ~100 frames per Zenoh
-sample instead of ~4. The launcher's telemetry node uses it (rt/launcher.py): at ~100-150 us of CPU per
+sample instead of ~4. It is lossless: the reader's queue is a bounded FIFO (`LOG_FIFO_SAMPLES` samples,
+~30 000 frames) and a reader that falls that far behind holds up the publisher (the RELIABLE/BLOCK
+publisher's put waits) - the lockstep run then goes at the reader's pace - instead of losing frames
+(a reader stalled for good is dropped by Zenoh after its congestion-control timeout, and the run goes on). The launcher's telemetry node uses it (rt/launcher.py): at ~100-150 us of CPU per
 received Zenoh sample on a 2-core VM, sniffing the lockstep segment directly cost the telemetry node
 about 1 ms per plant step. `publish_log` is a no-op (no encoding) while nobody subscribes.
 
@@ -137,6 +140,10 @@ _TAG_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 F_EXT, F_RTR, F_ERR, F_FD, F_BRS, F_ESI = 1, 2, 4, 8, 16, 32
 _WAKE_MAGIC = b"\xfe"      # a wake-up sample (never a wire version); the receiver checks its own deadline
 _KNOWN_FLAGS = F_EXT | F_RTR | F_ERR | F_FD | F_BRS | F_ESI
+
+
+# the log-stream reader's queue (samples of ~128 frames): bounded, and when full the publisher waits
+LOG_FIFO_SAMPLES = 256
 
 
 class MalformedFrame(ValueError):
@@ -542,8 +549,8 @@ class ZenohBus(BusABC):
         if rx_mode not in ("channel", "callback"):
             raise ValueError(f"bad zenoh rx_mode {rx_mode!r}: use 'channel' or 'callback'")
         # channel mode needs exactly one subscriber and no local loopback of own frames
-        self.rx_mode = ("channel" if rx_mode == "channel" and len(self._rx_keys) == 1
-                        and not self.receive_own_messages else "callback")
+        self.rx_mode = ("channel" if (rx_mode == "channel" or stream == "log") and len(self._rx_keys) == 1
+                        and not self.receive_own_messages else "callback")     # (the log stream: lossless FIFO)
         self._pending: collections.deque = collections.deque()   # channel mode: frames of the last sample
         self._wcond = threading.Condition()
         self._deadline: float | None = None      # armed receive deadline (time.monotonic)
@@ -559,8 +566,11 @@ class ZenohBus(BusABC):
         sess = self._shared.session
         try:
             if self.rx_mode == "channel":
-                self._subs = [sess.declare_subscriber(self._rx_keys[0],
-                                                      zenoh.handlers.RingChannel(max(16, self._rx_queue_size)))]
+                # the log stream is lossless: a bounded FIFO that, when full, holds up the publisher (the
+                # plant) instead of dropping the oldest samples as the frame stream's ring does
+                handler = (zenoh.handlers.FifoChannel(LOG_FIFO_SAMPLES) if stream == "log"
+                           else zenoh.handlers.RingChannel(max(16, self._rx_queue_size)))
+                self._subs = [sess.declare_subscriber(self._rx_keys[0], handler)]
             else:
                 self._subs = [sess.declare_subscriber(k, self._on_sample) for k in self._rx_keys]
             self._pub = sess.declare_publisher(

@@ -410,7 +410,8 @@ def test_process_priority_every_thread_inherited_and_restored():
     stop = threading.Event()
     before_thread = threading.Thread(target=stop.wait, daemon=True)
     before_thread.start()                     # running before: like a Zenoh session's runtime threads
-    assert all(p == (os.SCHED_OTHER, 0) for p in _policies().values())
+    base = _policies()            # (earlier tests of this process may have left threads, e.g. Zenoh's)
+    assert base[threading.get_native_id()] == base[before_thread.native_id] == (os.SCHED_OTHER, 0)
     seen = {}
     try:
         with process_priority(200) as rep:    # clamped to the maximum
@@ -428,7 +429,8 @@ def test_process_priority_every_thread_inherited_and_restored():
             assert rep.applied["sched"].startswith(f"SCHED_FIFO priority {hi} ")
             assert rep.sched_label() == rep.applied["sched"] and not rep.refused
         after = _policies()
-        assert all(p == (os.SCHED_OTHER, 0) for p in after.values()), after   # the late thread too
+        assert all(after[t] == p for t, p in base.items() if t in after), after
+        assert after[late.native_id] == (os.SCHED_OTHER, 0)     # started inside: the caller's old policy
         assert "sched" in rep.restored
     finally:
         stop.set()

@@ -412,6 +412,34 @@ def test_log_stream_across_processes():
         bus.shutdown()
 
 
+def test_log_stream_holds_up_the_publisher_instead_of_losing_frames():
+    """The log stream is lossless: a reader in another process that does not read for 3 s while the
+    publisher publishes far more than its queue (LOG_FIFO_SAMPLES samples) and the transport buffers hold
+    makes publish_log wait; afterwards it has every frame, in order."""
+    from rt.zenoh_can import LOG_FIFO_SAMPLES
+    port, ch = free_port(), chan()
+    bus = can.Bus(interface="zenoh", channel=ch, **listen_opts(port))
+    per, samples = 100, 12 * LOG_FIFO_SAMPLES           # ~30 MB of log samples (64-byte CAN FD frames)
+    n = per * samples
+    try:
+        with Child.script(PEER, "logslow", ch, json.dumps(connect_opts(port)), 3.0, n) as c:
+            assert c.json(key="ready")
+            assert bus.wait_log_subscriber(10)
+            t0 = time.monotonic()
+            for s in range(samples):
+                batch = [(can.Message(arbitration_id=0x40, is_extended_id=False, is_fd=True,
+                                      data=(s * per + i).to_bytes(4, "little") + b"\0" * 60), 1.7e9)
+                         for i in range(per)]
+                assert bus.publish_log(batch) == per
+            held_up = time.monotonic() - t0
+            rep = c.json(key="count", timeout=120)
+        assert rep["count"] == n and rep["in_order"] and not rep["extra"], rep
+        assert rep["stats"]["lost"] == 0
+        assert held_up > 1.5, f"publish_log never waited for the reader ({held_up:.2f} s)"
+    finally:
+        bus.shutdown()
+
+
 def test_lane_carries_the_same_frames_batched_at_each_flush_across_processes():
     """A lane (lockstep, slow nodes): a bus with lane=30 in another process receives exactly the frames
     the sender sent on the segment - same order, no loss, no duplicates - but only when the sender

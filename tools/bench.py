@@ -40,8 +40,8 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    the same with the plant and the controllers at normal priority (SCHED_OTHER) instead of
                    `beips run`'s SCHED_FIFO priority 10 for every thread of each (rt/rtutil.py
                    process_priority; the other lockstep and plant_rt phases run them so, where permitted:
-                   the plant in this process, the controllers with `--rt-priority`; the telemetry node at
-                   normal priority, nice +10). Baseline row: SCHED_FIFO vs normal.
+                   the plant in this process, the controllers and the telemetry node with `--rt-priority`).
+                   Baseline row: SCHED_FIFO vs normal.
   lockstep_zenoh_telemetry
                    the same plus the telemetry node (`beips telemetry`, reading the plant's log stream)
                    and the plant recording the CAN log (can.blf + can.log): what `make run` does.
@@ -494,7 +494,7 @@ def ph_lockstep_zenoh_telemetry(cfg) -> dict:
 def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None,
                     rt_priority: int | None = None) -> dict:
     """`rt_priority`: SCHED_FIFO priority of the plant (this process) and the controllers (their
-    `--rt-priority`); None: `beips run`'s default. The telemetry node runs at normal priority, nice +10."""
+    `--rt-priority`, the telemetry node's too); None: `beips run`'s default."""
     from rt.launcher import NODE_RT_PRIORITY
     from rt.rtutil import process_priority
     prio = NODE_RT_PRIORITY if rt_priority is None else rt_priority
@@ -525,7 +525,7 @@ def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode
             if telemetry:      # as `beips run`: the telemetry node reads the plant's log stream
                 from rt.procs import beips_argv
                 sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
-                                                  str(Path(td) / "tel.rrd")),
+                                                  str(Path(td) / "tel.rrd"), "--rt-priority", str(prio)),
                           essential=False, log_path=str(Path(td) / "telemetry.log"), nice=TELEMETRY_NICE)
             for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120",
                                                                   "--rt-priority", str(prio))).items():

@@ -34,10 +34,10 @@ def add_arguments(p) -> None:
     p.add_argument("--restart", action="store_true", help="restart a controller process that dies")
     p.add_argument("--ack-timeout", type=float, default=5.0, help="lockstep acknowledge timeout [s]")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="SCHED_FIFO priority of the plant and the built-in controllers (every thread), when "
-                        "permitted - root or CAP_SYS_NICE; otherwise they run at normal priority and the summary's "
-                        "timing.sched says why. 0: normal priority. The telemetry node always runs at normal "
-                        "priority, nice +10. Default 10 (lockstep LP1 ~1.2x faster on a 2-core box)")
+                   help="SCHED_FIFO priority of the plant, the built-in controllers and the telemetry node (every "
+                        "thread), when permitted - root or CAP_SYS_NICE; otherwise they run at normal priority "
+                        "and the summary's timing.sched says why. 0: normal priority. Default 10 (lockstep LP1 "
+                        "~1.2x faster on a 2-core box)")
     p.add_argument("--no-progress", action="store_true")
 
 

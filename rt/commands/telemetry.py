@@ -47,9 +47,29 @@ def add_arguments(parser) -> None:
     parser.add_argument("--recording-id", default=None, help="Rerun recording id (default: random)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--stats", action="store_true", help="print the node counters as JSON at exit")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run every thread of the process at SCHED_FIFO priority N, 1..99, when permitted; "
+                             "`beips run` gives it the plant's and the controllers' priority, so that it keeps up "
+                             "with a lockstep run (at normal priority it would only get what they leave). "
+                             "Default 0: normal priority")
 
 
 def run(args) -> int:
+    import sys
+
+    from rt.rtutil import process_priority
+    if not 0 <= args.rt_priority <= 99:
+        print(f"beips telemetry: --rt-priority {args.rt_priority} outside 0..99", file=sys.stderr)
+        return 2
+    # before Rerun and the bus start their threads: they then run at that priority too
+    with process_priority(args.rt_priority) as rt:
+        if rt.refused:
+            print(f"beips telemetry: SCHED_FIFO priority {args.rt_priority} refused ({rt.refused['sched']}): "
+                  "running at normal priority", file=sys.stderr)
+        return _run(args)
+
+
+def _run(args) -> int:
     import json
     import os
     import signal
@@ -122,7 +142,9 @@ def run(args) -> int:
         return 0
     finally:
         if node is not None:
-            st = node.stop(drain_s=5.0)   # frames still queued in the bus are logged too (until 50 ms quiet)
+            # frames still queued (a reader that fell behind has up to the transport's buffers, ~10 MB, of
+            # the log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
+            st = node.stop(drain_s=120.0, quiet_s=0.5)
             if args.stats:
                 print(json.dumps(st, indent=2))
             print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "

@@ -6,6 +6,8 @@
     zenoh_peer.py raw      ENDPOINT KEY                 publish malformed payloads with raw zenoh
     zenoh_peer.py logread  CHANNEL OPTS_JSON N          read N frames from the log stream (stream="log")
     zenoh_peer.py read     CHANNEL OPTS_JSON N          read N frames (with their arrival times) and report
+    zenoh_peer.py logslow  CHANNEL OPTS_JSON DELAY N    subscribe to the log stream, sleep DELAY s, then read N
+                                                        frames; report their count and whether data[0:4] counted 0..N-1
 OPTS_JSON are the can.Bus keyword arguments ({} = zero-config).
 """
 import json
@@ -126,6 +128,23 @@ def logread(channel, opts, n):
     return 0
 
 
+def logslow(channel, opts, delay, n):
+    bus = open_bus(channel, json.dumps(dict(json.loads(opts), stream="log")))
+    out(ready=True)
+    time.sleep(float(delay))                  # a reader that has no CPU for a while
+    n, got, in_order = int(n), 0, True
+    deadline = time.monotonic() + 120
+    while got < n and time.monotonic() < deadline:
+        m = bus.recv(1.0)
+        if m is not None:
+            in_order &= int.from_bytes(m.data[:4], "little") == got
+            got += 1
+    extra = bus.recv(0.5)
+    out(count=got, in_order=in_order, extra=extra is not None, stats=bus.stats)
+    bus.shutdown()
+    return 0
+
+
 def read(channel, opts, n):
     bus = open_bus(channel, opts)
     out(ready=True)
@@ -139,4 +158,4 @@ def read(channel, opts, n):
 if __name__ == "__main__":
     cmd, *rest = sys.argv[1:]
     sys.exit({"flood": flood, "periodic": periodic, "echo": echo, "raw": raw, "logread": logread,
-              "read": read}[cmd](*rest))
+              "read": read, "logslow": logslow}[cmd](*rest))
