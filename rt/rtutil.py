@@ -42,7 +42,8 @@ import threading
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
-__all__ = ["RTReport", "realtime_context", "process_priority", "fifo_permitted", "GcIdleCollector"]
+__all__ = ["RTReport", "realtime_context", "process_priority", "run_at_priority", "fifo_permitted",
+           "GcIdleCollector"]
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -182,6 +183,23 @@ def process_priority(priority: int | None):
             except OSError:
                 pass
             rep.restored["sched"] = f"policy {base[0]} priority {base[1].sched_priority}"
+
+
+def run_at_priority(cmd: str, priority: int, fn: Callable[[RTReport], int],
+                    say: Callable[[str], object] | None = None) -> int:
+    """For a node's command line: ``fn(report)`` inside ``process_priority(priority)`` - call it before the
+    node opens its bus, so that the transport's threads start at that priority too. Returns 2 (and says why)
+    for a priority outside 0..99; a refusal is said once (to stderr unless `say` is given) and the node runs
+    at normal priority."""
+    import sys
+    say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+    if not 0 <= priority <= 99:
+        print(f"{cmd}: --rt-priority {priority} outside 0..99", file=sys.stderr)
+        return 2
+    with process_priority(priority) as rep:
+        if rep.refused:
+            say(f"{cmd}: SCHED_FIFO priority {priority} refused ({rep.refused['sched']}): running at normal priority")
+        return fn(rep)
 
 
 @contextlib.contextmanager

@@ -463,11 +463,13 @@ def test_process_priority_refused_as_unprivileged_user():
     assert out.stdout.startswith("True normal (SCHED_FIFO refused: EPERM"), out.stdout
 
 
-def test_plant_cli_rejects_bad_rt_priority():
+def test_node_clis_reject_a_bad_rt_priority():
     cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:x", "--rt-priority", "100"],
-                         cwd=cwd, capture_output=True, text=True, timeout=60)
-    assert out.returncode == 2 and "--rt-priority 100 outside 0..99" in out.stderr
+    for argv in (["plant", "--bus", "virtual:x"], ["ctrl", "drive", "--bus", "virtual:x"],
+                 ["telemetry", "--bus", "virtual:x"], ["run"]):
+        out = subprocess.run([sys.executable, "-m", "rt.cli", *argv, "--rt-priority", "100"],
+                             cwd=cwd, capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2 and "--rt-priority 100 outside 0..99" in out.stderr, (argv, out.stderr)
 
 
 def test_plant_cli_realtime_loop_knobs(tmp_path):

@@ -42,8 +42,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, when "
-                             "permitted (otherwise reported and ignored); `beips run` gives the plant and each "
-                             "built-in controller the same priority. Default 0: normal priority")
+                             "permitted (otherwise reported and ignored); `beips run` gives the plant, each "
+                             "built-in controller and the telemetry node the same priority. Default 0: normal priority")
     parser.add_argument("--no-plausibility", action="store_true",
                         help="do not check inputs against the physical plausibility rules of rt/plausibility.toml "
                              "(rate limits, redundant signals, stuck values)")
@@ -53,7 +53,7 @@ def run(args) -> int:
     import sys
 
     from rt.ctrl_node import make_adapter
-    from rt.rtutil import process_priority
+    from rt.rtutil import run_at_priority
 
     def say(text: str) -> None:
         if not args.quiet:
@@ -64,15 +64,7 @@ def run(args) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
-    if not 0 <= args.rt_priority <= 99:
-        print(f"beips ctrl: --rt-priority {args.rt_priority} outside 0..99", file=sys.stderr)
-        return 2
-    # before the bus opens: the Zenoh session's threads then start at that priority too
-    with process_priority(args.rt_priority) as rt:
-        if rt.refused:
-            say(f"beips ctrl: SCHED_FIFO priority {args.rt_priority} refused ({rt.refused['sched']}): "
-                "running at normal priority")
-        return _run(args, adapter, say, rt)
+    return run_at_priority("beips ctrl", args.rt_priority, lambda rt: _run(args, adapter, say, rt), say=say)
 
 
 def _run(args, adapter, say, rt) -> int:

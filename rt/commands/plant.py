@@ -53,7 +53,7 @@ def add_arguments(p) -> None:
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, when "
                         "permitted (root or CAP_SYS_NICE; otherwise reported and ignored). Give the controllers "
-                        "the same (`beips ctrl --rt-priority N`; `beips run` does both): the plant alone at "
+                        "the same (`beips ctrl/telemetry --rt-priority N`; `beips run` does): the plant alone at "
                         "SCHED_FIFO slows lockstep down. Default 0: normal priority")
     p.add_argument("--gc", choices=("off", "freeze", "gen0", "disable"), default="off",
                    help="realtime: garbage collector of the loop (freeze: start-up heap frozen, automatic "
@@ -70,7 +70,7 @@ def run(args) -> int:
     from rt import lockstep
     from rt.lockstep import CONTROLLER_NODES
     from rt.plant_node import PlantNodeConfig
-    from rt.rtutil import process_priority
+    from rt.rtutil import run_at_priority
 
     known = set(CONTROLLER_NODES) | {"HELM"}
     bad = [n for n in args.external if n not in known]
@@ -97,16 +97,7 @@ def run(args) -> int:
         print("beips plant: --gc, --mlock and --cpus apply to the real-time loop (--mode realtime)", file=sys.stderr)
         return 2
     cfg.gc, cfg.lock_memory, cfg.cpus = args.gc, args.mlock, cpus
-    prio = args.rt_priority
-    if not 0 <= prio <= 99:
-        print(f"beips plant: --rt-priority {prio} outside 0..99", file=sys.stderr)
-        return 2
-    # before the bus opens: the Zenoh session's threads then start at that priority too
-    with process_priority(prio) as rt:
-        if rt.refused:
-            print(f"beips plant: SCHED_FIFO priority {prio} refused ({rt.refused['sched']}): running at normal "
-                  "priority", file=sys.stderr)
-        return _run(args, cfg, rt)
+    return run_at_priority("beips plant", args.rt_priority, lambda rt: _run(args, cfg, rt))
 
 
 def _run(args, cfg, rt) -> int:

@@ -55,18 +55,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import sys
-
-    from rt.rtutil import process_priority
-    if not 0 <= args.rt_priority <= 99:
-        print(f"beips telemetry: --rt-priority {args.rt_priority} outside 0..99", file=sys.stderr)
-        return 2
+    from rt.rtutil import run_at_priority
     # before Rerun and the bus start their threads: they then run at that priority too
-    with process_priority(args.rt_priority) as rt:
-        if rt.refused:
-            print(f"beips telemetry: SCHED_FIFO priority {args.rt_priority} refused ({rt.refused['sched']}): "
-                  "running at normal priority", file=sys.stderr)
-        return _run(args)
+    return run_at_priority("beips telemetry", args.rt_priority, lambda rt: _run(args))
 
 
 def _run(args) -> int:
