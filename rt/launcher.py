@@ -27,8 +27,8 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-# SCHED_FIFO priority of the plant and the built-in controllers (`--rt-priority`; 0: normal). Measured side
-# by side: tools/bench.py lockstep_zenoh vs lockstep_zenoh_normal_prio.
+# SCHED_FIFO priority of the plant, the built-in controllers and the telemetry node (`--rt-priority`; 0:
+# normal). Measured side by side: tools/bench.py lockstep_zenoh vs lockstep_zenoh_normal_prio.
 NODE_RT_PRIORITY = 10
 
 
@@ -124,9 +124,10 @@ class Launcher:
             plant_args += ["--external", *cfg.external]
         if not cfg.progress:
             plant_args.append("--no-progress")
-        # the plant and the built-in controllers at one SCHED_FIFO priority (where permitted): none of them
-        # then preempts another, and together they preempt the observer and everything else on the machine.
-        # The plant alone at SCHED_FIFO is slower than none (it preempts the controllers it waits for).
+        # the plant, the built-in controllers and the telemetry node at one SCHED_FIFO priority (where
+        # permitted): none of them then preempts another, and together they preempt everything else on the
+        # machine. The plant alone at SCHED_FIFO is slower than none (it preempts the controllers it waits
+        # for); a telemetry node below them falls behind (see TELEMETRY_NICE).
         plant_args += ["--rt-priority", str(cfg.rt_priority)]
         telemetry = cfg.telemetry
         if telemetry:

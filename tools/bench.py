@@ -331,7 +331,7 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, p
     try:
         if with_tel:
             sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
-                                              str(tmp / "tel.rrd")),
+                                              str(tmp / "tel.rrd"), "--rt-priority", str(prio)),
                       essential=False, log_path=str(tmp / "telemetry.log"))
             peers += 1
         if with_ctrl:
