@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,plot]'
+	$(PY) -m pip install --quiet -e '.[test,plot,mdf]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -22,10 +22,16 @@ run: $(STAMP)
 test-vcan: $(STAMP)
 	CI=true VCAN_VM_ACCEL=tcg PYTEST_ARGS="$(VCAN_TESTS)" bash tools/ci-vcan.sh
 
-VCAN_TESTS ?= $(wildcard tests/test_socketcan*.py)
+VCAN_TESTS ?= $(wildcard tests/integration/test_socketcan*.py)
 
-test: $(STAMP) test-vcan
-	CI=true $(PY) -m pytest -q
+# Both parts always run (a failing VM part does not hide the host suite's result); the last line says
+# how each went, and the exit status is non-zero if either failed.
+test: $(STAMP)
+	@vm=0; host=0; \
+	$(MAKE) --no-print-directory test-vcan || vm=$$?; \
+	CI=true $(PY) -m pytest -q || host=$$?; \
+	echo "make test: SocketCAN tests in the VM $$([ $$vm = 0 ] && echo passed || echo FAILED), host suite $$([ $$host = 0 ] && echo passed || echo FAILED)"; \
+	[ $$vm = 0 ] && [ $$host = 0 ]
 
 clean:
 	rm -rf $(VENV) .pytest_cache

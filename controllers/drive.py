@@ -9,9 +9,16 @@ torque is limited in the direction of the error, and clamped to the limits). kp,
 (pole placement on J_design = J_motor + J_prop/gear^2: J s^2 + kp s + ki with zeta = 1). b = 0 gives the
 I-P form, whose speed-step response has no PI-zero overshoot (ch. 5.2.3.4).
 
-Torque limits: |T| <= T_peak (T_cont once the peak-time budget t_peak is used up, recovering over t_cool),
-|T w| <= P_max (constant-power region, Table 25/27, Fig. 73) and the drive's torque envelope from the
-MTPA table at the current speed and DC voltage (current limit I_peak, voltage limit).
+Torque limits - one set with the drive model (plant/pmsm.py), read from the MTPA table header, which
+tools/mtpa_tables.py copies from [drive] (I_cont, I_peak, t_peak, t_cool, T_cont, T_peak, P_max, n_max_rpm):
+  overload allowed:   |T| <= min(T_peak, peak envelope of the table at this speed and DC voltage (I_peak))
+  after the budget:   |T| <= min(T_cont, continuous envelope (I_cont))
+  always:             |T w| <= P_max (constant-power region, Table 25/27, Fig. 73).
+The overload budget mirrors the drive's: time with the stator-current reference above I_cont accumulates,
+time at or below it recovers at t_peak / t_cool per second; the controller falls back to the continuous
+envelope once t_peak - t_peak_margin is used (the drive derates only at t_peak) and returns to the peak
+envelope when the budget has fully recovered, as the drive does. So the drive never has to clip a
+reference: the controller never asks for a torque the plant will derate.
 
 MTPA lookup (tools/mtpa_tables.py, eqs. 5-13..5-18): bilinear in torque x speed. DC-voltage scaling: the
 voltage limit (Ld i_d + psi)^2 + (Lq i_q)^2 <= (Vmax/w)^2 depends on Vdc/w only (neglecting Rs), so the
@@ -22,6 +29,11 @@ steady-state iron-loss currents i_cd = -w Lq i_oq / Ri, i_cq = w (Ld i_od + psi)
 Modes (DBC enumeration): MODE_OFF = 0, MODE_SPEED = 1, MODE_TORQUE = 2 (torque_ref_nm is used directly,
 with the same limits and a proportional over-speed roll-back above n_max_rpm; the speed integrator tracks
 for a bumpless return to speed mode).
+
+Flying start: on the first enabled step in speed mode (start of a run, or after a disable) the integrator
+is set so that the first torque reference equals the measured drive torque `torque_nm` (DrvN_Status.Torque)
+- at a steady operating point that is the load torque of the shaft, so a drive caught at speed neither
+brakes nor jerks. Without a measurement (NaN) the start is from zero torque.
 """
 from __future__ import annotations
 
@@ -46,6 +58,7 @@ class DriveCtrlIn:
     enable: bool = False
     mode: int = MODE_SPEED         # MODE_OFF / MODE_SPEED / MODE_TORQUE
     torque_ref_nm: float = 0.0     # N m, torque command in MODE_TORQUE
+    torque_nm: float = math.nan    # N m, measured drive torque (DrvN_Status.Torque), used at a flying start
 
 
 @dataclass(slots=True)
@@ -86,10 +99,18 @@ class DriveController:
         self.n0, self.dn, self.nn = ng[0], ng[1] - ng[0], len(ng)
         self.iod, self.ioq = table["iod_A"], table["ioq_A"]
         self.tmax, self.tmin = table["T_max_Nm"], table["T_min_Nm"]
+        if "T_max_cont_Nm" not in table or "drive.I_cont" not in tp:
+            raise ValueError("MTPA table without the continuous envelope / drive limits: regenerate it with "
+                             "tools/mtpa_tables.py")
+        self.tmax_c, self.tmin_c = table["T_max_cont_Nm"], table["T_min_cont_Nm"]
         self.kp, self.ki, self.b = float(c.kp_speed), float(c.ki_speed), float(c.b_speed)
-        self.T_peak, self.T_cont, self.P_max = float(c.T_peak), float(c.T_cont), float(c.P_max)
-        self.t_peak, self.t_cool = float(c.t_peak), float(c.t_cool)
-        self.w_max = float(c.n_max_rpm) * _RPM
+        # drive limits: the same [drive] values the plant uses (copied into the table header)
+        self.I_cont, self.I_peak = float(tp["drive.I_cont"]), float(tp["drive.I_peak"])
+        self.T_peak, self.T_cont, self.P_max = float(tp["drive.T_peak"]), float(tp["drive.T_cont"]), float(tp["drive.P_max"])
+        self.t_peak, self.t_cool = float(tp["drive.t_peak"]), float(tp["drive.t_cool"])
+        self.t_budget = self.t_peak - float(c.t_peak_margin)
+        self.i_over2 = (self.I_cont * 1.001) ** 2          # the drive's overload threshold (plant/pmsm.py)
+        self.w_max = float(tp["drive.n_max_rpm"]) * _RPM
         self.reset()
 
     def reset(self) -> None:
@@ -108,12 +129,14 @@ class DriveController:
             return self.nn - 2, 1.0
         return j, s - j
 
-    def envelope(self, n_rpm: float, v_dc: float) -> tuple[float, float]:
-        """(T_min, T_max) the drive can produce at this speed and DC voltage (from the table)."""
+    def envelope(self, n_rpm: float, v_dc: float, continuous: bool = False) -> tuple[float, float]:
+        """(T_min, T_max) the drive can produce at this speed and DC voltage (from the table): the peak
+        envelope (I_peak), or the continuous one (I_cont)."""
         n_eff = abs(n_rpm) * self.v_dc_nom / max(v_dc, 1.0)
         j, f = self._cell(n_eff)
-        hi = self.tmax[j] + f * (self.tmax[j + 1] - self.tmax[j])
-        lo = self.tmin[j] + f * (self.tmin[j + 1] - self.tmin[j])
+        tmax, tmin = (self.tmax_c, self.tmin_c) if continuous else (self.tmax, self.tmin)
+        hi = tmax[j] + f * (tmax[j + 1] - tmax[j])
+        lo = tmin[j] + f * (tmin[j + 1] - tmin[j])
         return (lo, hi) if n_rpm >= 0.0 else (-hi, -lo)
 
     def mtpa(self, torque: float, n_rpm: float, v_dc: float) -> tuple[float, float]:
@@ -156,18 +179,21 @@ class DriveController:
             return DriveCtrlOut()
         w = inp.speed_rpm * _RPM
         if not self.active and mode == MODE_SPEED:
-            # flying start (enabled at speed): start from zero torque, not from -kp(b w_ref - w), which with
+            # flying start (enabled at speed): the first reference is the measured torque (the load torque
+            # at a steady operating point), or zero without a measurement - not -kp(b w_ref - w), which with
             # the set-point weight b < 1 would brake the shaft hard on the first step
             w_ref0 = max(-self.w_max, min(self.w_max, inp.speed_ref_rpm * _RPM))
-            self.x_i = -self.kp * (self.b * w_ref0 - w)
+            t0 = inp.torque_nm if inp.torque_nm == inp.torque_nm else 0.0
+            self.x_i = t0 - self.kp * (self.b * w_ref0 - w)
         self.active = True
-        # torque limits: peak/continuous, power, envelope
-        tl = self.T_cont if self.derated else self.T_peak
+        # torque limits: peak or continuous envelope (overload budget), power
+        cont = self.derated
+        tl = self.T_cont if cont else self.T_peak
         hi, lo = tl, -tl
         aw = abs(w)
         if aw * tl > self.P_max:
             hi, lo = self.P_max / aw, -self.P_max / aw
-        elo, ehi = self.envelope(inp.speed_rpm, inp.v_dc)
+        elo, ehi = self.envelope(inp.speed_rpm, inp.v_dc, cont)
         hi = min(hi, ehi)
         lo = max(lo, elo)
         kp = self.kp
@@ -188,15 +214,17 @@ class DriveController:
             t_ref = max(lo, min(hi, inp.torque_ref_nm))
             w_ref = max(-self.w_max, min(self.w_max, inp.speed_ref_rpm * _RPM))
             self.x_i = t_ref - kp * (self.b * w_ref - w)           # bumpless transfer to speed mode
-        self._budget(dt, t_ref)
         iod, ioq = self.mtpa(t_ref, inp.speed_rpm, inp.v_dc)
         id_ref, iq_ref = self.stator_refs(iod, ioq, w)
+        self._budget(dt, id_ref * id_ref + iq_ref * iq_ref)
         return DriveCtrlOut(id_ref, iq_ref, t_ref, True, mode)
 
-    def _budget(self, dt: float, torque: float) -> None:
-        if abs(torque) > self.T_cont * 1.001:
+    def _budget(self, dt: float, i2: float) -> None:
+        """The drive's overload budget (plant/pmsm.py), counted on the current reference (squared magnitude
+        i2), ending the overload t_peak_margin early."""
+        if i2 > self.i_over2:
             self.peak_used += dt
-            if self.peak_used >= self.t_peak:
+            if self.peak_used >= self.t_budget:
                 self.derated = True
         else:
             self.peak_used = max(0.0, self.peak_used - dt * self.t_peak / self.t_cool)

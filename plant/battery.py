@@ -34,6 +34,15 @@ Energies are integrated exactly over each step (closed-form integrals of the exp
 ``energy_out_J`` (terminal, positive out) = ``energy_ocv_J`` (chemical, integral OCV dQ) - ``energy_loss_J``
 (I^2 R0 + v1^2/R1 + v2^2/R2) - ``energy_rc_J`` (absorbed by the RC capacitances), to rounding.
 
+SOC window: the Coulomb count refuses to leave [0, 1].  A current that would carry the SOC past full
+(or past empty) within a step moves the SOC only to the limit; the charge beyond it (`charge_clamp_C`,
++ = discharge) does not change the state of charge, and its OCV energy is reported as `energy_clamp_J`
+(part of `energy_ocv_J`, so every identity below still holds: past full it is the heat of the side
+reactions of an overcharged cell, past empty it has no physical source - a flag that the model was driven
+outside its domain).  Every step that clamps is counted (`soc_clamps`).  The plant's protection
+(plant/protection.py) opens the contactor at the SOC window first; the clamp is the model's own guard
+when it is driven directly.
+
 Contactor: open -> current forced to zero, terminals read the relaxing voltage OCV - v1 - v2.
 Temperature: constant (Table 15 is at 40 degC).  Instantaneous outputs (v_term, p_loss, p_terminal,
 limits) are evaluated at the end of the step with the step's current.
@@ -82,6 +91,10 @@ class BatteryOut:
     energy_loss_J: float     # J, cumulative losses
     energy_rc_J: float       # J, cumulative energy absorbed by the RC capacitances
     charge_out_C: float      # C (A s), cumulative charge delivered
+    soc_clamps: int = 0      # steps in which the SOC was held at 0 or 1 (driven past empty / full)
+    charge_clamp_C: float = 0.0    # C, cumulative charge that passed while the SOC was held (+ = discharge)
+    energy_clamp_J: float = 0.0    # J, OCV energy of that charge (included in energy_ocv_J)
+    r0: float = 0.0          # Ohm, series resistance R0 now (with v_oc - v1 - v2: the Thevenin equivalent)
 
 
 def _slopes(xs: list[float], ys: list[float]) -> list[float]:
@@ -145,10 +158,13 @@ class Battery:
         self.e_loss = 0.0
         self.e_rc = 0.0
         self.q_out = 0.0
+        self.soc_clamps = 0
+        self.q_clamp = 0.0
+        self.e_clamp = 0.0
         self._ocv_now = self.ocv(self.soc)
 
     def set_parallel_strings(self, n: int) -> None:
-        """Fault hook (rt/faults.py 'string_lost'): `n` of the parallel strings remain. Capacity, the
+        """Fault hook (rt/nodes/faults/ 'string_lost'): `n` of the parallel strings remain. Capacity, the
         C-rate current limits and the RC capacitances scale with n, the resistances with 1/n (same scaling
         as __init__); the SOC (fraction of the remaining capacity) and the RC voltages are kept."""
         n = int(n)
@@ -238,6 +254,13 @@ class Battery:
         soc0 = self.soc
         dsoc = -i * dt / self.capacity_As                  # Coulomb counting
         soc1 = soc0 + dsoc
+        clamp = 0.0
+        if soc1 > 1.0 or soc1 < 0.0:                       # refuse to leave [0, 1] (module docstring)
+            lim = 1.0 if soc1 > 1.0 else 0.0
+            clamp = (lim - soc1) * self.capacity_As        # C, charge that does not move the SOC (+ = discharge)
+            soc1 = lim
+            dsoc = soc1 - soc0
+            self.soc_clamps += 1
         r0, r1, c1, r2, c2 = self.rc_params(soc0 + 0.5 * dsoc)   # frozen at mid-step
 
         # Exact RC update for constant i over dt: v(t) = v_inf + (v0 - v_inf) exp(-t/tau)
@@ -268,6 +291,9 @@ class Battery:
         self.e_out += i * (int_ocv - i * r0 * dt - int_v1 - int_v2)
         self.e_rc += 0.5 * (c1 * (v1n * v1n - v1 * v1) + c2 * (v2n * v2n - v2 * v2))
         self.q_out += i * dt
+        if clamp:
+            self.q_clamp += clamp
+            self.e_clamp += clamp * ocv1                   # held OCV at the limit
 
         self.soc = soc1
         self.v1 = v1n
@@ -286,4 +312,5 @@ class Battery:
             i * i * r0e + v1n * v1n / r1e + v2n * v2n / r2e,
             v_term * i, i_dis, i_chg, self.v_min, self.v_max, closed, self.temp_c,
             v1n, v2n, self.e_out, self.e_ocv, self.e_loss, self.e_rc, self.q_out,
+            self.soc_clamps, self.q_clamp, self.e_clamp, r0e,
         )

@@ -23,8 +23,18 @@ Model (average value, no switching):
   stable for any dt), command limited to the ratings of Table 29:
   0 <= i_cmd <= min(i_max, p_max / v_batt)  (5000 A, 2.76 MW; note 2.76 MW / 630 V = 4381 A, so above
   552 V the power rating, not the 5000 A rating, limits the current);
+* output voltage limit: the power stage never drives the node above min(v_limit, v_max) (v_limit from
+  the charge controller, v_max = 630 V, Table 29; as a DC charger's inner voltage loop, much faster than
+  the current lag, modelled as instantaneous): with the battery's Thevenin equivalent at the start of
+  the step (``v_th`` = OCV - v1 - v2, ``r_th`` = R0, given by the plant) the output current is held to
+  ``i_load + (v_lim - v_th) / r_th``, so the voltage passes the limit at most by its rise within one
+  step (the OCV and RC voltages grow while charging: about 3 mV in a 10 ms step at 4 kA), whatever
+  current the controller commands. That rise is kept on purpose: a charge controller sees the limit
+  reached (v >= v_limit) and switches to CV or cuts off, as in the thesis' state machine (ch. 5.2.4);
 * over-voltage trip (latched ``fault`` until the contactor request is withdrawn) when the terminal
-  voltage exceeds min(v_limit, v_max) + v_trip_margin (v_max = 630 V, Table 29).
+  voltage exceeds min(v_limit, v_max) + v_trip_margin, the backup of both.
+``power_limited`` says the output is at the power rating (the binding rating above 552 V), whether the
+command asked for more or the charge controller's reference already respected ``i_avail``.
 ``i_avail`` reports the battery charge current the charger can deliver now (rating minus the load
 share), which a charge controller uses for anti-windup (as a real DC charger reports its available
 current to the vehicle).
@@ -53,6 +63,8 @@ class ChargerIn:
     v_limit: float = 630.0          # V, output voltage limit from the charge controller
     i_load: float = 0.0             # A, current drawn from the battery node by the converters (+ = drawn)
     v_batt: float = 0.0             # V, battery terminal (node) voltage
+    v_th: float = 0.0               # V, battery Thevenin voltage (OCV - v1 - v2) for the voltage limit
+    r_th: float = 0.0               # Ohm, battery Thevenin resistance (R0); 0 = no voltage limit applied
 
 
 @dataclass(slots=True)
@@ -64,9 +76,10 @@ class ChargerOut:
     contactor_closed: bool
     connected: bool
     fault: bool
-    limited: bool            # the command is clipped by a rating (current or power)
+    limited: bool            # the command is clipped by a rating (current or power) or the voltage limit
     mode: int                # MODE_* above
     energy_out_J: float      # J, cumulative energy delivered
+    power_limited: bool = False   # delivering at the power rating p_max (the binding rating: p_max / v < i_max)
 
 
 class ShoreCharger:
@@ -111,8 +124,8 @@ class ShoreCharger:
 
         i_lim = self.current_limit(v)
         limited = False
+        v_lim = inp.v_limit if inp.v_limit < self.v_max else self.v_max
         if self.closed:
-            v_lim = inp.v_limit if inp.v_limit < self.v_max else self.v_max
             if v > v_lim + self.v_trip_margin:
                 self.fault = True
                 self.closed = False
@@ -129,12 +142,18 @@ class ShoreCharger:
             self.i_out = i_cmd + (self.i_out - i_cmd) * self._a
             if self.i_out > i_lim:                 # the rating is a hard limit on the output too
                 self.i_out = i_lim
+            if inp.r_th > 0.0:                     # output voltage limit (inner loop, see the docstring)
+                i_v = inp.i_load + (v_lim - inp.v_th) / inp.r_th
+                if self.i_out > i_v:
+                    self.i_out = i_v if i_v > 0.0 else 0.0
+                    limited = True
             v_out = v
         else:
             self.i_out = 0.0
             v_out = 0.0
         p_out = v_out * self.i_out
         self.energy += p_out * dt
+        power_limited = self.closed and self.i_out >= 0.999 * i_lim and i_lim < self.i_max
         i_avail = i_lim - inp.i_load if connected and not self.fault else 0.0
         if i_avail < 0.0:
             i_avail = 0.0
@@ -149,4 +168,4 @@ class ShoreCharger:
         else:
             mode = MODE_STANDBY
         return ChargerOut(self.i_out, v_out, p_out, i_avail, self.closed, connected, self.fault,
-                          limited, mode, self.energy)
+                          limited, mode, self.energy, power_limited)

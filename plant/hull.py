@@ -57,10 +57,16 @@ class HullOut:
     dock_force: float = 0.0              # surge force taken by the dock when in berth [N]
 
 
+DYNAMICS = ("prescribed", "1dof", "3dof")
+# The default, for every plant of the bench: the profile's logged speed drives the hull, as in the thesis'
+# "no vessel dynamics" runs that Table 34's model columns compare with (ch. 7.4); `1dof` integrates eq. 4-2.
+DEFAULT_DYNAMICS = "prescribed"
+
+
 class Hull:
-    def __init__(self, params, dynamics: str = "1dof"):
-        if dynamics not in ("1dof", "3dof", "prescribed"):
-            raise ValueError("dynamics must be '1dof', '3dof' or 'prescribed'")
+    def __init__(self, params, dynamics: str = DEFAULT_DYNAMICS):
+        if dynamics not in DYNAMICS:
+            raise ValueError("dynamics must be 'prescribed', '1dof' or '3dof'")
         self.dynamics = dynamics
         h = params.hull
         env = params.environment

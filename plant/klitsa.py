@@ -22,11 +22,13 @@ so a test can close the balance of the whole plant (`energy_residual()`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from plant.battery import Battery, BatteryIn, BatteryOut
 from plant.charger import ChargerIn, ChargerOut, ShoreCharger
 from plant.dcbus import DCGrid, DCGridIn, DCGridOut
+from plant.hull import DEFAULT_DYNAMICS
 from plant.hotel import IslandingConverter, IslandingIn, IslandingOut
 from plant.params import ParameterSet, load
 from plant.pmsm import DriveIn, DriveOut, PMSMDrive
@@ -60,7 +62,7 @@ class PlantIn:
     # faults / protections
     battery_contactor: bool = True
     conv_fault: tuple = (False, False)
-    drive_phase_fault: tuple = (False, False)   # injected inverter phase fault: the drive trips (rt/faults.py)
+    drive_phase_fault: tuple = (False, False)   # injected inverter phase fault: the drive trips (rt/nodes/faults/)
     azimuth_stuck: tuple = (False, False)       # injected azimuth servo fault: the thruster holds its angle
 
 
@@ -97,10 +99,10 @@ class PlantOut:
 
 
 class KlitsaPlant:
-    """The M.V. Klitsa plant. `dynamics`: '1dof' (default, as the thesis validated), '3dof' or
-    'prescribed' (the measured speed profile drives the hull); `damping`: 'revised' or 'linear'."""
+    """The M.V. Klitsa plant. `dynamics`: 'prescribed' (the default, plant.hull.DEFAULT_DYNAMICS: the load
+    profile's speed drives the hull), '1dof' or '3dof' (the hull integrated); `damping`: 'revised' or 'linear'."""
 
-    def __init__(self, params: ParameterSet | None = None, *, dynamics: str = "1dof",
+    def __init__(self, params: ParameterSet | None = None, *, dynamics: str = DEFAULT_DYNAMICS,
                  damping: str = "revised", soc0: float = 1.0):
         self.params = p = params or load("klitsa")
         self.battery = Battery(p.battery, soc0=soc0)
@@ -131,17 +133,29 @@ class KlitsaPlant:
         self.battery.set_parallel_strings(self.battery.np - int(n_lost))
 
     def reset_ship(self, *, motor_speed_rpm=(0.0, 0.0), azimuth_deg=(0.0, 0.0), clutch=(True, True),
-                   u: float = 0.0) -> None:
+                   u: float = 0.0, berth: bool = False, drives_running: bool = True) -> None:
         """Start the mechanical side in a given state (e.g. motors at idle, as at push-back); the
-        outputs the controllers see at step 0 reflect it."""
+        outputs the controllers see at step 0 reflect it. With `drives_running` the drives of the shafts
+        that turn start in the steady state that holds them at speed (the shaft load torque, thesis
+        ch. 7: the motors run at idle with the clutch in before push-back), so DrvN_Status shows that
+        torque from step 0 and a controller can take over bumplessly (controllers/drive.py flying start).
+        A shaft whose steady state would need more than the inverter's voltage starts with the drive off.
+        `berth`: the ship is held at the dock (no inflow to the propellers)."""
         self.ship.reset(motor_speed_rpm=motor_speed_rpm, azimuth_deg=azimuth_deg, clutch=clutch, u=u)
-        import math
         w = tuple(n * math.pi / 30.0 for n in motor_speed_rpm)
         so = ShipOut(motor_speed_rad_s=w, motor_speed_rpm=tuple(motor_speed_rpm),
                      prop_speed_rpm=tuple(n / self.ship.drives[k].N for k, n in enumerate(motor_speed_rpm)),
                      azimuth_deg=tuple(azimuth_deg), u=u, heading_deg=self.ship.out.heading_deg)
+        douts = [DriveOut(), DriveOut()]
+        if drives_running:
+            t_load = self.ship.shaft_load_torque(berth)
+            for k in (0, 1):
+                self.drives[k].reset()
+                if w[k] > 0.0:
+                    douts[k] = self.drives[k].set_operating_point(t_load[k], w[k], self.grid.v_bus)
         self.ship.out = so
         self.out.ship = so
+        self.out.drives = (douts[0], douts[1])
 
     def step(self, dt: float, inp: PlantIn) -> PlantOut:
         prev = self.out
@@ -194,7 +208,10 @@ class KlitsaPlant:
         ci.i_ref = inp.charger_i_ref
         ci.v_limit = inp.charger_v_limit
         ci.i_load = go.i_batt_side
-        ci.v_batt = prev.battery.v_term
+        pb = prev.battery
+        ci.v_batt = pb.v_term
+        ci.v_th = pb.v_oc - pb.v1 - pb.v2
+        ci.r_th = pb.r0 if pb.contactor_closed else 0.0
         co = self.charger.step(dt, ci)
         # 5. battery
         bi = self._bin
@@ -229,7 +246,7 @@ class KlitsaPlant:
         so = self.ship.step(dt, si)
         # 7. protections (plant/protection.py), acting from the next step on
         pi = self._pin
-        pi.v_batt, pi.i_batt, pi.batt_closed = bo.v_term, bo.current, bo.contactor_closed
+        pi.v_batt, pi.i_batt, pi.batt_closed, pi.soc = bo.v_term, bo.current, bo.contactor_closed, bo.soc
         pi.v_bus = go.v_bus
         pi.speed_rpm = so.motor_speed_rpm
         pi.i_charger = co.i_out

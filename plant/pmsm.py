@@ -30,7 +30,7 @@ command hits the SVPWM circle (large reference steps, infeasible references), th
 step then falls back to RK4 sub-steps (h <= 50 us, integrators frozen while saturated) until the command
 has been inside the circle for 4 sub-steps, and finishes the remaining sub-steps exactly with the tables
 for h * 2^k (squarings of the h table). Call prepare(dt) (or pass dt=) before a real-time loop: building
-the tables takes ~20 ms per dt. tests/test_pmsm.py shows the error against scipy solve_ivp (rtol 1e-10)
+the tables takes ~20 ms per dt. tests/unit/plant/test_pmsm.py shows the error against scipy solve_ivp (rtol 1e-10)
 at 1, 5 and 10 ms: ~1e-5 A linear, < 0.5 A through saturating 500 A steps.
 
 Losses (eq. 5-19): copper 1.5 Rs |i_s|^2; iron 1.5 |v_o|^2 / Ri; stored-magnetic-energy rate
@@ -47,8 +47,16 @@ p_dc = p_mech + p_copper + p_iron + p_stored + p_inverter (instantaneous, end of
 Signs: motoring torque and p_mech positive for positive omega_m; p_dc/i_dc positive = drawn from the DC
 bus; outputs are the instantaneous values at the end of the step.
 
-Current limits: the references are limited (d-axis priority) to I_peak; after t_peak seconds above I_cont the
-limit drops to I_cont until the budget has recovered (t_cool at or below I_cont) - fault bit FAULT_PEAK_DERATE.
+Current limits ([drive], shared with controllers/drive.py through the MTPA table header): the references are
+limited (d-axis priority) to I_peak; time with the stator current above I_cont (the overload, `DriveOut.overload`)
+uses up the t_peak budget, time at or below it gives it back at t_peak / t_cool per second; once t_peak is
+used the limit drops to I_cont until the budget has fully recovered - fault bit FAULT_PEAK_DERATE. The
+controller ends its overloads before that (t_peak_margin), so in a run with the built-in controller the
+derating never acts; it protects the drive from a controller under test.
+
+Operating point: `set_operating_point(torque, omega_m, v_dc)` puts the machine and its current regulator in
+the steady state that produces `torque` at that speed on the closed-form MTPA curve (PARAMETERS.md s.4; plus
+the steady-state iron-loss currents, eqs. 2-65/2-66), as if the drive had been running before t = 0.
 Disabled: gates off, the currents and controller states are reset to zero (uncontrolled rectification of
 the back-EMF through the free-wheel diodes above ~1900 rpm is not modelled).
 """
@@ -112,6 +120,7 @@ class DriveOut:
     p_inverter: float = 0.0   # W, semiconductor losses
     efficiency: float = 0.0   # p_mech/p_dc motoring, p_dc/p_mech generating, 0 otherwise
     fault: int = 0            # bit field: FAULT_* / WARN_*
+    overload: bool = False    # stator current above I_cont this step (uses the overload time budget)
 
 
 class PMSMDrive:
@@ -357,19 +366,49 @@ class PMSMDrive:
             xn = self._saturated_step(key, dt, x, idr, iqr, wm, we, vmax)
         self.x = xn
         out = self._outputs(xn, wm, we, v_dc)
-        self._budget(dt, math.hypot(out.id, out.iq))
+        out.overload = self._budget(dt, math.hypot(out.id, out.iq))
         out.fault = fault
         return out
 
-    def _budget(self, dt: float, i_mag: float) -> None:
+    def _budget(self, dt: float, i_mag: float) -> bool:
+        """Overload time budget; True when this step is an overload (current above I_cont)."""
         if i_mag > self.I_cont * 1.001:
             self.peak_used += dt
             if self.peak_used >= self.t_peak:
                 self.derated = True
-        else:
-            self.peak_used = max(0.0, self.peak_used - dt * self.t_peak / self.t_cool)
-            if self.peak_used <= 0.0:
-                self.derated = False
+            return True
+        self.peak_used = max(0.0, self.peak_used - dt * self.t_peak / self.t_cool)
+        if self.peak_used <= 0.0:
+            self.derated = False
+        return False
+
+    def set_operating_point(self, torque: float, omega_m: float, v_dc: float = 750.0) -> DriveOut:
+        """Steady state producing `torque` at `omega_m` (closed-form MTPA + iron-loss currents): the
+        regulator states hold the voltages with zero current error. Returns the outputs; above base speed
+        (the voltage outside the SVPWM circle v_dc/sqrt(3)) there is no such state: the drive is reset
+        and the zero outputs are returned."""
+        dL = self.Lq - self.Ld
+        c = self.psi / (2.0 * dL)
+        iq = torque / (1.5 * self.p * self.psi)
+        for _ in range(60):                                # Newton on T(iq) along the MTPA curve
+            r = math.sqrt(c * c + iq * iq)
+            f = 1.5 * self.p * (self.psi * iq - dL * (c - r) * iq) - torque
+            df = 1.5 * self.p * (self.psi - dL * (c - r) + dL * iq * iq / r)
+            step = f / df
+            iq -= step
+            if abs(step) < 1e-12:
+                break
+        iod, ioq = c - math.sqrt(c * c + iq * iq), iq
+        we = self.p * omega_m
+        vod, voq = -we * self.Lq * ioq, we * (self.Ld * iod + self.psi)     # steady magnetising voltages
+        i_d, i_q = iod + vod / self.Ri, ioq + voq / self.Ri
+        vd, vq = self.Rs * i_d + vod, self.Rs * i_q + voq
+        v_dc = v_dc if v_dc > 1.0 else 1.0
+        if vd * vd + vq * vq > v_dc * v_dc / 3.0 or math.hypot(i_d, i_q) > self.I_peak:
+            self.reset()
+            return DriveOut()
+        self.x = [iod, ioq, vd + we * self.Lq * i_q, vq - we * (self.Ld * i_d + self.psi), vd, vq]
+        return self._outputs(self.x, omega_m, we, v_dc)
 
     def _outputs(self, x, wm, we, v_dc) -> DriveOut:
         a, b, Rs, Ld, Lq, psi = self.a, self.b, self.Rs, self.Ld, self.Lq, self.psi

@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from plant.drivetrain import Drivetrain, DrivetrainIn
-from plant.hull import Hull, HullIn
+from plant.hull import DEFAULT_DYNAMICS, Hull, HullIn
 from plant.thruster import Thruster, ThrusterIn, ThrusterMap
 
 
@@ -57,7 +57,7 @@ class ShipOut:
 
 
 class Ship:
-    def __init__(self, params, dynamics: str = "1dof", damping: str = "revised"):
+    def __init__(self, params, dynamics: str = DEFAULT_DYNAMICS, damping: str = "revised"):
         self.params = params
         tmap = ThrusterMap(params.thruster)
         self.thrusters = [Thruster(params, 0, tmap), Thruster(params, 1, tmap)]
@@ -76,6 +76,23 @@ class Ship:
             self.drives[k].reset(motor_speed_rpm[k] / rpm, bool(clutch[k]))
             self.thrusters[k].reset(azimuth_deg[k])
         self.hull.reset(u, north, east, heading_deg)
+
+    def shaft_load_torque(self, berth: bool = False) -> tuple[float, float]:
+        """Motor-side torque that holds each shaft at its present speed in the present inflow: damping
+        T_d(omega_m) plus, with the clutch in, the propeller torque Q_p / N (the steady-state balance of
+        plant/drivetrain.py). Evaluates the thruster lookup at the present azimuth (no slewing)."""
+        hull = self.hull
+        w = hull.wake(0.0 if berth else hull.u)
+        out = []
+        for k in (0, 1):
+            dr, th = self.drives[k], self.thrusters[k]
+            ti = ThrusterIn(prop_speed_rad_s=dr.omega_p, azimuth_ref_deg=th.azimuth, wake=w[k])
+            if not berth:
+                ti.vx, ti.vy = hull.thruster_velocity(k)
+            q = th.step(0.0, ti).torque
+            td = dr.damping_torque(dr.omega_m)[0]
+            out.append(td + (q / dr.N if dr.engaged else 0.0))
+        return out[0], out[1]
 
     def step(self, dt: float, inp: ShipIn) -> ShipOut:
         hull = self.hull

@@ -17,7 +17,18 @@ Lookup surfaces KT(beta, alpha), KQ(beta, alpha) are assembled once at construct
       anti-directional branch from the bollard value (no inflow -> no angle dependence) to the CAR value;
   alpha = 210..330 deg mirror 150..30 deg (no data on the rotation-sense asymmetry).
 
-At J = 0 (no inflow) every alpha takes the bollard value of (a). The table is periodic in alpha, so an
+At J = 0 (no inflow) every alpha takes the bollard value of (a).
+
+Low advance ratio at alpha = 0 (`[thruster] low_j_source`): the polynomial of (a) and the CFD of Table 5
+disagree by ~1.9x in KT at J = 0.163 (0.452 against 0.24 at 30 deg; KQ 0.0458 against 0.042). The Ka4-70 /
+19A polynomial gives the TOTAL thrust of the ducted unit; its nozzle-thrust polynomial (KTn, same source)
+takes 0.19 of it at J = 0.163 and ~0 at J = 0.65, and the propeller-only remainder (0.26, 0.23 at J = 0.163,
+0.407) is within 10 % of Table 5 (0.24, 0.21): Table 5 most likely reports the blade thrust without the duct,
+which the text does not say. Choices:
+  "polynomial" (default): (a) down to J = 0 - the ducted unit's total thrust, bollard KT 0.546, KQ 0.0467;
+  "table5": the Table 5 J = 0.163 row at 30 deg (no angle dependence 30..90 deg there) held down to J = 0,
+            joined linearly to (a) at low_j_blend_J (the lowest J of the ch. 4.1.5 data) - bollard KT 0.24,
+            KQ 0.042 (about 10 % less berth power at idle). The table is periodic in alpha, so an
 azimuth crossing 0/360 deg gives no jump (the thesis extended its table to +-720 deg instead).
 
 Coefficients are stored in Carlton's four-quadrant form so that n = 0 is regular:
@@ -40,6 +51,7 @@ import math
 from dataclasses import dataclass
 
 _SEVEN_TENTHS_PI = 0.7 * math.pi
+LOW_J_SOURCES = ("polynomial", "table5")
 _C2 = _SEVEN_TENTHS_PI ** 2
 ALPHA_STEP = 30.0                         # deg, lookup grid in alpha (Table 5 spacing)
 N_ALPHA = 12                              # 0, 30, ..., 330 (periodic)
@@ -96,19 +108,38 @@ class ThrusterMap:
         kt5 = self._fill(j5, pt.table5_KT)
         kq5 = self._fill(j5, pt.table5_KQ)
         self.pitch_ratio = pd
-        self.kt0 = max(_poly(pt.kt_poly, pd, 0.0), 0.0)
-        self.kq0 = max(_poly(pt.kq_poly, pd, 0.0), 0.0)
+        src = str(pt.get("low_j_source", "polynomial"))
+        if src not in LOW_J_SOURCES:
+            import difflib
+            near = difflib.get_close_matches(src, LOW_J_SOURCES, n=1)
+            hint = f" (did you mean '{near[0]}'?)" if near else ""
+            raise ValueError(f"[thruster] low_j_source '{src}' unknown{hint}; choose one of {', '.join(LOW_J_SOURCES)}")
+        self.low_j_source = src
+        jb = float(pt.get("low_j_blend_J", 0.58))
+        low = {"kt": kt5[0][0], "kq": kq5[0][0]}          # Table 5, J = 0.163, 30 deg
         jc = float(pt.J_car)
         dj = float(pt.lookup_dJ)
         jmax = j5[-1]
         nodes = {round(k * dj, 6) for k in range(int(jmax / dj) + 1)}
         nodes.update(j5)
         nodes.add(jc)
+        if src == "table5":
+            nodes.add(jb)
         js = sorted(x for x in nodes if 0.0 <= x <= jmax)
         self.J_nodes = js
 
-        def col0(j, poly):
-            return max(_poly(poly, pd, j), 0.0)
+        def col0(j, poly, key=None):
+            kp = max(_poly(poly, pd, j), 0.0)
+            if src == "polynomial" or key is None or j >= jb:
+                return kp
+            k_lo = low[key]
+            if j <= j5[0]:
+                return k_lo
+            k_b = max(_poly(poly, pd, jb), 0.0)
+            return k_lo + (k_b - k_lo) * (j - j5[0]) / (jb - j5[0])
+
+        self.kt0 = col0(0.0, pt.kt_poly, "kt")
+        self.kq0 = col0(0.0, pt.kq_poly, "kq")
 
         def col5(j, k5, c, k0):
             if j <= j5[0]:                       # no inflow -> bollard value, linear up to the first CFD row
@@ -125,8 +156,8 @@ class ThrusterMap:
         kt_cols, kq_cols = [], []               # [alpha index][J node]
         for ia in range(7):                     # 0, 30, ..., 180
             if ia == 0:
-                kt_cols.append([col0(j, pt.kt_poly) for j in js])
-                kq_cols.append([col0(j, pt.kq_poly) for j in js])
+                kt_cols.append([col0(j, pt.kt_poly, "kt") for j in js])
+                kq_cols.append([col0(j, pt.kq_poly, "kq") for j in js])
             elif ia < 6:
                 kt_cols.append([col5(j, kt5, ia - 1, self.kt0) for j in js])
                 kq_cols.append([col5(j, kq5, ia - 1, self.kq0) for j in js])

@@ -1,4 +1,5 @@
-"""Shared fixtures: a short stitched load profile and the `bench` fixture (rt/bench.py)."""
+"""Shared fixtures: a short stitched load profile. The `bench` fixture is the installed pytest plugin
+`beips` (rt/run/pytest_plugin.py)."""
 from __future__ import annotations
 
 import os
@@ -14,7 +15,6 @@ from hypothesis import settings  # noqa: E402
 settings.register_profile("vcan-vm", deadline=None)
 if os.environ.get("VCAN_VM") == "1":
     settings.load_profile("vcan-vm")
-
 
 
 def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -> Path:
@@ -48,18 +48,3 @@ def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -
 def short_profile(tmp_path_factory) -> Path:
     return write_short_profile(tmp_path_factory.mktemp("profiles") / "short.csv")
 
-
-@pytest.fixture
-def bench(tmp_path):
-    """A lockstep bench factory: `b = bench(profile=..., soc0=...)`; stopped at teardown."""
-    from rt.bench import Bench
-    made = []
-
-    def make(**kw):
-        kw.setdefault("record_dir", tmp_path / f"bench{len(made)}")
-        b = Bench(**kw).start()
-        made.append(b)
-        return b
-    yield make
-    for b in made:
-        b.stop()

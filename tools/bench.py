@@ -5,6 +5,8 @@ measured in the same run on this machine.
     .venv/bin/python tools/bench.py                    # full run (~25 min on a 2-core box)
     .venv/bin/python tools/bench.py --quick            # smoke check, < 2 min
     .venv/bin/python tools/bench.py --json bench.json  # also write every figure as JSON
+    .venv/bin/python tools/bench.py --only offline,lockstep_zenoh --against main
+                                                       # before/after: the same phases with main's code
 
 Figures (row | ours | baseline | ratio = ours / baseline):
 
@@ -12,14 +14,14 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    with the built-in controllers, as the offline runner drives it; each subsystem's step()
                    is timed by a wrapper). Baseline: the 150 us median budget for the electrical plant plus
                    two drives (PREAMBLE), and for the whole step the 1 ms real-time period.
-  offline          offline LP1 (rt.sim.OfflineSim, dt 10 ms) wall time and real-time factor; the full day
+  offline          offline LP1 (rt.run.offline.OfflineSim, dt 10 ms) wall time and real-time factor; the full day
                    (run for at most --budget s of wall time and extrapolated if it would take longer - the
                    row says so). Baseline: real time (the profile duration). CPU time is reported too.
-  rt_loop          rt.loop.FixedStepLoop at 1 kHz for 60 s (quick 10 s) against the naive
+  rt_loop          rt.timing.loop.FixedStepLoop at 1 kHz for 60 s (quick 10 s) against the naive
                    ``work(); time.sleep(dt)`` loop (tools/bench_loop.py run_fixed / run_naive), both doing
                    the same busy work: the plant step's measured 1 ms median. Execution and wake-up
                    lateness p50/p99/max, overruns, drift.
-  plant_rt         the plant node (rt.plant_node.PlantNode, this process) in real-time mode at 1 kHz on a
+  plant_rt         the plant node (rt.nodes.plant.PlantNode, this process) in real-time mode at 1 kHz on a
                    Zenoh loopback bus: alone; with the four controller processes (`beips ctrl ... --mode
                    realtime`); with the controllers and the telemetry node (`beips telemetry`). Baseline:
                    the issue's targets (p99 lateness 200 us, overruns 0.1 %).
@@ -38,13 +40,18 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    before the channel mode). Baseline row: channel vs callback.
   lockstep_zenoh_normal_prio
                    the same with the plant and the controllers at normal priority (SCHED_OTHER) instead of
-                   `beips run`'s SCHED_FIFO priority 10 for every thread of each (rt/rtutil.py
+                   `beips run`'s SCHED_FIFO priority 10 for every thread of each (rt/timing/realtime.py
                    process_priority; the other lockstep and plant_rt phases run them so, where permitted:
                    the plant in this process, the controllers and the telemetry node with `--rt-priority`).
                    Baseline row: SCHED_FIFO vs normal.
   lockstep_zenoh_telemetry
                    the same plus the telemetry node (`beips telemetry`, reading the plant's log stream)
                    and the plant recording the CAN log (can.blf + can.log): what `make run` does.
+  lockstep_zenoh_multihost
+                   the extra hop of a bench spread over machines, side by side in one phase: a short
+                   segment (at most 120 s) on the one-host bench and through two `beips router`s joined
+                   by mutual TLS + user/password with access control (on loopback), all at normal
+                   priority. Wall time per plant step, both.
   lockstep_virtual the same with python-can's in-process `virtual` bus: plant and 4 ControllerNodes as
                    threads in one process (the transport floor). Baseline: the Zenoh figure.
                    Both lockstep figures stop after --budget s of wall time and extrapolate (said so).
@@ -55,7 +62,7 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    interface inside the same VM ('n/a' in --quick, or where the VM cannot be had).
   telemetry        telemetry node sustained frames/s at 5x the nominal rates of both DBC files
                    (tools/bench_telemetry.py). Baseline: the offered load.
-  bus_load         bus load of the DBC set at 500 kbit/s (rt.dbcutil.bus_load) vs the 40 % budget.
+  bus_load         bus load of the DBC set at 500 kbit/s (rt.frames.database.bus_load) vs the 40 % budget.
 
 Each phase runs in its own subprocess (``--phase NAME --out FILE``) so that one phase cannot disturb the
 next (heap, threads, sockets) and a failing phase becomes an 'n/a' row with the reason. Networking is
@@ -71,6 +78,7 @@ import json
 import math
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -86,7 +94,7 @@ TOOLS = ROOT / "tools"
 
 PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
           "lockstep_zenoh_nolane", "lockstep_zenoh_callback", "lockstep_zenoh_normal_prio",
-          "lockstep_zenoh_telemetry", "lockstep_virtual",
+          "lockstep_zenoh_telemetry", "lockstep_zenoh_multihost", "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
 
 # durations per mode
@@ -155,7 +163,7 @@ def proc_cpu_s(pid: int) -> float | None:
 
 
 def free_port() -> int:
-    from rt.launcher import free_port as fp
+    from rt.run.launcher import free_port as fp
     return fp()
 
 
@@ -175,8 +183,8 @@ def _wait_peers(bus, n: int, timeout: float) -> bool:
 # ---------------------------------------------------------------------------------------------------
 # phase: bus load
 def ph_bus_load(cfg) -> dict:
-    from rt import dbcutil
-    bl = dbcutil.bus_load(bitrate=500_000)
+    from rt.frames import database
+    bl = database.bus_load(bitrate=500_000)
     d = bl.as_dict()
     return {"bitrate": 500_000, "total_percent": d["total_percent"], "bits_per_s": d["bits_per_s"],
             "messages": len(d["messages"]), "budget_percent": BUS_LOAD_BUDGET_PCT,
@@ -195,7 +203,7 @@ def _timed(fn, bucket: list, clock=time.perf_counter_ns):
 
 
 def step_cost(dt: float, n: int) -> dict:
-    from rt.sim import OfflineSim
+    from rt.run.offline import OfflineSim
     sim = OfflineSim("LP1", dt=dt)
     p = sim.plant
     parts = {"battery": p.battery, "charger": p.charger, "grid": p.grid, "islanding": p.islanding,
@@ -241,7 +249,7 @@ def ph_step_cost(cfg) -> dict:
 # phase: offline LP1 and the day
 def _offline(profile: str, t_end: float | None, budget_s: float | None) -> dict:
     from plant.profiles import load_profile
-    from rt.sim import OfflineSim
+    from rt.run.offline import OfflineSim
     prof = load_profile(profile)
     dur = prof.duration if t_end is None else min(prof.duration, t_end)
     sim = OfflineSim(profile)
@@ -311,20 +319,22 @@ def ph_rt_loop(cfg, work_us: float | None = None) -> dict:
 
 # ---------------------------------------------------------------------------------------------------
 # phase: plant node in real-time mode at 1 kHz
-def _ctrl_argvs(url: str, mode: str, extra=()):
-    from rt.launcher import CONTROLLER_ARGS
-    from rt.procs import beips_argv
-    return {node: beips_argv("ctrl", *a, "--bus", url, "--mode", mode, "--quiet", *extra)
-            for node, a in CONTROLLER_ARGS.items()}
+def _ctrl_argvs(url_of, mode: str, **options) -> dict[str, list[str]]:
+    """node -> the argv of its `beips ctrl` process, on the bus `url_of(node)` (rt/nodes/registry.py)."""
+    from rt.nodes import registry
+    from rt.run.supervisor import beips_argv
+    return {s.node: beips_argv(*s.ctrl_config(bus=url_of(s.node), mode=mode, quiet=True, **options).to_argv())
+            for s in registry.builtin()}
 
 
 def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, prio: int = 0) -> dict:
-    from rt.busurl import open_bus
-    from rt.plant_node import PlantNode, PlantNodeConfig
-    from rt.procs import Supervisor, beips_argv
-    from rt.launcher import PLANT_TAG, controller_url
+    from rt.bus.urls import open_bus
+    from rt.nodes.plant import PlantNode
+    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.run.supervisor import Supervisor, beips_argv
+    from rt.run.launcher import PLANT_TAG, controller_url
     purl, nurl = zenoh_urls("benchrt")
-    purl += f"&tag={PLANT_TAG}"          # the topology of `beips run` (rt/launcher.py)
+    purl += f"&tag={PLANT_TAG}"          # the topology of `beips run` (rt/run/launcher.py)
     bus = open_bus(purl)
     sup = Supervisor(echo=lambda *a: None)
     peers = 0
@@ -335,9 +345,8 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, p
                       essential=False, log_path=str(tmp / "telemetry.log"))
             peers += 1
         if with_ctrl:
-            for node, argv in _ctrl_argvs(nurl, "realtime", ("--rt-priority", str(prio))).items():
-                i = argv.index("--bus") + 1
-                argv[i] = controller_url(argv[i], node, private_bus=True)
+            for node, argv in _ctrl_argvs(lambda n: controller_url(nurl, n, private_bus=True), "realtime",
+                                          rt_priority=prio).items():
                 sup.start(node, argv, log_path=str(tmp / f"{node}.log"))
                 peers += 1
         joined = _wait_peers(bus, peers, 60.0) if peers else True
@@ -374,8 +383,8 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, p
 
 
 def ph_plant_rt(cfg) -> dict:
-    from rt.launcher import NODE_RT_PRIORITY
-    from rt.rtutil import process_priority
+    from rt.run.launcher import NODE_RT_PRIORITY
+    from rt.timing.realtime import process_priority
     with process_priority(NODE_RT_PRIORITY) as rep:     # the plant as `beips run` starts it (where permitted)
         res = _plant_rt(cfg, NODE_RT_PRIORITY)
     res["plant_sched"] = rep.sched_label()
@@ -390,10 +399,9 @@ def _plant_rt(cfg, prio: int) -> dict:
         res["alone"] = _plant_rt_once(s, False, False, td, prio)
         res["with_controllers"] = _plant_rt_once(s, True, False, td, prio)
         try:
-            import rt.telemetry  # noqa: F401
-            import rt.commands.telemetry  # noqa: F401
+            import rt.telemetry.node  # noqa: F401
         except Exception as exc:  # noqa: BLE001
-            res["with_controllers_telemetry"] = {"na": f"rt.telemetry not importable: {exc}"}
+            res["with_controllers_telemetry"] = {"na": f"rt.telemetry.node not importable: {exc}"}
         else:
             res["with_controllers_telemetry"] = _plant_rt_once(s, True, True, td, prio)
     return res
@@ -405,7 +413,7 @@ class _Acc:
     """Wraps PlantNode methods to account the lockstep step's wall time."""
 
     def __init__(self, node):
-        self.t = {"drain_apply": 0, "send_due": 0, "physics": 0, "step_total": 0}
+        self.t = {"drain_apply": 0, "send_due": 0, "physics": 0, "ack_wait": 0, "step_total": 0}
         clk = time.perf_counter_ns
         t = self.t
 
@@ -421,6 +429,7 @@ class _Acc:
         node.physics_step = wrap("physics", node.physics_step)
         node.drain = wrap("drain_apply", node.drain)
         node.apply_commands = wrap("drain_apply", node.apply_commands)
+        node.acks.wait = wrap("ack_wait", node.acks.wait)
         node.lockstep_step = wrap("step_total", node.lockstep_step)
 
     def reset(self) -> None:
@@ -429,11 +438,13 @@ class _Acc:
 
     def breakdown(self, steps: int) -> dict:
         t = self.t
-        other = t["step_total"] - t["drain_apply"] - t["send_due"] - t["physics"]
+        other = t["step_total"] - t["drain_apply"] - t["send_due"] - t["physics"] - t["ack_wait"]
         tot = max(t["step_total"], 1)
         d = {k: {"s": v / 1e9, "us_per_step": v / 1e3 / max(steps, 1), "share_pct": 100.0 * v / tot}
              for k, v in (("physics", t["physics"]), ("send_due (status + SimClock encode/send)", t["send_due"]),
-                          ("drain + apply commands", t["drain_apply"]), ("waiting for acks (+ their decode)", other))}
+                          ("drain + apply commands", t["drain_apply"]),
+                          ("waiting for acks (+ their decode)", t["ack_wait"]),
+                          ("recorder, log stream and the rest", other))}
         d["step_total_s"] = t["step_total"] / 1e9
         return d
 
@@ -452,6 +463,20 @@ def _lockstep_run(node, t_end: float, budget: float) -> dict:
     wall = time.perf_counter() - w0
     return {"wall_s": wall, "cpu_s_this_process": time.process_time() - c0, "sim_s": node.t,
             "extrapolated": stopped["v"] and node.t < t_end - 1e-6}
+
+
+def _plant_lockstep(bus, t_end: float, w_start: float, **cfg_kw):
+    """The plant of a lockstep phase, in this process, run to its first acknowledged step: (node, acc,
+    startup_s); startup = from `w_start` (process start) until all four controllers acknowledged."""
+    from rt.nodes.plant import PlantNode
+    from rt.nodes.plant_config import PlantNodeConfig
+    node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end, progress=False,
+                                          ack_timeout_s=30.0, **cfg_kw), echo=lambda *a: None)
+    acc = _Acc(node)
+    node.run(until=0.01)
+    startup = time.perf_counter() - w_start
+    acc.reset()                         # the breakdown covers the steps after start-up
+    return node, acc, startup
 
 
 def _lockstep_result(run: dict, node, acc: _Acc, profile_dur: float, t_end: float, startup_s: float) -> dict:
@@ -495,8 +520,8 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
                     rt_priority: int | None = None) -> dict:
     """`rt_priority`: SCHED_FIFO priority of the plant (this process) and the controllers (their
     `--rt-priority`, the telemetry node's too); None: `beips run`'s default."""
-    from rt.launcher import NODE_RT_PRIORITY
-    from rt.rtutil import process_priority
+    from rt.run.launcher import NODE_RT_PRIORITY
+    from rt.timing.realtime import process_priority
     prio = NODE_RT_PRIORITY if rt_priority is None else rt_priority
     with process_priority(prio) as rep:     # before the bus opens, as `beips plant` does
         out = _lockstep_zenoh_run(cfg, tagged, telemetry, lanes, rx_mode, prio)
@@ -506,16 +531,15 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
 
 def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode: str | None, prio: int) -> dict:
     from plant.profiles import load_profile
-    from rt.busurl import open_bus
-    from rt.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
-    from rt.plant_node import PlantNode, PlantNodeConfig
-    from rt.procs import Supervisor
+    from rt.bus.urls import open_bus
+    from rt.run.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
+    from rt.run.supervisor import Supervisor
     dur = load_profile("LP1").duration
     t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     purl, nurl = zenoh_urls("benchls")
     if rx_mode:
         purl, nurl = purl + f"&rx_mode={rx_mode}", nurl + f"&rx_mode={rx_mode}"
-    if tagged:      # the topology of `beips run`: source tags on the private bus (rt/launcher.py)
+    if tagged:      # the topology of `beips run`: source tags on the private bus (rt/run/launcher.py)
         purl += f"&tag={PLANT_TAG}"
     w_start = time.perf_counter()
     bus = open_bus(purl)
@@ -523,28 +547,19 @@ def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode
     with tempfile.TemporaryDirectory(prefix="bench_ls_") as td:
         try:
             if telemetry:      # as `beips run`: the telemetry node reads the plant's log stream
-                from rt.procs import beips_argv
+                from rt.run.supervisor import beips_argv
                 sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
                                                   str(Path(td) / "tel.rrd"), "--rt-priority", str(prio)),
                           essential=False, log_path=str(Path(td) / "telemetry.log"), nice=TELEMETRY_NICE)
-            for node_name, argv in _ctrl_argvs(nurl, "lockstep", ("--start-timeout", "120",
-                                                                  "--rt-priority", str(prio))).items():
-                if tagged:
-                    i = argv.index("--bus") + 1
-                    argv[i] = controller_url(argv[i], node_name, private_bus=True,
-                                             mode="lockstep" if lanes else None)
+            def url_of(node_name):
+                return (controller_url(nurl, node_name, private_bus=True, mode="lockstep" if lanes else None)
+                        if tagged else nurl)
+            for node_name, argv in _ctrl_argvs(url_of, "lockstep", start_timeout=120.0, rt_priority=prio).items():
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
             # the make-run topology records the CAN log too (can.blf + can.log), as `beips run` does
-            node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
-                                                  progress=False, ack_timeout_s=30.0,
-                                                  wait_log_s=TELEMETRY_JOIN_S if telemetry else 0.0,
-                                                  record_dir=str(Path(td) / "rec") if telemetry else None),
-                             echo=lambda *a: None)
-            acc = _Acc(node)
-            # startup = process start until the first step was acknowledged by all four
-            node.run(until=0.01)
-            startup = time.perf_counter() - w_start
-            acc.reset()                         # the breakdown covers the steps after start-up
+            node, acc, startup = _plant_lockstep(bus, t_end, w_start,
+                                                 wait_log_s=TELEMETRY_JOIN_S if telemetry else 0.0,
+                                                 record_dir=str(Path(td) / "rec") if telemetry else None)
             cpu0 = {p.name: proc_cpu_s(p.popen.pid) for p in sup.procs.values() if p.popen}
             run = _lockstep_run(node, t_end, cfg["budget"])
             cpu1 = {p.name: proc_cpu_s(p.popen.pid) for p in sup.procs.values() if p.popen}
@@ -562,32 +577,99 @@ def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode
             bus.shutdown()
 
 
+MULTIHOST_SEGMENT_S = 120.0      # sim seconds of LP1 at most, both topologies
+
+
+def ph_lockstep_zenoh_multihost(cfg) -> dict:
+    """The spread bench's extra hop, side by side: the same short lockstep LP1 segment on the one-host bench
+    (`_lockstep_zenoh`, tagged) and through two `beips router`s joined by mutual TLS + user/password with
+    access control (tools/multihost_lab.py, both on loopback here), every node their client. Everything at
+    normal priority (the routers have no SCHED_FIFO option)."""
+    if shutil.which("openssl") is None:
+        return {"na": "needs the openssl command (the routers' certificates)"}
+    t_end = min(cfg["lockstep_until"] or MULTIHOST_SEGMENT_S, MULTIHOST_SEGMENT_S)
+    seg = dict(cfg, lockstep_until=t_end)
+    out = {"target_sim_s": t_end, "one_host": _lockstep_zenoh(seg, tagged=True, rt_priority=0)}
+    try:
+        out["two_routers"] = _lockstep_multihost_run(seg)
+    except Exception as exc:  # noqa: BLE001 - an 'n/a' row with the reason
+        out["two_routers"] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
+    a, b = out["two_routers"], out["one_host"]
+    if "wall_s" in a and "wall_s" in b:
+        for d in (a, b):
+            d["wall_us_per_step"] = d["wall_s"] / max(d["steps"] - 1, 1) * 1e6
+        out["extra_us_per_step"] = a["wall_us_per_step"] - b["wall_us_per_step"]
+    return out
+
+
+def _lockstep_multihost_run(cfg) -> dict:
+    import importlib.util
+
+    from plant.profiles import load_profile
+    from rt.bus.urls import open_bus
+    from rt.run.multihost import node_url
+    from rt.run.supervisor import Supervisor, beips_argv
+    spec = importlib.util.spec_from_file_location("multihost_lab", TOOLS / "multihost_lab.py")
+    lab = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lab)
+    t_end = cfg["lockstep_until"]
+    sup = Supervisor(echo=lambda *a: None)
+    bus = None
+    with tempfile.TemporaryDirectory(prefix="bench_mh_") as td:
+        ports = {"hil-a": free_port(), "hil-b": free_port()}
+        ctrls = _ctrl_argvs(lambda n: "-", "lockstep", start_timeout=120.0)   # --bus set per machine below
+        d = lab.make_lab(Path(td) / "lab", {"hil-a": ("127.0.0.1", ["PLANT"]), "hil-b": ("127.0.0.1", list(ctrls))},
+                         port=ports, tls_port=free_port())
+        try:
+            w_start = time.perf_counter()
+            logs = {m: Path(td) / f"router-{m}.log" for m in d}
+            sup.start("ROUTER_A", beips_argv("router", "--config", str(d["hil-a"] / "router.json5")),
+                      essential=False, log_path=str(logs["hil-a"]))
+            sup.start("ROUTER_B", beips_argv("router", "--config", str(d["hil-b"] / "router.json5"), "--user", "hil-b",
+                                             "--password-file", str(d["hil-b"] / "hil-b.pw")),
+                      essential=False, log_path=str(logs["hil-b"]))
+            deadline = time.monotonic() + 60
+            while "certificate hil-a" not in (logs["hil-b"].read_text() if logs["hil-b"].exists() else ""):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the two routers did not join within 60 s")
+                time.sleep(0.1)
+            for name, argv in ctrls.items():
+                argv[argv.index("--bus") + 1] = node_url(name, port=ports["hil-b"], directory=str(d["hil-b"]))
+                sup.start(name, argv, log_path=str(Path(td) / f"{name}.log"))
+            bus = open_bus(node_url("PLANT", port=ports["hil-a"], directory=str(d["hil-a"])))
+            node, acc, startup = _plant_lockstep(bus, t_end, w_start)
+            out = _lockstep_result(_lockstep_run(node, t_end, cfg["budget"]), node, acc,
+                                   load_profile("LP1").duration, t_end, startup)
+            out["transport"] = ("two `beips router`s on loopback joined by mutual TLS + user/password, access "
+                                "control on; the plant in this process a client of one, the 4 controllers of the other")
+            return out
+        finally:
+            sup.stop_all()
+            if bus is not None:
+                bus.shutdown()
+
+
 def ph_lockstep_virtual(cfg) -> dict:
     from plant.profiles import load_profile
-    from rt import ctrl_node
-    from rt.busurl import open_bus
-    from rt.plant_node import PlantNode, PlantNodeConfig
+    from rt.bus.urls import open_bus
+    from rt.nodes import registry
+    from rt.nodes.controller import ControllerNode
     dur = load_profile("LP1").duration
     t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     chan = f"benchls{os.getpid()}"
     w_start = time.perf_counter()
     bus = open_bus(f"virtual:{chan}")
     nodes, threads = [], []
-    for kind, kw in (("converter", {}), ("charger", {}), ("drive", {"drive": 1}), ("drive", {"drive": 2})):
+    for spec in registry.builtin():
         b = open_bus(f"virtual:{chan}")
-        cn = ctrl_node.ControllerNode(ctrl_node.make_adapter(kind, **kw), b)
+        cn = ControllerNode(spec.make_adapter(), b)
         th = threading.Thread(target=cn.run_lockstep, kwargs={"idle_timeout": 60.0, "start_timeout": 60.0},
                               daemon=True)
         th.start()
         nodes.append((cn, b))
         threads.append(th)
     try:
-        node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end,
-                                              progress=False, ack_timeout_s=30.0), echo=lambda *a: None)
-        acc = _Acc(node)
-        node.run(until=0.01)
-        startup = time.perf_counter() - w_start
-        acc.reset()
+        node, acc, startup = _plant_lockstep(bus, t_end, w_start)
         run = _lockstep_run(node, t_end, cfg["budget"])
         out = _lockstep_result(run, node, acc, dur, t_end, startup)
         out["transport"] = "python-can virtual bus, plant + 4 ControllerNode threads in one process (one GIL)"
@@ -608,8 +690,8 @@ PING_ID, PONG_ID = 0x101, 0x102
 
 
 def _raw_config(connect: list[str], listen: list[str]):
-    from rt import zenoh_can
-    return zenoh_can._config("peer", connect, listen, listen_strict=bool(listen))  # noqa: SLF001 - same config
+    from rt.bus.zenoh import session
+    return session.config("peer", connect, listen, listen_strict=bool(listen))  # the buses' config
 
 
 def echo_main(kind: str, url_or_port: str, seconds: float) -> int:
@@ -637,7 +719,7 @@ def echo_main(kind: str, url_or_port: str, seconds: float) -> int:
         return 0
     import can
 
-    from rt.busurl import open_bus
+    from rt.bus.urls import open_bus
     bus = open_bus(url_or_port)
     try:
         while time.monotonic() < end:
@@ -658,10 +740,19 @@ def _spawn_echo(kind: str, arg: str, seconds: float) -> subprocess.Popen:
                              "--echo-seconds", str(seconds)], cwd=str(ROOT))
 
 
+def _reap(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """Wait for the echo process to quit; kill it if it does not."""
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def rtt_bus(url: str, echo_url: str, n: int) -> dict:
     import can
 
-    from rt.busurl import open_bus
+    from rt.bus.urls import open_bus
     bus = open_bus(url)
     proc = _spawn_echo("bus", echo_url, 60.0 + n * 0.05)
     clk = time.perf_counter_ns
@@ -696,11 +787,7 @@ def rtt_bus(url: str, echo_url: str, n: int) -> dict:
         d = dist_us(rtts)
         return {"n": n, "p50_us": d["median_us"], "p99_us": d["p99_us"], "max_us": d["max_us"]}
     finally:
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _reap(proc)
         bus.shutdown()
 
 
@@ -710,7 +797,7 @@ def rtt_raw(n: int) -> dict:
     import zenoh
 
     import can
-    from rt.zenoh_can import encode_frame
+    from rt.bus.zenoh.wire import encode_frame
     port = free_port()
     sess = zenoh.open(_raw_config([], [f"tcp/127.0.0.1:{port}"]))
     q = queue.SimpleQueue()
@@ -752,11 +839,7 @@ def rtt_raw(n: int) -> dict:
         return {"n": n, "p50_us": d["median_us"], "p99_us": d["p99_us"], "max_us": d["max_us"],
                 "payload_bytes": len(payload)}
     finally:
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _reap(proc)
         sub.undeclare()
         sess.close()
 
@@ -811,9 +894,9 @@ def ph_vcan_rtt(cfg) -> dict:
 # phase: telemetry
 def ph_telemetry(cfg) -> dict:
     try:
-        import rt.telemetry  # noqa: F401
+        import rt.telemetry.node  # noqa: F401
     except Exception as exc:  # noqa: BLE001
-        return {"na": f"rt.telemetry not importable: {exc}"}
+        return {"na": f"rt.telemetry.node not importable: {exc}"}
     tool = TOOLS / "bench_telemetry.py"
     if not tool.exists():
         return {"na": "tools/bench_telemetry.py missing"}
@@ -836,7 +919,8 @@ PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_of
             "lockstep_zenoh_nolane": ph_lockstep_zenoh_nolane,
             "lockstep_zenoh_callback": ph_lockstep_zenoh_callback,
             "lockstep_zenoh_normal_prio": ph_lockstep_zenoh_normal_prio,
-            "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry, "lockstep_virtual": ph_lockstep_virtual,
+            "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry,
+            "lockstep_zenoh_multihost": ph_lockstep_zenoh_multihost, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
 
 
@@ -983,6 +1067,15 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
             " / ".join(_f(w[k]["us_per_step"], "{:.0f}") for k in ("physics", "send_due (status + SimClock encode/send)",
                                                                    "drain + apply commands",
                                                                    "waiting for acks (+ their decode)")), "-", "-")
+    lm = R.get("lockstep_zenoh_multihost", {})
+    if "extra_us_per_step" in lm:
+        a, b = lm["two_routers"], lm["one_host"]
+        add(f"lockstep LP1 (first {lm['target_sim_s']:.0f} s) wall per step [us]: two routers over TLS vs one host "
+            f"(+{lm['extra_us_per_step']:.0f} us per step)", _f(a["wall_us_per_step"], "{:.0f}"),
+            _f(b["wall_us_per_step"], "{:.0f}"), _ratio(a["wall_us_per_step"], b["wall_us_per_step"]))
+    else:
+        why = [d for d in (lm, lm.get("two_routers", {}), lm.get("one_host", {})) if "na" in d or "error" in d]
+        na("lockstep LP1 two routers over TLS", why[0] if why else lm)
     # rtt
     rt_ = R.get("rtt", {})
     if "raw_zenoh" in rt_:
@@ -1025,15 +1118,17 @@ def format_table(rows) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------
-def run_phase_subprocess(name: str, mode: str, extra: dict, timeout: float) -> dict:
+def run_phase_subprocess(name: str, mode: str, extra: dict, timeout: float, root: Path = ROOT) -> dict:
+    """One phase in a child process, with the code of the checkout `root` (this one, or --against's)."""
     with tempfile.TemporaryDirectory(prefix="bench_ph_") as td:
         out = Path(td) / "out.json"
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--phase", name, "--mode", mode, "--out", str(out)]
+        cmd = [sys.executable, str(root / "tools" / "bench.py"), "--phase", name, "--mode", mode, "--out", str(out)]
         if extra:
             cmd += ["--extra", json.dumps(extra)]
+        env = dict(os.environ, PYTHONPATH=str(root)) if root != ROOT else None
         t0 = time.perf_counter()
         try:
-            p = subprocess.run(cmd, cwd=str(ROOT), capture_output=True, text=True, timeout=timeout)
+            p = subprocess.run(cmd, cwd=str(root), capture_output=True, text=True, timeout=timeout, env=env)
         except subprocess.TimeoutExpired:
             return {"error": f"phase {name} timed out after {timeout:.0f} s"}
         wall = time.perf_counter() - t0
@@ -1045,6 +1140,36 @@ def run_phase_subprocess(name: str, mode: str, extra: dict, timeout: float) -> d
         return res
 
 
+def checkout(rev: str, into: Path) -> Path:
+    """The tree of git revision `rev` of this repository, unpacked into `into` (git archive: no worktree)."""
+    try:
+        data = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", rev], capture_output=True,
+                              check=True).stdout
+    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
+        err = getattr(exc, "stderr", b"") or b""
+        raise SystemExit(f"bench.py: --against {rev}: not a revision of this git repository "
+                         f"({err.decode(errors='replace').strip() or exc})") from None
+    import io
+    import tarfile
+    with tarfile.open(fileobj=io.BytesIO(data)) as tf:
+        tf.extractall(into, filter="data")
+    return into
+
+
+def before_after(rows, base_rows, rev: str) -> str:
+    """The figures both runs have, ours beside the revision's: | figure | ours | REV | ratio |."""
+    theirs = {a: b for a, b, _c, _d in base_rows}
+
+    def num(v):
+        m = re.match(r"\s*(-?[0-9.]+(?:e-?[0-9]+)?)", str(v))
+        return float(m.group(1)) if m else None
+    out = [f"| figure | ours | {rev} | ratio |", "|---|---|---|---|"]
+    for a, b, _c, _d in rows:
+        if a in theirs and not (b == "n/a" and theirs[a] == "n/a"):
+            out.append(f"| {a} | {b} | {theirs[a]} | {_ratio(num(b), num(theirs[a]))} |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smoke check, < 2 min")
@@ -1053,6 +1178,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", help="comma list of phases to run (default all): " + ",".join(PHASES))
     ap.add_argument("--budget", type=float, default=None,
                     help="wall-time budget [s] of the long runs (day, lockstep) before extrapolating")
+    ap.add_argument("--against", metavar="REV",
+                    help="also run the chosen phases with the code of git revision REV (e.g. main, HEAD~3), each "
+                         "phase right after ours, and print the figures side by side (before/after a change)")
     ap.add_argument("--phase", help=argparse.SUPPRESS)
     ap.add_argument("--mode", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
@@ -1088,7 +1216,11 @@ def main(argv=None) -> int:
     info["date_utc"] = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     print(f"bench ({mode}): {info['cpu_model']}, {info['cores']} cores, Python {info['python']}, "
           f"load average {' '.join(f'{x:.2f}' for x in info['loadavg_start'])}", flush=True)
+    base_dir = None
+    if args.against:
+        base_dir = checkout(args.against, Path(tempfile.mkdtemp(prefix="bench_against_")))
     R: dict = {}
+    B: dict = {}
     extra_common = {"budget": cfg["budget"]} if args.budget is not None else {}
     for ph in phases:
         print(f"  {ph} ...", end="", flush=True)
@@ -1103,6 +1235,11 @@ def main(argv=None) -> int:
         R[ph]["loadavg_before"] = la0
         print(f" {R[ph].get('phase_wall_s', 0):.1f} s" + (f"  [{R[ph]['error']}]" if "error" in R[ph] else ""),
               flush=True)
+        if base_dir is not None:
+            print(f"  {ph} ({args.against}) ...", end="", flush=True)
+            B[ph] = run_phase_subprocess(ph, mode, extra, cfg["phase_timeout"], root=base_dir)
+            print(f" {B[ph].get('phase_wall_s', 0):.1f} s" + (f"  [{B[ph]['error']}]" if "error" in B[ph] else ""),
+                  flush=True)
     info["loadavg_end"] = os.getloadavg()
     info["total_wall_s"] = time.perf_counter() - t_start
     rows = build_rows(R)
@@ -1110,12 +1247,21 @@ def main(argv=None) -> int:
     print()
     print(table)
     print()
+    against = None
+    if base_dir is not None:
+        against = before_after(rows, build_rows(B), args.against)
+        print(f"before/after: this checkout vs {args.against}, phase by phase in the same run")
+        print(against)
+        print()
+        shutil.rmtree(base_dir, ignore_errors=True)
     print(f"machine: {info['cpu_model']}, {info['cores']} cores, Python {info['python']}; load average "
           f"start {' '.join(f'{x:.2f}' for x in info['loadavg_start'])}, end "
           f"{' '.join(f'{x:.2f}' for x in info['loadavg_end'])}; total {info['total_wall_s']:.0f} s")
     doc = {"version": 1, "mode": mode, "machine": info, "config": cfg, "results": R,
            "table": [dict(zip(("figure", "ours", "baseline", "ratio"), r)) for r in rows],
            "table_markdown": table}
+    if base_dir is not None:
+        doc["against"] = {"revision": args.against, "results": B, "table_markdown": against}
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=1, default=float) + "\n")
         print(f"wrote {args.json}")

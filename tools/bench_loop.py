@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""Benchmark of rt.loop.FixedStepLoop at 1 kHz against a hand-rolled ``time.sleep(dt)`` loop.
+"""Benchmark of rt.timing.loop.FixedStepLoop at 1 kHz against a hand-rolled ``time.sleep(dt)`` loop.
 
 Phases, run one after the other in the same process (each ``--seconds`` long, ``--rate`` Hz, with a busy
 loop of ``--work-us`` per step as dummy work):
 
   naive     ``while: work(); time.sleep(dt)`` - the hand-rolled baseline;
   loop      FixedStepLoop (absolute deadlines, sleep-then-spin), no OS knobs;
-  loop-rt   FixedStepLoop inside rt.rtutil.realtime_context (SCHED_FIFO, CPU affinity, mlockall,
+  loop-rt   FixedStepLoop inside rt.timing.realtime.realtime_context (SCHED_FIFO, CPU affinity, mlockall,
             gc freeze + idle gen-0 collection, timer slack 1 ns) - whatever is permitted;
   probe     (optional, ``--probe S``) a pure busy-spin reading the clock, reporting gaps > 0.5 ms: stalls
             of the (virtual) CPU that no user-space loop can avoid; ``probe-rt`` the same under the
@@ -40,8 +40,8 @@ from array import array
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from rt.loop import FixedStepLoop          # noqa: E402
-from rt.rtutil import realtime_context     # noqa: E402
+from rt.timing.loop import FixedStepLoop          # noqa: E402
+from rt.timing.realtime import realtime_context     # noqa: E402
 
 clock = time.perf_counter_ns
 
@@ -127,7 +127,7 @@ def run_fixed(rate: float, n: int, work_ns: int, args, idle_fn=None) -> dict:
     return summarize(r["exec_ns"].tolist(), r["lateness_ns"].tolist(), int(full.overruns), n, drift,
                      wall, skipped=loop.skipped, overrun_events=events,
                      stats_call_median_us=pct(sc, 50) / 1e3, stats_call_max_us=(sc[-1] / 1e3 if sc else 0),
-                     loop_stats=full.to_dict())
+                     loop_stats=full.as_dict())
 
 
 def run_probe(seconds: float) -> dict:
@@ -214,7 +214,7 @@ def main(argv=None) -> int:
                 print(f"  rtutil: {rep}", flush=True)
                 results[ph] = run_fixed(args.rate, n, work_ns, args, idle_fn=rep.idle)
                 results[ph]["gc_idle_collections"] = list(rep.idle.collections) if rep.idle else None
-            results["rt_report"] = rep.to_dict()
+            results["rt_report"] = rep.as_dict()
         else:
             ap.error(f"unknown phase {ph!r}")
     if args.probe > 0:

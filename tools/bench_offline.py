@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Offline-runner performance (issue 4): how fast `beips sim` (rt/sim.py OfflineSim, prescribed speed,
+"""Offline-runner performance (issue 4): how fast `beips sim` (rt/run/offline.py OfflineSim, prescribed speed,
 revised damping) runs on this machine.
 
 Figures (wall time and process CPU time; on a shared box the CPU time is the fairer figure):
@@ -33,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rt.sim import OfflineSim  # noqa: E402
+from rt.run.offline import OfflineSim  # noqa: E402
 
 
 def timed_run(profile: str, dt: float, t_end: float | None = None) -> dict:

@@ -49,14 +49,14 @@ def rss_mb() -> float:
 def _frames_for(codec, m, variants: int = 10) -> list:
     """Pre-encoded frames of message `m`: `variants` x counter period (16) frames, cycled by the sender,
     so alive counters stay continuous and CRCs valid. Values sweep the DBC range; flags stay 0."""
-    from rt import dbcutil
-    cnt = dbcutil.counter_signal(m)
+    from rt.frames import database
+    cnt = database.counter_signal(m)
     n = variants * (1 << cnt.length) if cnt is not None else variants
     out = []
     for k in range(n):
         vals = {}
         for j, s in enumerate(m.signals):
-            if dbcutil.is_counter_signal(s.name) or dbcutil.is_crc_signal(s.name):
+            if database.is_counter_signal(s.name) or database.is_crc_signal(s.name):
                 continue
             lo = s.minimum if s.minimum is not None else 0.0
             hi = s.maximum if s.maximum is not None else 1.0
@@ -73,7 +73,7 @@ def _frames_for(codec, m, variants: int = 10) -> list:
 
 def sender(bus, seconds: float, rate: float, stop: threading.Event | None = None) -> dict:
     """Send every message at rate x nominal for `seconds`. Returns {message: frames sent}."""
-    from rt.codec import Codec
+    from rt.frames.codec import Codec
     codec = Codec()
     db = codec.db
     sched = []          # [next due, period, name, frames, index]
@@ -112,12 +112,12 @@ def sender(bus, seconds: float, rate: float, stop: threading.Event | None = None
 
 
 def nominal_rate(rate: float) -> float:
-    from rt.dbcutil import default_database
+    from rt.frames.database import default_database
     return sum(rate * 1000.0 / m.cycle_time for m in default_database().messages if m.cycle_time)
 
 
 def _sender_main(args) -> int:
-    from rt.busurl import open_bus
+    from rt.bus.urls import open_bus
     bus = open_bus(f"zenoh:{args.chan}?connect=tcp/127.0.0.1:{args.port}")
     try:
         if not bus.wait_for_peers(1, timeout=30):
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
 
-    from rt.telemetry import analytics_off_env
+    from rt.telemetry.sinks import analytics_off_env
     os.environ.update(analytics_off_env())
     os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
     if args.sender:
@@ -157,7 +157,8 @@ def main(argv=None) -> int:
     import can
     import rerun as rr
 
-    from rt.telemetry import TelemetryNode, new_recording
+    from rt.telemetry.node import TelemetryNode
+    from rt.telemetry.sinks import new_recording
 
     tmpdir = tempfile.TemporaryDirectory(prefix="bench_telemetry_")
     path = args.save or os.path.join(tmpdir.name, "bench.rrd")
@@ -175,7 +176,7 @@ def main(argv=None) -> int:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         chan = f"bench_{os.getpid()}"
-        from rt.busurl import open_bus
+        from rt.bus.urls import open_bus
         bus = open_bus(f"zenoh:{chan}?listen=tcp/127.0.0.1:{port}")
     else:
         chan = f"bench_{os.getpid()}"

@@ -71,12 +71,17 @@ COMMON = dict(
 RECIPES = {
     # direction +1: Mill Bay -> Brentwood Bay (+x, thrusters 180 deg); -1 the reverse (0 deg).
     # n_transit_rpm and s_rampdown calibrated (see module doc); the braking/pulse levels shape the approach.
+    # charge: the berth charge request (the profile's charge_request column, Helm_ShoreCmd.ChargeModeReq):
+    # 1 = rapid (CC at 5C until 630 V, then the contactors open: ch. 5.2.4), 2 = full (CC at 5C, then CV at
+    # 630 V until the current falls below 0.5 A or the shore connection ends). The LP crossings use 2, as
+    # the thesis ran them (ch. 7.2.2, Fig. 114: 5C until the maximum voltage, 'the charge then exponentially
+    # tapers'); the day's 10-minute berths use rapid charges (ch. 5.2.4), its layover and last berth full ones.
     "LP1": dict(direction=+1, n_transit_rpm=1359.0, s_rampdown=418.0, a_plan=0.015, n_brake_rpm=1400.0,
-                t_brake=8.0, n_push_rpm=850.0, t_push=8.0, t_berth=894.0, charge=1, seed=1),
+                t_brake=8.0, n_push_rpm=850.0, t_push=8.0, t_berth=894.0, charge=2, seed=1),
     "LP2": dict(direction=+1, n_transit_rpm=1619.0, s_rampdown=320.0, a_plan=0.040, n_brake_rpm=1650.0,
-                t_brake=10.0, n_push_rpm=850.0, t_push=6.0, t_rampdown=30.0, t_berth=647.0, charge=1, seed=2),
+                t_brake=10.0, n_push_rpm=850.0, t_push=6.0, t_rampdown=30.0, t_berth=647.0, charge=2, seed=2),
     "LP3": dict(direction=-1, n_transit_rpm=1608.0, s_rampdown=631.0, a_plan=0.012, n_brake_rpm=1400.0,
-                t_brake=10.0, n_push_rpm=1000.0, t_push=10.0, t_berth=246.0, charge=1, seed=3),
+                t_brake=10.0, n_push_rpm=1000.0, t_push=10.0, t_berth=246.0, charge=2, seed=3),
 }
 HOTEL = dict(mean_kw=11.6, base_jitter_kw=0.8, t_level=300.0, peak_every=(150.0, 420.0),
              peak_kw=(5.0, 13.0), peak_len=(15.0, 60.0), peak_ramp=2.0, max_kw=25.0)

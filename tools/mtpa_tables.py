@@ -14,7 +14,9 @@ currents (i_od, i_oq) with scipy SLSQP (the thesis used fmincon's SQP):
 
 with w = p omega_m and Vdc = [drive] v_dc_nom. v_margin (< 1) keeps headroom for the current regulator.
 Before the MTPA solves, the torque envelope T_max(w) / T_min(w) (max |T| under the current and voltage
-limits) is found per speed by SLSQP as well. A grid torque outside the envelope is INFEASIBLE: it is
+limits) is found per speed by SLSQP as well, twice: with I_max = I_peak (the short-time overload envelope)
+and with I_max = [drive] I_cont (the continuous envelope the controller falls back to once the overload
+time budget is used). A grid torque outside the envelope is INFEASIBLE: it is
 flagged (feasible = 0) and the envelope (maximum-torque) point is stored for it instead, so the lookup
 saturates smoothly at the drive's capability (the thesis stored NaN). The controller clamps its torque
 reference to the envelope before the lookup.
@@ -22,7 +24,11 @@ reference to the envelope before the lookup.
 Output (JSON, deterministic: values rounded to 1 mA / 0.01 Nm, fixed formatting): header with format,
 generator version, a SHA-256 of the parameters used, the grid, and arrays
   iod_A[speed][torque], ioq_A[speed][torque] (magnetising currents; the controller adds the iron-loss
-  currents for the stator references), feasible[speed][torque], T_max_Nm[speed], T_min_Nm[speed].
+  currents for the stator references), feasible[speed][torque], T_max_Nm[speed], T_min_Nm[speed] (peak
+  envelope), T_max_cont_Nm[speed], T_min_cont_Nm[speed] (continuous envelope). The header's `params`
+  also carries the drive ratings the controller enforces ([drive] I_cont, I_peak, t_peak, t_cool, T_cont,
+  T_peak, P_max, n_max_rpm): plant and controller read one set of limits, and a changed rating makes the
+  table stale (param_hash) until it is regenerated.
 
 Usage:  python tools/mtpa_tables.py            # regenerate controllers/tables/<file>
         python tools/mtpa_tables.py --check    # regenerate in memory, compare with the committed file
@@ -40,17 +46,19 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-GENERATOR_VERSION = "1.0"
+GENERATOR_VERSION = "1.1"
 FORMAT = "beips-mtpa-table"
 TABLE_DIR = ROOT / "controllers" / "tables"
 
 DRIVE_KEYS = ("Ld", "Lq", "pole_pairs", "psi_m", "Rs", "Ri", "v_dc_nom", "I_peak")
+# drive ratings the controller enforces, copied into the header (one set of limits for plant and controller)
+LIMIT_KEYS = ("I_cont", "t_peak", "t_cool", "T_cont", "T_peak", "P_max", "n_max_rpm")
 CTRL_KEYS = ("mtpa_T_max", "mtpa_T_step", "mtpa_n_max_rpm", "mtpa_n_step_rpm", "mtpa_v_margin")
 
 
 def used_params(p) -> dict:
     """The parameter values the table depends on (hashed into the header)."""
-    d = {f"drive.{k}": getattr(p.drive, k) for k in DRIVE_KEYS}
+    d = {f"drive.{k}": getattr(p.drive, k) for k in DRIVE_KEYS + LIMIT_KEYS}
     d.update({f"ctrl_drive.{k}": getattr(p.ctrl_drive, k) for k in CTRL_KEYS})
     return d
 
@@ -81,11 +89,11 @@ def closed_form_mtpa(T: float, Ld: float, Lq: float, p: int, psi: float) -> tupl
 class Problem:
     """Eqs. 5-13..5-18 at one speed, in scaled variables u = i / I_max."""
 
-    def __init__(self, p, n_rpm: float):
+    def __init__(self, p, n_rpm: float, i_max: float | None = None):
         d = p.drive
         self.Ld, self.Lq, self.Rs, self.Ri = d.Ld, d.Lq, d.Rs, d.Ri
         self.pp, self.psi = d.pole_pairs, d.psi_m
-        self.Imax = d.I_peak
+        self.Imax = float(d.I_peak if i_max is None else i_max)
         self.Vmax = p.ctrl_drive.mtpa_v_margin * d.v_dc_nom / math.sqrt(3.0)
         self.w = d.pole_pairs * n_rpm * math.pi / 30.0
         self.k = self.w / self.Ri
@@ -199,7 +207,7 @@ def build_table(p, progress=False, rows=None) -> dict:
     torques = [round(-Tm + k * dT, 6) for k in range(nT)]
     nmax, dn = float(c.mtpa_n_max_rpm), float(c.mtpa_n_step_rpm)
     speeds = [round(k * dn, 6) for k in range(int(round(nmax / dn)) + 1)]
-    iod_t, ioq_t, feas_t, tmax_t, tmin_t = [], [], [], [], []
+    iod_t, ioq_t, feas_t, tmax_t, tmin_t, tmaxc_t, tminc_t = [], [], [], [], [], [], []
     n_fail = 0
     for jn, n in enumerate(speeds):
         if rows is not None and jn not in rows:
@@ -208,6 +216,9 @@ def build_table(p, progress=False, rows=None) -> dict:
         ep, em = envelope(pr, +1), envelope(pr, -1)
         tmax_t.append(round(ep[0], 2))
         tmin_t.append(round(em[0], 2))
+        pc = Problem(p, n, i_max=p.drive.I_cont)
+        tmaxc_t.append(round(envelope(pc, +1)[0], 2))
+        tminc_t.append(round(envelope(pc, -1)[0], 2))
         row_d, row_q, row_f = [], [], []
         guess = None
         for T in torques:
@@ -244,6 +255,8 @@ def build_table(p, progress=False, rows=None) -> dict:
         "grid": {"torque_Nm": torques, "speed_rpm": speeds},
         "T_max_Nm": tmax_t,
         "T_min_Nm": tmin_t,
+        "T_max_cont_Nm": tmaxc_t,
+        "T_min_cont_Nm": tminc_t,
         "iod_A": iod_t,
         "ioq_A": ioq_t,
         "feasible": feas_t,
@@ -252,14 +265,15 @@ def build_table(p, progress=False, rows=None) -> dict:
 
 def to_text(table: dict) -> str:
     """Deterministic JSON: header keys sorted, one grid row per line."""
-    head = {k: v for k, v in table.items() if k not in ("iod_A", "ioq_A", "feasible", "grid", "T_max_Nm", "T_min_Nm")}
+    rows1d = ("T_max_Nm", "T_min_Nm", "T_max_cont_Nm", "T_min_cont_Nm")
+    head = {k: v for k, v in table.items() if k not in ("iod_A", "ioq_A", "feasible", "grid") + rows1d}
     lines = ["{"]
     for k in sorted(head):
         lines.append(f"  {json.dumps(k)}: {json.dumps(head[k], sort_keys=True)},")
     lines.append(f'  "grid": {{"torque_Nm": {json.dumps(table["grid"]["torque_Nm"])},')
     lines.append(f'           "speed_rpm": {json.dumps(table["grid"]["speed_rpm"])}}},')
-    lines.append(f'  "T_max_Nm": {json.dumps(table["T_max_Nm"])},')
-    lines.append(f'  "T_min_Nm": {json.dumps(table["T_min_Nm"])},')
+    for key in rows1d:
+        lines.append(f'  "{key}": {json.dumps(table[key])},')
     for key in ("iod_A", "ioq_A", "feasible"):
         rows = table[key]
         lines.append(f'  "{key}": [')

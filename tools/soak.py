@@ -3,7 +3,7 @@ injection and report memory growth, overruns, faults detected vs injected (all m
 that every safe state recovered.
 
     python tools/soak.py --sim-hours 10                 # lockstep, in-process (plant + 4 controllers on a
-                                                        # virtual bus, tests/fault_rig.py), 'day' profile
+                                                        # virtual bus, rt/run/inprocess.py), 'day' profile
     python tools/soak.py --minutes 5                    # the same, stopped after 5 wall minutes
     python tools/soak.py --realtime --minutes 60        # real time at 100 Hz, controllers as processes (Bench)
 
@@ -29,7 +29,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
+
 
 
 def rss_mb() -> float:
@@ -75,7 +75,7 @@ def catalogue(realtime: bool):
         cat.append(({"kind": "frozen_counter", "message": "Helm_Cmd"},
                     lambda n, a, b: b["ctrl_repeated"] > a["ctrl_repeated"]))
         # signal faults on supervised status signals: the controllers' plausibility counters
-        # (rt/plausibility.py; the in-process rig's nodes are built with plausibility=True below)
+        # (rt/nodes/plausibility.py; the in-process rig's nodes are built with plausibility=True below)
         def implaus(msg, rule):
             return lambda n, a, b: b["implausible"].get((msg, rule), 0) > a["implausible"].get((msg, rule), 0)
         for i in (1, 2):
@@ -139,8 +139,8 @@ def healthy(node) -> list[str]:
     o = node.plant.out
     pr = o.protection
     if pr.battery_trip or pr.conv_trip or any(pr.drive_trip) or pr.charger_trip:
-        bad.append(f"protection latched {node._protection_summary()}")          # noqa: SLF001
-    if node._conv_tripped:                                                       # noqa: SLF001
+        bad.append(f"protection latched {node.fault_summary()['protection']}")
+    if node.commands.conv_tripped:
         bad.append("converters tripped (command timeout)")
     if o.grid.conv1.mode == 3 or o.grid.conv2.mode == 3:
         bad.append("converter in FAULT")
@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     sim_end = a.sim_hours * 3600.0 if a.sim_hours else float("inf")
 
     if a.realtime:
-        from rt.bench import Bench
+        from rt.run.testbench import Bench
         bench = Bench(profile=a.profile, mode="realtime", soc0=0.8).start()
         node, ctrls = bench.plant, {}
         _ = bench.injector                  # wires the plant injector's kill hook to bench.kill
@@ -182,7 +182,7 @@ def main(argv=None) -> int:
             # one loop run per interval (re-creating the loop every step would itself cause timeouts)
             node.run(until=node.t + dt, condition=(lambda: per_step() and False) if per_step else None)
     else:
-        from fault_rig import Rig
+        from rt.run.inprocess import InProcessBench as Rig
         rig = Rig(profile=a.profile, soc0=0.8)
         node, ctrls = rig.node, rig.ctrls
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +34,7 @@ CONTINUOUS = ("speed_ref_rpm_1", "speed_ref_rpm_2", "azimuth_ref_deg_1", "azimut
               "ship_speed_m_s", "surge_u_m_s", "route_s_m", "hotel_kw")
 DISCRETE = ("clutch_1", "clutch_2", "berth_restraint", "shore_connected", "charge_request", "crossing")
 COLUMNS = ("t_s", "phase") + CONTINUOUS + DISCRETE
+SPEED_REF_MAX_RPM = 2250.0     # thesis Table 25: motor operating speed 0-2250 rpm (either direction)
 
 
 class ProfileError(ValueError):
@@ -71,6 +73,13 @@ class Profile:
     @property
     def duration(self) -> float:
         return self.t[-1] - self.t[0]
+
+    def phase_durations(self) -> dict[str, float]:
+        """Seconds of the profile in each phase label (sample i's phase holds until sample i + 1)."""
+        out: dict[str, float] = {}
+        for i in range(len(self.t) - 1):
+            out[self.phase[i]] = out.get(self.phase[i], 0.0) + self.t[i + 1] - self.t[i]
+        return out
 
     def __len__(self) -> int:
         return len(self.t)
@@ -149,6 +158,8 @@ def read_csv(path: str | Path, name: str | None = None) -> Profile:
                 tt = float(row[idx["t_s"]])
             except ValueError:
                 raise ProfileError(f"{fn}: line {lineno}: t_s is not a number: {row[idx['t_s']]!r}") from None
+            if not math.isfinite(tt):
+                raise ProfileError(f"{fn}: line {lineno}: t_s is {tt} (not a finite number)")
             if t and not tt > t[-1]:
                 raise ProfileError(f"{fn}: line {lineno}: t_s {tt} not after the previous {t[-1]}")
             ph = row[idx["phase"]].strip()
@@ -161,6 +172,11 @@ def read_csv(path: str | Path, name: str | None = None) -> Profile:
                     raise ProfileError(f"{fn}: line {lineno}: column {c} is not a number: {row[idx[c]]!r}") from None
                 if v != v:
                     raise ProfileError(f"{fn}: line {lineno}: column {c} is NaN")
+                if not math.isfinite(v):
+                    raise ProfileError(f"{fn}: line {lineno}: column {c} is {v} (not a finite number)")
+                if c.startswith("speed_ref_rpm") and abs(v) > SPEED_REF_MAX_RPM:
+                    raise ProfileError(f"{fn}: line {lineno}: {c} {v:g} rpm outside the operating range "
+                                       f"+-{SPEED_REF_MAX_RPM:g} rpm (thesis Table 25)")
                 cols[c].append(v)
             t.append(tt)
             phase.append(ph)

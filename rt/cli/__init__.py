@@ -1,0 +1,118 @@
+"""The `beips` console entry point.
+
+Each subcommand lives in its own module of this package exposing:
+    HELP: str                      one-line description shown in `beips --help`
+    add_arguments(parser) -> None  declares its options
+    run(args) -> int               does the work, returns the exit status
+Heavy imports belong inside `run`, so `beips --help` stays fast. A process' options live next to its
+configuration object (rt/nodes/plant_config.py, rt/nodes/ctrl_config.py, rt/run/launcher.py RunConfig);
+the ConfigError its validation raises is printed here as `beips COMMAND: message`, exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import sys
+
+from rt.nodes.config import ConfigError
+
+# name -> module; order is the order shown in --help
+COMMANDS = {
+    "run": "rt.cli.run",
+    "sim": "rt.cli.sim",
+    "validate": "rt.cli.validate",
+    "plant": "rt.cli.plant",
+    "ctrl": "rt.cli.ctrl",
+    "telemetry": "rt.cli.telemetry",
+    "gateway": "rt.cli.gateway",
+    "router": "rt.cli.router",
+    "fault": "rt.cli.fault",
+    "dbc": "rt.cli.dbc",
+    "export": "rt.cli.export",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="beips",
+        description=(
+            "HIL/SIL testbench for the battery-electric integrated power system (BEIPS) of the "
+            "M.V. Klitsa ferry. Buses are given as URLs: socketcan:vcan0, virtual:NAME, "
+            "zenoh:CHANNEL[?connect=tcp/127.0.0.1:7447&listen=...], or "
+            "<python-can interface>:<channel>[@bitrate] (e.g. pcan:PCAN_USBBUS1@500000)."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, modname in COMMANDS.items():
+        mod = importlib.import_module(modname)     # a command that cannot load fails loudly
+        p = sub.add_parser(name, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+NEGATIVE_OK = frozenset({"--value"})        # `beips fault inject --value`: a signal value, of either sign
+
+
+def _numeric_actions(parser: argparse.ArgumentParser, args) -> list[argparse.Action]:
+    """The int/float options of the (sub)command `args` chose, nested subcommands included."""
+    out = []
+    for a in parser._actions:                               # noqa: SLF001 - argparse has no public walk
+        if isinstance(a, argparse._SubParsersAction):       # noqa: SLF001
+            chosen = getattr(args, a.dest, None)
+            if chosen in a.choices:
+                out += _numeric_actions(a.choices[chosen], args)
+        elif a.option_strings and a.type in (int, float) and not a.choices:
+            out.append(a)
+    return out
+
+
+def check_numbers(parser: argparse.ArgumentParser, args) -> None:
+    """Every command: a number option is finite and, but for NEGATIVE_OK, not negative (ConfigError). The
+    commands check their own ranges beyond that (rt/nodes/config.py check_number)."""
+    for a in _numeric_actions(parser, args):
+        v = getattr(args, a.dest, None)
+        if v is None or v == a.default:
+            continue
+        flag = a.option_strings[-1]
+        if not math.isfinite(v):
+            raise ConfigError(f"{flag} {v!r}: give a finite number")
+        if v < 0 and flag not in NEGATIVE_OK:
+            raise ConfigError(f"{flag} {v:g}: must not be negative")
+
+
+def _logging() -> None:
+    """Diagnostics (the `logging` of every module) go to stderr as `name: message`; results are printed."""
+    import logging
+    root = logging.getLogger()
+    if not root.handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("%(name)s: %(message)s"))
+        root.addHandler(h)
+        root.setLevel(logging.WARNING)               # other libraries: warnings only
+        for name in ("plant", "rt"):                 # the bench's own progress lines too
+            logging.getLogger(name).setLevel(logging.INFO)
+
+
+def main(argv: list[str] | None = None) -> int:
+    _logging()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        check_numbers(parser, args)
+        return int(args._run(args) or 0)
+    except ConfigError as exc:
+        print(f"beips {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

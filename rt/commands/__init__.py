@@ -1,1 +1,0 @@
-"""Subcommands of `beips` (see rt/cli.py for the contract)."""

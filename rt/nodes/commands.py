@@ -1,0 +1,190 @@
+"""Command supervision of the plant: the latest valid command of each message, its freshness, and the
+safe state of each component while its command is stale.
+
+A command is fresh for `timeout_cycles` cycle times of its DBC message (sim time) after its last valid
+frame; a message that never arrived is not missed before `startup_grace_s`. On a timeout each component
+takes its safe state:
+  drive      - the current references ramp to zero at `drive_ramp_a_per_s` (the torque ramps to zero),
+               then the inverter is disabled;
+  charger    - the contactors open (current reference 0);
+  converters - hold the bus with the last valid enables; trip (both off, mode FAULT) when the timeout
+               persists for `conv_trip_s`.
+Valid traffic restores normal operation at once. A frame that fails the codec's checks (range, counter,
+CRC, DLC) is counted as rejected and leaves the last valid command in place.
+
+HELM is either built in (the profile: `helm_signals`, `shore_signals`, with the bench's overrides) or
+external (its Helm_Cmd and Helm_ShoreCmd supervised like the controllers' commands).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from plant.klitsa import PlantIn
+from rt.frames import database
+from rt.timing import lockstep
+
+# command message -> controller node, from the DBC via rt/timing/lockstep.py
+CMD_NODE = {m: n for n, ms in lockstep.COMMAND_MESSAGES.items() for m in ms}
+HELM_MESSAGES = ("Helm_Cmd", "Helm_ShoreCmd")
+DRIVE_COMMANDS = ("Drv1_Cmd", "Drv2_Cmd")
+CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}
+
+
+def wrap180(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def helm_signals(sample, override: dict) -> dict:
+    """Helm_Cmd of the built-in HELM node: the profile's references, then the overrides."""
+    s = sample
+    h = {"Drv1SpeedRef": round(s.speed_ref_rpm[0]), "Drv2SpeedRef": round(s.speed_ref_rpm[1]),
+         "Az1Ref": wrap180(s.azimuth_ref_deg[0]), "Az2Ref": wrap180(s.azimuth_ref_deg[1]),
+         "Clutch1": int(s.clutch[0]), "Clutch2": int(s.clutch[1])}
+    h.update({k: v for k, v in override.items() if k in h})
+    return h
+
+
+def shore_signals(sample, override: dict) -> dict:
+    """Helm_ShoreCmd of the built-in HELM node: the profile's shore connection and charge request."""
+    h = {"ShoreConnReq": int(sample.shore_connected), "ChargeModeReq": int(sample.charge_request)}
+    h.update({k: v for k, v in override.items() if k in h})
+    return h
+
+
+@dataclass(slots=True)
+class CommandState:
+    signals: dict | None = None
+    t_valid: float = -math.inf     # sim time of the last valid frame
+    timed_out: bool = False
+    timeouts: int = 0              # timeout episodes
+    rejected: int = 0              # invalid frames (out of range, stale counter)
+
+
+class CommandSupervisor:
+    """The plant's view of its commands. `receive(decoded, t)` for every decoded frame, `apply(inp, ...)`
+    once a step. Counts into the shared `faults` counters (timeouts, rejected_commands, conv_trips) and
+    writes its events into `log` (the node's fault log)."""
+
+    def __init__(self, cfg, *, helm_internal: bool, faults: dict, log: list):
+        self.cfg = cfg
+        self.helm_internal = helm_internal
+        self.faults = faults
+        self.log = log
+        self.cmds = {name: CommandState() for name in CMD_NODE}
+        self.helm = {name: CommandState() for name in HELM_MESSAGES}
+        self.helm_override: dict = {}       # Helm_Cmd/Helm_ShoreCmd signals the bench sets (built-in HELM)
+        self._states = {**self.cmds, **self.helm}
+        self._supervised = self.cmds if helm_internal else self._states
+        db = database.default_database()
+        self.timeout = {name: cfg.timeout_cycles * database.cycle_time_s(db.get_message_by_name(name))
+                        for name in self._states}
+        self.conv_tripped = False
+        self._conv_timeout_since: float | None = None
+        self.chg_mode = 0                   # Chg_Cmd.Mode of the last fresh command (Chg_Status.Mode)
+
+    # -- receive -----------------------------------------------------------------------------------------
+    def receive(self, d, t: float) -> None:
+        """A decoded frame: if it is a supervised command, its latest valid value (or one more rejected)."""
+        st = self._supervised.get(d.name)
+        if st is None:
+            return
+        if not d.ok:
+            st.rejected += 1
+            self.faults["rejected_commands"] += 1
+            return
+        st.signals = d.signals
+        st.t_valid = t
+        if st.timed_out:
+            st.timed_out = False
+            self.log.append(f"t={t:.2f} {d.name}: valid again")
+
+    def fresh(self, name: str, t: float) -> dict | None:
+        """The command's signals if fresh at sim time t; None (and a timeout episode counted) if not."""
+        st = self._states[name]
+        late = t - st.t_valid > self.timeout[name] + 1e-9
+        if st.signals is None and t < self.cfg.startup_grace_s:
+            return None
+        if st.signals is None or late:
+            if not st.timed_out:
+                st.timed_out = True
+                st.timeouts += 1
+                self.faults["timeouts"] += 1
+                self.log.append(f"t={t:.2f} {name}: command timeout -> safe state")
+            return None
+        return st.signals
+
+    # -- commands -> plant inputs --------------------------------------------------------------------------
+    def apply(self, inp: PlantIn, t: float, sample, battery) -> None:
+        """The latest fresh commands (or the safe states) into the plant inputs `inp` at sim time t;
+        `sample` is the profile now (built-in HELM), `battery` the battery outputs (its current limits
+        before the first converter command)."""
+        self._drives(inp, t)
+        self._converters(inp, t, battery)
+        self._charger(inp, t)
+        self._helm(inp, t, sample)
+
+    def _drives(self, inp: PlantIn, t: float) -> None:
+        idr, iqr, en = list(inp.id_ref), list(inp.iq_ref), list(inp.drive_enable)
+        for j, name in enumerate(DRIVE_COMMANDS):
+            c = self.fresh(name, t)
+            if c is not None:
+                on = bool(c["Enable"]) and c["Mode"] == 2      # Mode CURRENT
+                idr[j], iqr[j], en[j] = float(c["IdRef"]), float(c["IqRef"]), on
+            elif self.cmds[name].timed_out:
+                # safe state: ramp the current references (torque) to zero, then disable
+                step = self.cfg.drive_ramp_a_per_s * self.cfg.dt
+                idr[j] = math.copysign(max(abs(idr[j]) - step, 0.0), idr[j])
+                iqr[j] = math.copysign(max(abs(iqr[j]) - step, 0.0), iqr[j])
+                if idr[j] == 0.0 and iqr[j] == 0.0:
+                    en[j] = False
+            else:
+                en[j] = False
+        inp.id_ref, inp.iq_ref, inp.drive_enable = tuple(idr), tuple(iqr), tuple(en)
+
+    def _converters(self, inp: PlantIn, t: float, battery) -> None:
+        c = self.fresh("Conv_Cmd", t)
+        if c is not None:
+            self._conv_timeout_since = None
+            self.conv_tripped = False
+            inp.conv_enable = (bool(c["Conv1Enable"]), bool(c["Conv2Enable"]))
+            inp.v_set = float(c["VdcRef"])
+            inp.i_lim_discharge = float(c["IBattDisLim"])
+            inp.i_lim_charge = float(c["IBattChgLim"])
+        elif self.cmds["Conv_Cmd"].timed_out:
+            if self._conv_timeout_since is None:
+                self._conv_timeout_since = t
+            if not self.conv_tripped and t - self._conv_timeout_since >= self.cfg.conv_trip_s:
+                self.conv_tripped = True
+                self.faults["conv_trips"] += 1
+                self.log.append(f"t={t:.2f} Conv_Cmd timeout persists: converters tripped")
+        else:
+            # before the first command: converter 1 holds the bus at its local default set-point
+            inp.conv_enable = (True, False)
+            inp.i_lim_discharge, inp.i_lim_charge = battery.i_max_discharge, battery.i_max_charge
+        inp.conv_fault = (self.conv_tripped, self.conv_tripped)
+
+    def _charger(self, inp: PlantIn, t: float) -> None:
+        c = self.fresh("Chg_Cmd", t)
+        if c is not None:
+            inp.charger_contactor_req = bool(c["ContactorReq"])
+            inp.charger_i_ref = float(c["IRef"])
+            inp.charger_v_limit = float(c["VLim"])
+            self.chg_mode = int(c["Mode"])
+        else:
+            inp.charger_contactor_req, inp.charger_i_ref = False, 0.0
+            self.chg_mode = 0
+
+    def _helm(self, inp: PlantIn, t: float, sample) -> None:
+        if self.helm_internal:
+            h = helm_signals(sample, self.helm_override)
+            inp.azimuth_ref_deg = (h["Az1Ref"] % 360.0, h["Az2Ref"] % 360.0)
+            inp.clutch = (bool(h["Clutch1"]), bool(h["Clutch2"]))
+            inp.shore_connected = bool(shore_signals(sample, self.helm_override)["ShoreConnReq"])
+            return
+        h = self.fresh("Helm_Cmd", t)
+        if h is not None:
+            inp.azimuth_ref_deg = (h["Az1Ref"] % 360.0, h["Az2Ref"] % 360.0)
+            inp.clutch = (bool(h["Clutch1"]), bool(h["Clutch2"]))
+        sh = self.fresh("Helm_ShoreCmd", t)
+        inp.shore_connected = bool(sh["ShoreConnReq"]) if sh is not None else False

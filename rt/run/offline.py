@@ -1,0 +1,232 @@
+"""Offline runner: the plant and the built-in controllers in one process, as fast as the CPU allows.
+
+The controllers run at the periods of their command messages in the DBC (Conv_Cmd, Chg_Cmd,
+Drv1_Cmd/Drv2_Cmd cycle times) and see the plant outputs of the step they run on; their commands act
+from that step on - the same causality as the lockstep bench (rt/timing/lockstep.py), without the bus.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from controllers.charge import CHARGE_FULL, CHARGE_RAPID, ST_CC, ST_CV, ChargeController, ChargeIn
+from controllers.drive import DriveController, DriveCtrlIn
+from controllers.load_sharing import LoadSharingController, LoadSharingIn
+from plant.hull import DEFAULT_DYNAMICS
+from plant.klitsa import KlitsaPlant, PlantIn
+from plant.params import resolve
+from plant.profiles import load_profile
+from rt.nodes.accounting import PhaseAccumulator, accumulate, build_summary
+
+CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}  # controllers/charge.py MODE_*
+CHARGE_CHOICES = {"profile": None, "rapid": CHARGE_RAPID, "full": CHARGE_FULL}   # OfflineSim(charge=...)
+
+SERIES_COLUMNS = (
+    "t_s", "phase", "speed_ref_rpm_1", "speed_ref_rpm_2", "speed_rpm_1", "speed_rpm_2", "torque_nm_1",
+    "torque_nm_2", "p_shaft_kw_1", "p_shaft_kw_2", "p_dc_kw_1", "p_dc_kw_2", "azimuth_ref_deg_1",
+    "azimuth_ref_deg_2", "azimuth_deg_1", "azimuth_deg_2", "ship_speed_m_s", "north_m", "east_m", "v_bus",
+    "converters_active", "p_conv_kw", "soc", "v_batt", "i_batt", "charger_i_out", "charge_mode",
+    "hotel_kw", "eff_motor_1", "eff_motor_2",
+)
+
+
+def controller_periods() -> dict[str, float]:
+    """Controller periods [s] from the DBC cycle times of their command messages."""
+    from rt.frames import database
+    db = database.default_database()
+    return {"converter": database.cycle_time_s(db.get_message_by_name("Conv_Cmd")),
+            "charger": database.cycle_time_s(db.get_message_by_name("Chg_Cmd")),
+            "drive": database.cycle_time_s(db.get_message_by_name("Drv1_Cmd"))}
+
+
+@dataclass
+class SimResult:
+    summary: dict
+    series: dict
+    wall_s: float
+    steps: int
+
+
+class OfflineSim:
+    """Plant + controllers in-process. `dynamics`: 'prescribed' (the profile's speed drives the hull,
+    the thesis' validation set), '1dof' or '3dof' (vessel dynamics). `charge`: 'profile' (the profile's
+    charge_request column: 1 rapid, 2 full), or 'rapid' / 'full' for every berth charge of the run."""
+
+    def __init__(self, profile: str = "LP1", *, dt: float = 0.01, dynamics: str = DEFAULT_DYNAMICS,
+                 damping: str = "revised", params=None, soc0: float = 1.0, record_every_s: float = 0.1,
+                 charge: str = "profile"):
+        if charge not in CHARGE_CHOICES:
+            raise ValueError(f"charge '{charge}' unknown; choose one of {', '.join(CHARGE_CHOICES)}")
+        self.charge_override = CHARGE_CHOICES[charge]
+        self.params = p = params if params is not None and not isinstance(params, str) else resolve(params)
+        self.profile = load_profile(profile) if isinstance(profile, str) else profile
+        self.profile_name = self.profile.name
+        self.dt = float(dt)
+        self.dynamics = dynamics
+        self.damping = damping
+        self.plant = KlitsaPlant(p, dynamics=dynamics, damping=damping, soc0=soc0)
+        self.conv_ctrl = LoadSharingController(p.ctrl_converter)
+        self.chg_ctrl = ChargeController(p.ctrl_charge)
+        self.drv_ctrl = (DriveController(p.ctrl_drive), DriveController(p.ctrl_drive))
+        per = controller_periods()
+        self._every = {k: max(1, int(round(v / self.dt))) for k, v in per.items()}
+        self._cdt = {k: self._every[k] * self.dt for k in per}
+        self.record_every = max(1, int(round(record_every_s / self.dt)))
+        self.inp = PlantIn()
+        self.acc = PhaseAccumulator()
+        self._series = {c: [] for c in SERIES_COLUMNS}
+        self._last_mode = None
+        self._last_state = None
+        self._chg_out = None
+        self.charge_ends = []          # how each CC/CV charge ended (summary 'charge_ends')
+        s0 = self.profile.sample(0.0)
+        self.plant.reset_ship(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
+                              clutch=s0.clutch, u=s0.surge_u_m_s, berth=s0.berth)
+        self.k = 0
+
+    # -- controllers -------------------------------------------------------------------------------
+    def _controllers(self, k: int, s, out) -> None:
+        inp = self.inp
+        b, g, c = out.battery, out.grid, out.charger
+        if k % self._every["drive"] == 0:
+            iq, idr, en = list(inp.iq_ref), list(inp.id_ref), list(inp.drive_enable)
+            for j in (0, 1):
+                ci = DriveCtrlIn(speed_ref_rpm=s.speed_ref_rpm[j], speed_rpm=out.ship.motor_speed_rpm[j],
+                                 v_dc=g.v_bus, enable=True, torque_nm=out.drives[j].torque)
+                co = self.drv_ctrl[j].step(self._cdt["drive"], ci)
+                idr[j], iq[j], en[j] = co.id_ref, co.iq_ref, co.enable
+            inp.id_ref, inp.iq_ref, inp.drive_enable = tuple(idr), tuple(iq), tuple(en)
+        if k % self._every["charger"] == 0:
+            req = s.charge_request
+            mode = self.charge_override or (req if req > 0 else CHARGE_RAPID)
+            co = self.chg_ctrl.step(self._cdt["charger"], ChargeIn(
+                shore_connected=c.connected, request=req > 0, charge_mode=mode, v_batt=b.v_term,
+                i_batt=b.current, contactor_closed=c.contactor_closed, i_avail=c.i_avail))
+            inp.charger_contactor_req, inp.charger_i_ref, inp.charger_v_limit = co.contactor_req, co.i_ref, co.v_limit
+            self._chg_out = co
+            if co.mode != self._last_mode:
+                self.acc.charge_modes.append((round(out.t, 2), CHARGE_MODE_NAMES.get(co.mode, str(co.mode))))
+                self._last_mode = co.mode
+            if self._last_state in (ST_CC, ST_CV) and co.state not in (ST_CC, ST_CV):
+                self._charge_end(out, co, req)
+            self._last_state = co.state
+        if k % self._every["converter"] == 0:
+            p_meas = out.drives[0].p_dc + out.drives[1].p_dc + out.islanding.p_dc
+            lo = self.conv_ctrl.step(self._cdt["converter"], LoadSharingIn(
+                p_meas=p_meas, v_batt=b.v_term, i_batt_max_discharge=b.i_max_discharge,
+                i_batt_max_charge=b.i_max_charge, i_charger=c.i_out,
+                fault1=g.conv1.mode == 3, fault2=g.conv2.mode == 3, run=True))
+            self.acc.switches = lo.switch_count
+            inp.conv_enable = (lo.enable1, lo.enable2)
+            inp.v_set, inp.i_lim_discharge, inp.i_lim_charge = lo.v_set, lo.i_lim_discharge, lo.i_lim_charge
+
+    def _charge_end(self, out, co, req) -> None:
+        """Record how a charge left CC/CV: thesis ch. 5.2.4 end criteria or the end of the berth."""
+        last = "CV" if self._last_state == ST_CV else "CC"
+        if co.fault:
+            why = "fault"
+        elif co.charge_complete:
+            why = f"complete: |I| < {self.chg_ctrl.i_cutoff:g} A in CV (full charge, ch. 5.2.4)"
+        elif req > 0:
+            why = f"cut-off at {self.chg_ctrl.v_limit:g} V (rapid charge, ch. 5.2.4)"
+        else:
+            why = "request withdrawn (shore connection ends with the berth)"
+        b = out.battery
+        self.charge_ends.append({"t_s": round(out.t, 2), "from": last, "end": why,
+                                 "charge_current_A": round(-b.current, 1), "soc": round(b.soc, 5)})
+
+    # -- one step ----------------------------------------------------------------------------------
+    def step(self) -> None:
+        k = self.k
+        dt = self.dt
+        plant = self.plant
+        out = plant.out
+        s = self.profile.sample(k * dt)
+        self._controllers(k, s, out)
+        apply_scenario(self.inp, s)
+        ocv0 = out.battery.energy_ocv_J
+        o = plant.step(dt, self.inp)
+        accumulate(self.acc, s.phase, dt, o, ocv0)
+        if k % self.record_every == 0:
+            self._record(s, o)
+        self.k = k + 1
+
+    def _record(self, s, o) -> None:
+        d0, d1 = o.drives
+        sh = o.ship
+        row = (round(o.t, 4), s.phase, s.speed_ref_rpm[0], s.speed_ref_rpm[1], sh.motor_speed_rpm[0],
+               sh.motor_speed_rpm[1], d0.torque, d1.torque, d0.p_mech / 1e3, d1.p_mech / 1e3, d0.p_dc / 1e3,
+               d1.p_dc / 1e3, s.azimuth_ref_deg[0], s.azimuth_ref_deg[1], sh.azimuth_deg[0], sh.azimuth_deg[1],
+               sh.u, sh.north, sh.east, o.grid.v_bus, o.grid.n_active, o.grid.p_conv / 1e3, o.battery.soc,
+               o.battery.v_term, o.battery.current, o.charger.i_out,
+               self._chg_out.mode if self._chg_out else 0, o.hotel_ac_w / 1e3, d0.efficiency, d1.efficiency)
+        self.acc.v_bus.append(o.grid.v_bus)
+        for c, v in zip(SERIES_COLUMNS, row):
+            self._series[c].append(v)
+
+    def run(self, t_end: float | None = None, *, progress: bool = True) -> SimResult:
+        t_end = self.profile.duration if t_end is None else float(t_end)
+        n = int(math.floor(t_end / self.dt + 1e-9))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=round(t_end), unit="sim-s", desc=f"{self.profile_name} dt={self.dt*1e3:g}ms",
+                       file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+        t0 = time.perf_counter()
+        chunk = max(1, int(round(10.0 / self.dt)))
+        done = 0
+        while done < n:
+            m = min(chunk, n - done)
+            for _ in range(m):
+                self.step()
+            done += m
+            if bar is not None:
+                bar.update(round(done * self.dt) - bar.n)
+        wall = time.perf_counter() - t0
+        if bar is not None:
+            bar.close()
+        return SimResult(self.summary(wall), self._series, wall, n)
+
+    def summary(self, wall: float = 0.0) -> dict:
+        """The run summary of the steps taken so far (rt.nodes.accounting.build_summary + runner extras)."""
+        resid, ref = self.plant.energy_residual()
+        o = self.plant.out
+        pr = o.protection
+        t_sim = self.k * self.dt
+        return build_summary(self.acc, profile=self.profile_name, dt=self.dt, damping=self.damping,
+                             dynamics=self.dynamics, profile_phase_s=self.profile.phase_durations(), extra={
+                                 "wall_time_s": round(wall, 2),
+                                 "params": {"set": self.params.name, "changed": dict(self.params.changes),
+                                            "overlay": None if self.params.overlay_path is None
+                                            else str(self.params.overlay_path)},
+                                 "real_time_factor": round(t_sim / wall, 1) if wall > 0 else None,
+                                 "sim_time_s": round(t_sim, 3),
+                                 "energy_balance_rel_error": resid / ref,
+                                 "charge_ends": self.charge_ends,
+                                 "protection": {"trips": dict(pr.trips), "causes": list(pr.causes[-10:]),
+                                                "battery_soc_clamps": o.battery.soc_clamps}})
+
+
+def apply_scenario(inp: PlantIn, s) -> None:
+    """Put the scenario part of a profile sample (helm and environment) into the plant inputs."""
+    inp.azimuth_ref_deg = s.azimuth_ref_deg
+    inp.clutch = s.clutch
+    inp.shore_connected = s.shore_connected
+    inp.hotel_ac_w = s.hotel_kw * 1e3
+    inp.prescribed_speed = s.surge_u_m_s
+    inp.berth = s.berth
+
+
+def write_series(series: dict, path: str | Path) -> Path:
+    path = Path(path)
+    cols = list(series)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for row in zip(*(series[c] for c in cols)):
+            w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row])
+    return path

@@ -1,0 +1,141 @@
+"""Telemetry node: listen to a CAN bus like a logger, decode every frame with the DBC files, log to Rerun.
+
+The node never talks on the bus, so it cannot slow the real-time loop down, and it works the same on
+the bench's own buses (`zenoh:`, `virtual:`) and on a real CAN segment with external ECUs.
+
+    rec = new_recording()                                # rt/telemetry/sinks.py
+    open_sinks(rec, save="telemetry.rrd")                # or a viewer, a web viewer on 127.0.0.1
+    node = TelemetryNode("zenoh:bench", rec)             # or an open python-can bus
+    node.start()                                         # background listener thread
+    ...
+    node.stop()                                          # final flush; then rec.flush(); rec.disconnect()
+
+Data path (one thread, no locks): ``bus.recv()`` -> the TelemetryLogger (a can.Listener,
+rt/telemetry/logger.py: decode, per-entity column buffers) -> ``rec.send_columns`` every ``1/flush_hz``
+seconds (default 4 Hz). What the recording holds (timelines, entities, fault and event logs):
+docs/telemetry.md.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from rt.telemetry.logger import UNDECODABLE, TelemetryLogger
+
+LOG = logging.getLogger(__name__)
+
+
+class TelemetryNode:
+    """A bus reader thread feeding a TelemetryLogger (its can.Listener interface), flushing it every
+    1/flush_hz seconds from the same thread.
+
+    bus:  a bus URL (opened with rt.bus.urls.open_bus and shut down by the node) or an open python-can bus
+          (left open). rec: a rerun RecordingStream with its sinks set. Other keywords go to
+          TelemetryLogger.
+    """
+
+    def __init__(self, bus, rec, *, flush_hz: float = 4.0, send_blueprint: bool = True, **kw):
+        if isinstance(bus, str):
+            from rt.bus.urls import open_bus
+            self.bus = open_bus(bus)
+            self._own_bus = True
+        else:
+            self.bus = bus
+            self._own_bus = False
+        self.rec = rec
+        self.flush_period = 1.0 / flush_hz if flush_hz > 0 else 0.25
+        self.logger = TelemetryLogger(rec, **kw)
+        self.codec = self.logger.codec
+        if send_blueprint:
+            from rt.telemetry.blueprint import default_blueprint
+            rec.send_blueprint(default_blueprint(self.logger.codec.db))
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        self.error: BaseException | None = None
+
+    @property
+    def stats(self) -> dict:
+        """Node counters (frames, decoded, undecodable, rows, flushes, log lines written and suppressed by
+        the rate limit, send and recv errors, decoded frames per message) plus the codec's counts (`codec`
+        sub-dict) and `errors`, the undecodable frames of every kind."""
+        d = self.logger.stats.as_dict()
+        c = self.codec.stats
+        d["codec"] = {k: getattr(c, k) for k in ("rx_frames", "rx_decoded", "rx_ok", *UNDECODABLE,
+                                                  "counter_repeated", "counter_skipped", "counter_stale",
+                                                  "frames_lost", "out_of_range", "nan", "timeout")}
+        d["errors"] = sum(d["codec"][k] for k in UNDECODABLE)
+        return d
+
+    def run(self) -> None:
+        """The listener loop (blocking) until stop(). Decodes, buffers, flushes on time."""
+        lg = self.logger
+        on_message = lg.on_message_received
+        recv = self.bus.recv
+        period = self.flush_period
+        next_flush = time.monotonic() + period
+        stop = self._stop
+        try:
+            while not stop.is_set():
+                timeout = next_flush - time.monotonic()
+                if timeout > 0:
+                    try:
+                        msg = recv(timeout=min(timeout, 0.1))
+                    except Exception as exc:  # noqa: BLE001 - a flaky bus must not kill telemetry
+                        lg.on_error(exc)
+                        stop.wait(0.05)
+                        msg = None
+                    if msg is not None:
+                        on_message(msg)
+                    # drain without checking the clock for every frame
+                    if msg is not None and time.monotonic() < next_flush:
+                        continue
+                now = time.monotonic()
+                if now >= next_flush:
+                    lg.flush()
+                    next_flush = max(next_flush + period, now + 0.2 * period)
+        except BaseException as exc:  # pragma: no cover - reported by stop()
+            self.error = exc
+            LOG.exception("telemetry loop died")
+            raise
+
+    def drain(self, max_s: float = 0.2, quiet_s: float = 0.05) -> int:
+        """Ingest what is still queued on the bus: until it is quiet for `quiet_s` or `max_s` passed."""
+        n = 0
+        end = time.monotonic() + max_s
+        while time.monotonic() < end:
+            try:
+                msg = self.bus.recv(timeout=quiet_s)
+            except Exception:  # noqa: BLE001
+                self.logger.stats.recv_errors += 1
+                return n
+            if msg is None:
+                return n
+            self.logger.on_message_received(msg)
+            n += 1
+        return n
+
+    def start(self) -> "TelemetryNode":
+        self._thread = threading.Thread(target=self.run, name="telemetry", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, *, drain_s: float = 0.0, quiet_s: float = 0.05, timeout: float = 10.0) -> dict:
+        """Stop the listener, optionally drain the bus (at most `drain_s`, until quiet for `quiet_s`),
+        final flush. Returns stats."""
+        if self._closed:
+            return self.stats
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        if drain_s > 0:
+            self.drain(drain_s, quiet_s)
+        self.logger.stop()
+        if self._own_bus:
+            try:
+                self.bus.shutdown()
+            except Exception:  # noqa: BLE001
+                LOG.exception("bus shutdown failed")
+        self._closed = True
+        return self.stats

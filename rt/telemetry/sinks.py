@@ -1,0 +1,234 @@
+"""Rerun processes and sinks of the telemetry node: the recording stream, where it goes (a .rrd file, a
+desktop viewer, a web viewer and gRPC server on 127.0.0.1, a running viewer), and compacting the .rrd
+afterwards (`rerun rrd optimize`).
+
+    rec = new_recording()                                # a non-global RecordingStream
+    sinks = open_sinks(rec, save="telemetry.rrd", serve=True)
+    ...                                                  # log (TelemetryNode / TelemetryLogger)
+    rec.flush(); rec.disconnect(); sinks.close()
+    optimize_rrd("telemetry.rrd")                        # compact, add the footer
+
+Every Rerun child process gets analytics off (analytics_off_env) and binds 127.0.0.1 only.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+APP_ID = "beips"
+
+
+def analytics_off_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment for Rerun processes with analytics off.
+
+    Rerun's analytics (re_analytics) are disabled when it detects CI (env ``CI`` set) unless
+    ``FORCE_RERUN_ANALYTICS`` is set; there is no dedicated opt-out variable, and the persistent opt-out
+    (``rerun analytics disable``) writes to HOME, which we never do. Set ``BEIPS_RERUN_ANALYTICS=1`` to
+    leave Rerun's own default alone.
+    """
+    env = dict(os.environ if env is None else env)
+    if env.get("BEIPS_RERUN_ANALYTICS") != "1":
+        env.setdefault("CI", "true")
+        env.pop("FORCE_RERUN_ANALYTICS", None)
+    return env
+
+
+def new_recording(application_id: str = APP_ID, recording_id: str | None = None):
+    """A non-global RecordingStream (several can live in one process)."""
+    import uuid
+
+    import rerun as rr
+    return rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()),
+                              make_default=False, make_thread_default=False)
+
+
+def rerun_executable() -> str:
+    """Path of the `rerun` binary shipped with rerun-sdk (the `rerun_cli` package).
+
+    Not the `.venv/bin/rerun` entry-point script: that is a Python wrapper running the binary as its
+    child, so terminating it would orphan the real server (and its listening sockets)."""
+    import shutil
+    from pathlib import Path
+    env = os.environ.get("RERUN_CLI_PATH")
+    if env and Path(env).exists():
+        return env
+    try:
+        import rerun_cli
+        p = Path(rerun_cli.__file__).with_name("rerun")
+        if p.exists():
+            return str(p)
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    if not found:
+        raise FileNotFoundError("the rerun CLI was not found (install rerun-sdk in this environment)")
+    return found
+
+
+# time allowed for `rerun rrd optimize`: it takes about 0.1 s per MB of .rrd; the budget is about three
+# times that (a loaded machine), and at least a minute
+OPTIMIZE_S_PER_MB = 0.25
+OPTIMIZE_MIN_S = 60.0
+
+
+def optimize_budget_s(path: str) -> float:
+    """Seconds to allow `optimize_rrd(path)` (from the file's size now)."""
+    try:
+        mb = os.path.getsize(path) / 1e6
+    except OSError:
+        mb = 0.0
+    return max(OPTIMIZE_MIN_S, OPTIMIZE_S_PER_MB * mb)
+
+
+def optimize_rrd(path: str, timeout: float | None = None) -> None:
+    """`rerun rrd optimize` in place: compact chunks and write a footer (manifest) for random access.
+    The result goes to `<path>.optimizing` and replaces `path` only when complete; on failure, timeout
+    (default optimize_budget_s) or interruption (KeyboardInterrupt, SystemExit) the child is killed,
+    the partial file removed and `path` left as it was."""
+    import subprocess
+    tmp = f"{path}.optimizing"
+    timeout = optimize_budget_s(path) if timeout is None else timeout
+    p = subprocess.Popen([rerun_executable(), "rrd", "optimize", str(path), "-o", tmp], env=analytics_off_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _, err = p.communicate(timeout=timeout)
+        if p.returncode != 0:
+            raise RuntimeError(f"rerun rrd optimize failed ({p.returncode}): {err.strip()[-500:]}")
+    except BaseException:
+        p.kill()
+        p.wait()
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    finally:
+        for f in (p.stdout, p.stderr):
+            f.close()
+    os.replace(tmp, path)
+
+
+def _die_with_parent() -> None:  # runs in the rerun child between fork and exec
+    """PR_SET_PDEATHSIG(SIGTERM): a SIGKILLed node leaves no `rerun --serve-web` behind."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
+    except Exception:  # noqa: BLE001 - best effort (non-Linux)
+        pass
+
+
+def has_display(env: dict | None = None) -> bool:
+    env = os.environ if env is None else env
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+
+
+def wait_port(port: int, proc=None, timeout: float = 15.0) -> None:
+    """Wait until something listens on 127.0.0.1:`port`; RuntimeError if `proc` (a Popen) exits first,
+    TimeoutError after `timeout` seconds."""
+    import socket
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"rerun exited with status {proc.returncode} before listening on {port}")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout:g} s")
+
+
+@dataclass
+class Sinks:
+    """What open_sinks() set up: URLs to print and child processes to stop at the end."""
+    save: str | None = None
+    grpc_url: str | None = None       # where the recording is streamed (spawned viewer / server / --connect)
+    web_url: str | None = None        # served web viewer, with ?url= pointing at the gRPC server
+    procs: list = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the `rerun --serve-web` child (a spawned desktop viewer is left to the user)."""
+        for p, keep in self.procs:
+            if keep or p.poll() is not None:
+                continue
+            p.terminate()
+            try:
+                p.wait(timeout)
+            except Exception:  # noqa: BLE001
+                p.kill()
+                p.wait(timeout)
+
+
+def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: str | None = None,
+               serve: bool = False, web_port: int = 9090, grpc_port: int = 9876, viewer_port: int = 9876,
+               server_memory_limit: str = "1GiB", write_footer: bool = False, log_dir: str | None = None) -> Sinks:
+    """Attach the requested sinks to `rec` (set_sinks replaces any previous sink).
+
+    save:    FileSink (.rrd; valid after rec.flush() + rec.disconnect()). write_footer=False by default:
+             the SDK keeps one manifest entry per chunk in memory until the footer is written, and the
+             node writes ~flush_hz x (number of entities) chunks per second (hundreds, ~1 kB each:
+             tens of MB per minute), so a footer costs memory without bound on long runs. A footerless .rrd
+             is valid (`rerun rrd verify`, the viewer, RrdReader.stream()); optimize_rrd() compacts the
+             chunks and adds the footer afterwards.
+    connect: GrpcSink to a running viewer/server (``rerun+http://127.0.0.1:9876/proxy``).
+    spawn:   start the desktop viewer (``rerun --bind 127.0.0.1 --port viewer_port``) if a display exists,
+             else a clear message in Sinks.messages and no viewer.
+    serve:   start ``rerun --serve-web --bind 127.0.0.1`` (web viewer on web_port, gRPC on grpc_port, both
+             on 127.0.0.1 only - the SDK's in-process serve_web_viewer() binds 0.0.0.0 and has no bind
+             argument in 0.41) and stream to it over gRPC.
+    """
+    import subprocess
+    from urllib.parse import quote
+
+    import rerun as rr
+    out = Sinks()
+    sinks = []
+    env = analytics_off_env()
+    if save:
+        from pathlib import Path
+        Path(save).parent.mkdir(parents=True, exist_ok=True)
+        sinks.append(rr.FileSink(str(save), write_footer=write_footer))
+        out.save = str(save)
+    urls = []
+    if connect:
+        urls.append(connect)
+    stdout = subprocess.DEVNULL
+    if log_dir:
+        from pathlib import Path
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
+    if serve:
+        argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
+                "--port", str(grpc_port), "--server-memory-limit", server_memory_limit]
+        log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else stdout
+        p = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                             start_new_session=True, preexec_fn=_die_with_parent)
+        out.procs.append((p, False))
+        wait_port(grpc_port, p)
+        wait_port(web_port, p)
+        g = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        urls.append(g)
+        out.web_url = f"http://127.0.0.1:{web_port}/?url={quote(g, safe='')}"
+        out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only)")
+    if spawn:
+        if has_display(env):
+            argv = [rerun_executable(), "--bind", "127.0.0.1", "--port", str(viewer_port),
+                    "--expect-data-soon", "--hide-welcome-screen"]
+            p = subprocess.Popen(argv, env={**env, "RERUN_APP_ONLY": "true"}, stdin=subprocess.DEVNULL,
+                                 stdout=stdout, stderr=stdout, start_new_session=True)
+            out.procs.append((p, True))
+            wait_port(viewer_port, p)
+            urls.append(f"rerun+http://127.0.0.1:{viewer_port}/proxy")
+            out.messages.append(f"spawned the Rerun viewer (pid {p.pid}) on 127.0.0.1:{viewer_port}")
+        else:
+            out.messages.append("no display (DISPLAY/WAYLAND_DISPLAY unset): not spawning the desktop viewer; "
+                                "use --serve for the web viewer on 127.0.0.1, --save FILE.rrd, or "
+                                "--connect URL to a viewer running elsewhere")
+    for u in urls:
+        sinks.append(rr.GrpcSink(u))
+    out.grpc_url = urls[-1] if urls else None
+    if sinks:
+        rec.set_sinks(*sinks)
+    return out

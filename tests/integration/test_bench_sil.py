@@ -1,0 +1,222 @@
+"""End-to-end SIL: every node in its own process (the plant in the test process for the bench API, the four
+controllers as `beips ctrl` processes), lockstep over Zenoh on loopback, the whole LP1 crossing and its
+berth rapid charge (~2500 s of sim time; ~5-6 min of wall time on a 2-core box). The determinism,
+external-ECU, real-time and shutdown tests below use the short LP1 excerpt of tests/conftest.py."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+import dbc
+from rt.timing.realtime import fifo_permitted
+from rt.run.offline import OfflineSim
+
+REPO = Path(__file__).resolve().parents[2]
+SOC0 = 0.8     # so the berth rapid charge runs a few minutes in CC before the 630 V cut-off
+SIL_PROFILE = "LP1"
+
+
+@pytest.fixture(scope="module")
+def sil_run(tmp_path_factory):
+    from rt.run.testbench import Bench
+    rec = tmp_path_factory.mktemp("sil")
+    b = Bench(profile=SIL_PROFILE, soc0=SOC0, record_dir=rec).start()
+    try:
+        b.run_until()
+        summary = b.summary()
+        data = {name: b.signal(*name.split(".")) for name in (
+            "DcBus_Status.Vdc", "DcBus_Status.ConvActive", "DcBus_Status.LoadPower", "Batt_Status.Vbatt",
+            "Chg_Status.Mode", "Chg_Status.ContactorClosed", "Drv1_Status.CmdTimeout", "Drv2_Status.CmdTimeout")}
+        t_end = b.t
+    finally:
+        b.stop()
+    b.frames.clear()          # ~3 million frames: free them for the rest of the session
+    return summary, data, rec, t_end
+
+
+@pytest.fixture(scope="module")
+def offline_run():
+    """The same profile through the offline runner (no bus, controllers called in-process)."""
+    return OfflineSim(SIL_PROFILE, dt=0.01, soc0=SOC0).run(progress=False).summary
+
+
+def test_the_whole_crossing_ran(sil_run):
+    from plant.profiles import load_profile
+    s, _, _, t_end = sil_run
+    assert t_end == pytest.approx(load_profile(SIL_PROFILE).duration, abs=0.011)
+    assert all(s["energy_kwh"][ph] > 0 for ph in ("transit", "manoeuvring", "berth")), s["energy_kwh"]
+
+
+def test_bus_voltage_held(sil_run):
+    _, d, _, _ = sil_run
+    t, v = d["DcBus_Status.Vdc"]
+    assert len(v) > 1000
+    inside = np.abs(v - 750.0) <= 0.02 * 750.0
+    assert inside.mean() > 0.99, f"bus outside 750 V +-2 % for {100 * (1 - inside.mean()):.2f} % of samples"
+
+
+def test_converter_hysteresis(sil_run, offline_run):
+    """The second converter cuts in only above 270 kW and out only below 250 kW (Tables 23-24), as often
+    as in the offline run of the same profile (seen on the bus, and in the run summary)."""
+    s, d, _, _ = sil_run
+    assert abs(s["converter_switches"] - offline_run["converter_switches"]) <= 1, s["converter_switches"]
+    t, n = d["DcBus_Status.ConvActive"]
+    _, p = d["DcBus_Status.LoadPower"]
+    ups = np.where((n[1:] == 2) & (n[:-1] == 1))[0]
+    downs = np.where((n[1:] == 1) & (n[:-1] == 2))[0]
+    assert len(ups) >= 1 and len(downs) >= 1, "the ramp-up should cut the second converter in and out"
+    for i in ups:      # the load the controller saw one step before the switch
+        assert p[i] > 270.0 - 5.0, f"cut-in at {p[i]:.1f} kW"
+    for i in downs:
+        assert p[i] < 250.0 + 5.0, f"cut-out at {p[i]:.1f} kW"
+    assert abs(len(ups) + len(downs) - offline_run["converter_switches"]) <= 1, (
+        len(ups), len(downs), offline_run["converter_switches"])
+
+
+def test_charge_cuts_off_at_630V(sil_run):
+    _, d, _, _ = sil_run
+    t, mode = d["Chg_Status.Mode"]
+    _, vb = d["Batt_Status.Vbatt"]
+    tv, _ = d["Batt_Status.Vbatt"]
+    cc = np.where(mode == 1)[0]
+    assert len(cc) > 0, "the berth charge never entered CC"
+    t_end_cc = t[cc[-1]]
+    v_at = vb[np.searchsorted(tv, t_end_cc) - 1]
+    assert 620.0 <= v_at <= 631.0, f"CC ended at {v_at:.1f} V, not at the 630 V limit"
+    assert vb.max() <= 631.5
+
+
+def test_no_fault_flags(sil_run):
+    s, d, _, _ = sil_run
+    assert d["Drv1_Status.CmdTimeout"][1].max() == 0
+    assert d["Drv2_Status.CmdTimeout"][1].max() == 0
+    f = s["faults"]
+    assert f["command_timeouts"] == 0 and f["crc_errors"] == 0 and f["counter_errors"] == 0, f
+
+
+def test_energies_match_offline_runner(sil_run, offline_run):
+    s, _, _, _ = sil_run
+    off = offline_run
+    for ph in ("transit", "manoeuvring", "berth"):
+        a, b = s["energy_kwh"][ph], off["energy_kwh"][ph]
+        assert b > 0
+        assert abs(a - b) / b < 0.10, f"{ph}: bench {a:.3f} kWh vs offline {b:.3f} kWh"
+
+
+def test_can_log_readable(sil_run):
+    _, _, rec, _ = sil_run
+    for name in ("can.blf", "can.log"):       # the first 20000 frames (reading all ~3 million takes a minute)
+        ids = set()
+        for i, m in enumerate(can.LogReader(str(rec / name))):
+            ids.add(m.arbitration_id)
+            if i >= 20000:
+                break
+        assert i >= 20000
+        assert ids >= {0x010, 0x020, 0x042}   # SimClock, Drv1_Cmd, DcBus_Status
+
+
+def _beips(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "rt.cli", *args], cwd=REPO, capture_output=True, text=True, **kw)
+
+
+def test_lockstep_runs_are_identical(short_profile, tmp_path):
+    logs = []
+    for i in range(2):
+        rec = tmp_path / f"run{i}"
+        r = _beips("run", "--profile", str(short_profile), "--until", "15", "--record", str(rec),
+                   "--no-telemetry", "--no-progress", timeout=300)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        logs.append((rec / "can.log").read_text().splitlines())
+    assert len(logs[0]) > 5000
+    assert logs[0] == logs[1]
+
+
+def test_external_ecu_plays_drive1(short_profile, tmp_path):
+    from rt.run.launcher import free_port
+    port = free_port()
+    plant = subprocess.Popen([sys.executable, "-m", "rt.cli", "plant", "--bus",
+                              f"zenoh:ext?listen=tcp/127.0.0.1:{port}", "--profile", str(short_profile),
+                              "--until", "30", "--external", "DRV1_CTRL", "--record", str(tmp_path),
+                              "--no-progress", "--no-summary", "--ack-timeout", "20"], cwd=REPO)
+    conn = f"zenoh:ext?connect=tcp/127.0.0.1:{port}"
+    env = dict(os.environ, PYTHONPATH="")
+    procs = [subprocess.Popen([sys.executable, str(REPO / "examples/ecu_drive1.py"), "--dbc", str(dbc.DBC_DIR),
+                               "--interface", "zenoh", "--channel", "ext", "--connect", f"tcp/127.0.0.1:{port}"],
+                              cwd=tmp_path, env=env)]
+    for a in (["converter"], ["charger"], ["drive", "--drive", "2"]):
+        procs.append(subprocess.Popen([sys.executable, "-m", "rt.cli", "ctrl", *a, "--bus", conn,
+                                       "--mode", "lockstep", "--quiet"], cwd=REPO))
+    try:
+        assert plant.wait(240) == 0
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(20)
+    s = json.loads((tmp_path / "plant_summary.json").read_text())
+    assert s["exit"] == "completed" and s["sim_time_s"] >= 29.9
+    assert s["faults"]["command_timeouts"] == 0
+    assert s["faults"]["lockstep"]["acks"] > 3 * 3000
+    assert s["join"]["joined"]["DRV1_CTRL"] == "hello" and s["join"]["nodes"]["DRV1_CTRL"]["software"] == "1.0"
+    assert sum(e[0] for e in s["energy_kwh_per_drive"].values()) > 0.1   # the ECU's drive turned propeller 1
+
+
+def test_realtime_smoke(tmp_path):
+    """30 s at 1 kHz in real time: completes and publishes self-consistent timing statistics."""
+    r = _beips("run", "--mode", "realtime", "--rate", "1000", "--until", "30", "--record", str(tmp_path),
+               "--no-telemetry", "--no-progress", timeout=240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    tm = s["timing"]
+    assert tm["mode"] == "realtime" and tm["steps"] >= 29990
+    loop = tm["loop"]
+    assert loop["count"] == tm["steps"] or loop["count"] >= 29990
+    assert loop["exec_max_us"] >= loop["exec_p99_us"] >= loop["exec_median_us"] >= 0
+    msgs = [m for m in can.LogReader(str(tmp_path / "can.log")) if m.arbitration_id == 0x080]   # Plant_Timing
+    assert len(msgs) > 250
+    assert tm["sched"].startswith("SCHED_FIFO priority 10 (every thread of the process") if fifo_permitted() else \
+        tm["sched"].startswith("normal (SCHED_FIFO refused: ")
+
+
+def _thread_policies(pid: int) -> set[int]:
+    pols = set()
+    for t in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            pols.add(os.sched_getscheduler(int(t.name)))
+        except OSError:             # the thread ended meanwhile
+            pass
+    assert pols, f"no threads of {pid}"
+    return pols
+
+
+def test_sigterm_leaves_no_process(tmp_path):
+    rec = tmp_path / "rec"
+    # the whole LP1 crossing: the run is still going when the test looks at its threads and stops it,
+    # however slow or fast the machine (a short profile could end first and take its /proc entries along)
+    p = subprocess.Popen([sys.executable, "-m", "rt.cli", "run", "--profile", "LP1", "--record",
+                          str(rec), "--no-telemetry", "--no-progress"], cwd=REPO, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not ((rec / "can.log").exists() and (rec / "can.log").stat().st_size > 10000):
+        time.sleep(0.5)
+    time.sleep(2)
+    # the plant and the controllers run every thread at SCHED_FIFO (`beips run --rt-priority`, default 10)
+    pids = json.loads((rec / "pids.json").read_text())
+    want = os.SCHED_FIFO if fifo_permitted() else os.SCHED_OTHER
+    for node in ("PLANT", "CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL"):
+        assert _thread_policies(pids[node]) == {want}, node
+    p.send_signal(signal.SIGTERM)
+    p.wait(60)
+    time.sleep(1)
+    left = subprocess.run(["pgrep", "-f", str(rec)], capture_output=True, text=True).stdout.split()
+    assert left == [], f"processes left behind: {left}"
+    assert len(list(can.LogReader(str(rec / "can.log")))) > 100

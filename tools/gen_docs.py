@@ -1,0 +1,281 @@
+#!/usr/bin/env python3
+"""Generate the pages of docs/ that are built from the code or from measurements, and check them.
+
+    .venv/bin/python tools/gen_docs.py                      # write docs/cli.md from rt.cli.build_parser()
+    .venv/bin/python tools/gen_docs.py --bench bench.json   # also docs/benchmarks.md (+ its source JSON)
+    .venv/bin/python tools/gen_docs.py --check              # exit 1 if a generated page is out of date
+
+docs/cli.md is the `beips` reference: every command's description, usage and options, read from the
+argparse parsers (`rt.cli.build_parser()`), nested subcommands (`beips fault inject`) included.
+
+docs/benchmarks.md is one table from a `tools/bench.py --json FILE` run: the rows that run printed
+(figure | ours | baseline | ratio), with the machine, the date and the load averages of that run. The
+JSON is copied to docs/benchmarks.json, so that --check can rebuild the page from it.
+
+Both are rendered at a fixed width (COLUMNS=100), so the output does not depend on the terminal.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+DOCS = ROOT / "docs"
+CLI_PAGE = DOCS / "cli.md"
+BENCH_PAGE = DOCS / "benchmarks.md"
+BENCH_JSON = DOCS / "benchmarks.json"
+WIDTH = "100"
+REGENERATE = ".venv/bin/python tools/gen_docs.py"
+
+
+# --------------------------------------------------------------------------------------------------
+# CLI reference
+def _cell(text: str) -> str:
+    """One markdown table cell: a single line, pipes escaped."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> list[tuple[str, str, argparse.ArgumentParser]]:
+    """(name, one-line help, parser) of each subcommand, in declaration order."""
+    out = []
+    for action in parser._actions:                               # noqa: SLF001 - argparse has no public walk
+        if isinstance(action, argparse._SubParsersAction):         # noqa: SLF001
+            helps = {a.dest: a.help or "" for a in action._choices_actions}   # noqa: SLF001
+            out += [(name, helps.get(name, ""), p) for name, p in action.choices.items()]
+    return out
+
+
+def _flags(action: argparse.Action) -> str:
+    if not action.option_strings:
+        return f"`{action.metavar or action.dest}`"
+    if action.nargs == 0:
+        return ", ".join(f"`{s}`" for s in action.option_strings)
+    metavar = action.metavar or (action.dest.upper() if not action.choices else None)
+    if action.choices and not action.metavar:
+        metavar = "{" + ",".join(map(str, action.choices)) + "}"
+    if action.nargs in ("*", "+"):
+        metavar = f"{metavar} ..." if action.nargs == "+" else f"[{metavar} ...]"
+    return ", ".join(f"`{s} {metavar}`" for s in action.option_strings)
+
+
+def _default(action: argparse.Action) -> str:
+    d = action.default
+    if action.nargs == 0 or d is None or d is argparse.SUPPRESS or d == [] or d == ():
+        return ""
+    return f"`{d}`"
+
+
+def _options_table(parser: argparse.ArgumentParser) -> list[str]:
+    fmt = parser._get_formatter()                                 # noqa: SLF001 - expands %(default)s
+    rows = []
+    for action in parser._actions:                                # noqa: SLF001
+        if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)):   # noqa: SLF001
+            continue
+        if action.help is argparse.SUPPRESS:
+            continue
+        text = fmt._expand_help(action) if action.help else ""   # noqa: SLF001
+        if action.choices and action.metavar and not all(str(c) in text for c in action.choices):
+            text = (text + " " if text else "") + "(one of: " + ", ".join(map(str, action.choices)) + ")"
+        if action.required and action.option_strings:
+            text = "required. " + text
+        rows.append(f"| {_flags(action)} | {_cell(_default(action))} | {_cell(text)} |")
+    if not rows:
+        return []
+    return ["| option | default | description |", "|---|---|---|", *rows]
+
+
+def _anchor(title: str) -> str:
+    return "".join(c for c in title.lower().replace(" ", "-") if c.isalnum() or c == "-")
+
+
+def _command_section(title: str, parser: argparse.ArgumentParser, level: int, summary: str = "") -> list[str]:
+    out = [f"{'#' * level} {title}", ""]
+    desc = (parser.description or "").strip("\n")
+    if desc:
+        out += ["```text", desc.rstrip(), "```", ""]
+    elif summary:
+        out += [summary[:1].upper() + summary[1:] + ".", ""]
+    out += ["```text", parser.format_usage().strip(), "```", ""]
+    table = _options_table(parser)
+    if table:
+        out += [*table, ""]
+    subs = _subparsers(parser)
+    if subs:
+        out += ["| subcommand | what it does |", "|---|---|"]
+        out += [f"| [`{title} {name}`](#{_anchor(f'{title} {name}')}) | {_cell(h)} |" for name, h, _ in subs]
+        out.append("")
+    for name, summary, sub in subs:
+        out += _command_section(f"{title} {name}", sub, level + 1, summary)
+    return out
+
+
+def render_cli() -> str:
+    """docs/cli.md as it should read for the current parsers."""
+    saved = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = WIDTH
+    try:
+        from rt.cli import build_parser
+        parser = build_parser()
+        commands = _subparsers(parser)
+        out = ["# Command-line reference", "",
+               f"<!-- Generated by tools/gen_docs.py from rt.cli.build_parser(); do not edit. "
+               f"Regenerate: {REGENERATE} -->", "",
+               (parser.description or "").strip(), "",
+               "`beips --help` lists the commands and `beips COMMAND --help` prints the section of this page "
+               "for that command. Bad options exit with status 2 and a one-line message.", "",
+               "| command | what it does |", "|---|---|"]
+        out += [f"| [`beips {name}`](#{_anchor('beips ' + name)}) | {_cell(h)} |" for name, h, _ in commands]
+        out.append("")
+        for name, _help, sub in commands:
+            out += _command_section(f"beips {name}", sub, 2)
+        return "\n".join(out).rstrip() + "\n"
+    finally:
+        if saved is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = saved
+
+
+# --------------------------------------------------------------------------------------------------
+# benchmarks
+def _bench_rows(doc: dict) -> list[tuple[str, str, str, str]]:
+    """The rows the run printed (its `table`); from its raw results if an older file has no table."""
+    if doc.get("table"):
+        return [(r["figure"], r["ours"], r["baseline"], r["ratio"]) for r in doc["table"]]
+    sys.path.insert(0, str(ROOT / "tools"))
+    import bench                                                   # tools/bench.py
+    return bench.build_rows(doc.get("results", {}))
+
+
+def _loadavg(v) -> str:
+    return " / ".join(f"{x:.2f}" for x in v) if v else "?"
+
+
+def render_benchmarks(doc: dict) -> str:
+    """docs/benchmarks.md for one `tools/bench.py --json` document."""
+    m = doc.get("machine", {})
+    mode = doc.get("mode", "?")
+    command = {"full": "tools/bench.py --json bench.json", "quick": "tools/bench.py --quick --json bench.json",
+               "smoke": "tools/bench.py --smoke --json bench.json"}.get(mode, "tools/bench.py --json bench.json")
+    budget = (doc.get("config") or {}).get("budget")
+    rows = _bench_rows(doc)
+    out = ["# Benchmarks", "",
+           "<!-- Generated by tools/gen_docs.py --bench from a tools/bench.py --json run; do not edit. -->", "",
+           "Every performance figure of the bench next to its baseline, measured in one run of "
+           "`tools/bench.py` on one machine (ratio = ours / baseline). Figures depend on the machine and on "
+           "what else runs on it: compare rows of one run, not runs of different machines.", ""]
+    if mode == "smoke":
+        out += ["> **Placeholder.** This table comes from a `--smoke` run (every figure measured for about a "
+                "second): it shows the rows, not representative values. Regenerate it from a real run "
+                "(below).", ""]
+    elif mode == "quick":
+        out += ["A `--quick` run: shortened durations, as each row says (the first seconds of LP1, short "
+                "real-time windows; a run longer than the budget stops there and is extrapolated), no full "
+                "day, no VM. A full run measures every row at full length.", ""]
+    la = m.get("loadavg_start") or [0.0]
+    if m.get("cores") and max(la[0], (m.get("loadavg_end") or [0.0])[0]) > m["cores"]:
+        out += ["> The machine was busy during this run (load average above its core count): the figures are "
+                "slower and noisier than on a quiet machine.", ""]
+    out += ["## The run", "",
+            "| | |", "|---|---|",
+            f"| date | {_cell(m.get('date_utc', '?'))} |",
+            f"| command | `{command}`" + (f" (budget {budget:g} s)" if isinstance(budget, (int, float)) else "")
+            + " |",
+            f"| machine | {_cell(m.get('cpu_model', '?'))}, {m.get('cores', '?')} cores"
+            + (f" ({m['affinity']} usable)" if m.get("affinity") not in (None, m.get("cores")) else "")
+            + (f", {m['mem_gib']:g} GiB" if m.get("mem_gib") else "") + " |",
+            f"| system | {_cell(m.get('platform', '?'))}, {m.get('implementation', 'Python')} "
+            f"{m.get('python', '?')} |",
+            f"| load average (1/5/15 min) | start {_loadavg(m.get('loadavg_start'))}, end "
+            f"{_loadavg(m.get('loadavg_end'))} |",
+            f"| duration | {m.get('total_wall_s', 0):.0f} s |", "",
+            "## Figures", "",
+            "| figure | ours | baseline | ratio |", "|---|---|---|---|"]
+    out += [f"| {_cell(a)} | {_cell(b)} | {_cell(c)} | {_cell(d)} |" for a, b, c, d in rows]
+    out += ["", "A row reading `n/a` could not be measured on that machine; its ratio column gives the reason.", "",
+            "## Baselines", "",
+            "- step cost: the 150 us median budget of the electrical plant plus two drives, and the step period;",
+            "- offline: real time (the profile's duration);",
+            "- real-time loop: a naive `work(); time.sleep(dt)` loop doing the same busy work (the plant's "
+            "measured 1 ms step median);",
+            "- plant real time: the targets p99 wake-up lateness < 200 us and < 0.1 % overruns (they need an "
+            "isolated core; a shared or virtual machine's scheduling stalls dominate these rows);",
+            "- lockstep: the 10x real-time target, the in-process `virtual` bus (the transport floor), and the "
+            "variants measured in the same run (source tags, the charger's lane, receive mode, priority);",
+            "- frame round trip: raw Zenoh pub/sub with the same 36-byte payload; vcan: the zenoh interface "
+            "in the same VM;",
+            "- telemetry: the offered load (5x the nominal rates of both DBC files); bus load: the 40 % budget.",
+            "", "What each phase measures is described in `tools/bench.py --help`.", "",
+            "## Regenerate", "",
+            "```",
+            ".venv/bin/python tools/bench.py --json bench.json          # full run (about 25 min on 2 cores)",
+            ".venv/bin/python tools/bench.py --quick --json bench.json  # shortened, about 2-4 min",
+            ".venv/bin/python tools/gen_docs.py --bench bench.json      # this page + docs/benchmarks.json",
+            "```", "",
+            "Run it on a quiet machine (`uptime` near 0) and commit both files.", ""]
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------------------------------
+def _expected(bench_json: Path | None) -> dict[Path, str]:
+    pages = {CLI_PAGE: render_cli()}
+    src = bench_json or (BENCH_JSON if BENCH_JSON.exists() else None)
+    if src is not None:
+        pages[BENCH_PAGE] = render_benchmarks(json.loads(src.read_text()))
+    return pages
+
+
+def _rel(path: Path) -> str:
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def stale_pages() -> list[Path]:
+    """The generated pages whose text differs from what the generator gives now."""
+    return [p for p, text in _expected(None).items() if not p.exists() or p.read_text() != text]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", action="store_true", help="do not write; exit 1 if a generated page is out of date")
+    ap.add_argument("--bench", metavar="FILE.json", type=Path,
+                    help="a `tools/bench.py --json` output: render docs/benchmarks.md from it")
+    args = ap.parse_args(argv)
+    if args.check:
+        if args.bench:
+            ap.error("--check compares with docs/benchmarks.json; give --bench only when writing")
+        stale = stale_pages()
+        for p in stale:
+            print(f"{_rel(p)} is out of date: run {REGENERATE}", file=sys.stderr)
+        if not stale:
+            print("generated docs are up to date")
+        return 1 if stale else 0
+    if args.bench is not None:
+        try:
+            doc = json.loads(args.bench.read_text())
+        except (OSError, ValueError) as exc:
+            print(f"gen_docs: --bench {args.bench}: {exc}", file=sys.stderr)
+            return 2
+        if not isinstance(doc, dict) or not (doc.get("table") or doc.get("results")):
+            print(f"gen_docs: --bench {args.bench}: not a tools/bench.py --json output (no table)", file=sys.stderr)
+            return 2
+        DOCS.mkdir(exist_ok=True)
+        BENCH_JSON.write_text(json.dumps(doc, indent=1) + "\n")
+    DOCS.mkdir(exist_ok=True)
+    for page, text in _expected(BENCH_JSON if args.bench else None).items():
+        if not page.exists() or page.read_text() != text:
+            page.write_text(text)
+            print(f"wrote {_rel(page)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
