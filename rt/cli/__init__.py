@@ -96,14 +96,28 @@ def _logging() -> None:
             logging.getLogger(name).setLevel(logging.INFO)
 
 
+def _with_config_file(parser: argparse.ArgumentParser, argv: list[str], args) -> argparse.Namespace:
+    """Parse again with the options of `--config FILE` (rt/cli/runfile.py) before those of the command line."""
+    from rt.cli import runfile
+    command = parser._subparsers._group_actions[0].choices[args.command]   # noqa: SLF001
+    i = argv.index(args.command)
+    again = parser.parse_args([*argv[:i + 1], *runfile.file_argv(args.config, command),
+                               *runfile.without_config(argv[i + 1:])])
+    again.config = args.config
+    return again
+
+
 def main(argv: list[str] | None = None) -> int:
     _logging()
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
     try:
+        if getattr(args, "config", None):
+            args = _with_config_file(parser, argv, args)
         check_numbers(parser, args)
         return int(args._run(args) or 0)
     except ConfigError as exc:

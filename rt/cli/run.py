@@ -17,11 +17,16 @@ examples:
   beips run --profile LP2 --record runs/lp2
   beips run --mode realtime --speed 10 --until 120
   beips run --bus socketcan:vcan0 --external DRV1_CTRL   # your ECU plays drive 1
+  beips run --config bench.toml --until 600   # the options kept in a file, one changed
 """
 
 
 def add_arguments(p) -> None:
     from rt.run.launcher import RunConfig
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="take the options from this TOML file (keys = option names, e.g. profile = \"LP2\", "
+                        "external = [\"DRV1_CTRL\"]; paths relative to the file); options given here win. A "
+                        "copy lands in the record as run_config.toml (docs/running.md)")
     RunConfig.add_arguments(p)
 
 

@@ -21,13 +21,15 @@ counted in ``codec.stats`` and reported to the optional ``on_event`` callback as
     counter_repeated Decoded    same counter as the previous frame (stale data / frozen sender)
     counter_skipped  Decoded    counter jumped forward by 2..max_delta (frames lost; stats.frames_lost)
     counter_stale    Decoded    counter went backwards (old or reordered frame)
+    counter_resync   Decoded    counter in sequence, but within E2ESyncCount frames after a skipped or
+                                stale one: the stream is not trusted yet (rt/frames/e2e.py)
     out_of_range     Decoded    a raw value outside the DBC [min, max] (one event per signal)
     nan              Decoded    a float signal decoded to NaN
     timeout          -          from check_timeouts(): no frame for timeout_factor x cycle time
     clamped          -          encode(clamp=True) clamped a value to the DBC [min, max]
 
-``Decoded.ok`` is True when a frame raised no event; ``Decoded.fresh`` is False for repeated/stale
-counters. Counter sequences are tracked per message and per sender (the frame's ``channel``, so the
+``Decoded.ok`` is True when a frame raised no event - only such a frame may be used as a command;
+``Decoded.fresh`` is False for repeated, stale and resync counters. Counter sequences are tracked per message and per sender (the frame's ``channel``, so the
 same message arriving over two buses is tracked separately). One codec instance per thread.
 """
 from __future__ import annotations
@@ -56,10 +58,12 @@ class Codec:
     clamp:       default for encode(): clamp out-of-range values instead of raising.
     max_delta:   largest forward counter jump still counted as "skipped" (lost frames); bigger jumps
                  (i.e. the counter moved backwards) are "stale".
+    e2e_sync:    in-sequence frames a receiver waits for after a counter anomaly; None: each message's
+                 E2ESyncCount from the DBC (rt.frames.database.e2e_sync_count).
     """
 
     def __init__(self, db=None, *, on_event: Callable[[CodecEvent], Any] | None = None,
-                 clamp: bool = False, max_delta: int = 7):
+                 clamp: bool = False, max_delta: int = 7, e2e_sync: int | None = None):
         self.db = database.default_database() if db is None else db
         self.on_event = on_event
         self.clamp = clamp
@@ -68,7 +72,7 @@ class Codec:
         self._by_name: dict[str, MessageLayout] = {}
         self._by_id: dict[tuple[int, bool], MessageLayout] = {}
         for m in self.db.messages:
-            info = build_message(m)
+            info = build_message(m, database.e2e_sync_count(self.db, m) if e2e_sync is None else e2e_sync)
             self._by_name[m.name] = info
             self._by_id[(m.frame_id, m.is_extended_frame)] = info
         self._tx_counter: dict[str, int] = {}
@@ -350,7 +354,7 @@ class Codec:
                     f"[{s.lo:g}, {s.hi:g}]", ch, ts, s.name, v)
 
     def _check_counter(self, info: MessageLayout, key, c: int, events: list[str], ch, ts) -> None:
-        verdict = self._rx_counter.check(key, c, info.counter_mod, self.max_delta)
+        verdict = self._rx_counter.check(key, c, info.counter_mod, self.max_delta, info.e2e_sync)
         if verdict is None:
             return
         kind, last, lost = verdict
@@ -361,6 +365,8 @@ class Codec:
             self.stats.frames_lost += lost
             self._msg_stats(info.name)["frames_lost"] += lost
             self._sender_stats(info.sender)["frames_lost"] += lost
+        elif kind == "counter_resync":
+            detail = f"{info.name}: counter {c} in sequence, not used yet (resynchronising after an anomaly)"
         else:
             detail = f"{info.name}: counter {last} -> {c} (older or reordered frame)"
         events.append(kind)

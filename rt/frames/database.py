@@ -73,9 +73,40 @@ def load_database(paths: Iterable[str | Path] | None = None, *, strict: bool = T
             nodes.append(n)
         buses.extend(part.buses)
     db = cantools.database.Database(messages=messages, nodes=nodes, buses=buses,
-                                    dbc_specifics=parts[0].dbc if parts else None, strict=strict)
+                                    dbc_specifics=_merged_specifics(parts), strict=strict)
     db.refresh()
     return db
+
+
+def _merged_specifics(parts):
+    """The first file's network attributes with every file's attribute definitions (so a message
+    attribute defined in one file, e.g. E2ESyncCount, keeps its default in the merged database)."""
+    if not parts or parts[0].dbc is None:
+        return None
+    import collections
+
+    from cantools.database.can.formats.dbc import DbcSpecifics
+    first = parts[0].dbc
+    defs = collections.OrderedDict()
+    for part in parts:
+        if part.dbc is not None:
+            for name, d in part.dbc.attribute_definitions.items():
+                defs.setdefault(name, d)
+    return DbcSpecifics(attributes=first.attributes, attribute_definitions=defs,
+                        environment_variables=first.environment_variables, value_tables=first.value_tables,
+                        relation_attributes=first.relation_attributes,
+                        relation_attribute_definitions=first.relation_attribute_definitions)
+
+
+def e2e_sync_count(db, msg) -> int:
+    """E2ESyncCount of a message: after a counter anomaly, how many further in-sequence frames a receiver
+    waits for before it uses the message again (rt/frames/e2e.py). The message's attribute, else the
+    attribute's default in the database, else 0 (a database without the attribute)."""
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    if "E2ESyncCount" in attrs:
+        return int(attrs["E2ESyncCount"].value)
+    d = db.dbc.attribute_definitions.get("E2ESyncCount") if db is not None and db.dbc is not None else None
+    return int(d.default_value) if d is not None and d.default_value is not None else 0
 
 
 @functools.lru_cache(maxsize=1)

@@ -9,10 +9,14 @@ Convention (stated in beips_hil.dbc's network comment):
   payload bytes in byte order 0..DLC-1 (counter already in place): polynomial 0x1D, init 0xFF,
   not reflected, final XOR 0xFF; check value crc8_sae_j1850(b"123456789") == 0x4B.
 
-Receive rules of the counter (`AliveCounters.check`): the first frame of a sender synchronises; +1 is in
-sequence; the same value is *repeated*; a jump forward of 2..max_delta is *skipped* (delta - 1 frames
-lost); anything else is *stale* (older or reordered). Two consecutive frames that agree on a new sequence
-resynchronise (the sender restarted).
+Receive rules of the counter (`AliveCounters.check`), a state machine in the manner of AUTOSAR E2E: the
+first frame of a sender synchronises; +1 is in sequence; the same value is *repeated*; a jump forward of
+2..max_delta is *skipped* (delta - 1 frames lost); anything else is *stale* (older or reordered). Two
+consecutive frames that agree on a new sequence resynchronise (the sender restarted). A repeated frame is dropped; after a jump (skipped or
+stale) the stream is not trusted again at once: the next `sync` in-sequence frames are *resync* frames
+(received, counted, not used) and the stream is used again from the frame after them. `sync` is the
+message's ``E2ESyncCount`` attribute in the DBC (`rt.frames.database.e2e_sync_count`). An impostor that
+interleaves frames with a genuine sender therefore keeps the stream out of use instead of steering it.
 """
 from __future__ import annotations
 
@@ -80,28 +84,30 @@ class AliveCounters:
     __slots__ = ("_state",)
 
     def __init__(self) -> None:
-        # key -> [last counter, candidate for resync or None]
+        # key -> [last counter, candidate for resync or None, in-sequence frames still to wait for]
         self._state: dict[Any, list] = {}
 
-    def check(self, key: Any, c: int, mod: int, max_delta: int) -> tuple[str, int, int] | None:
-        """Feed counter `c`: None if it is in sequence (or synchronises), else (kind, previous counter,
-        frames lost) with kind "counter_repeated", "counter_skipped" or "counter_stale"."""
+    def check(self, key: Any, c: int, mod: int, max_delta: int, sync: int = 0) -> tuple[str, int, int] | None:
+        """Feed counter `c`: None if the frame may be used, else (kind, previous counter, frames lost) with
+        kind "counter_repeated", "counter_skipped", "counter_stale" (anomalies) or "counter_resync" (in
+        sequence, but one of the `sync` frames after an anomaly)."""
         state = self._state.get(key)
         if state is None:                       # first frame from this sender: synchronise
-            self._state[key] = [c, None]
+            self._state[key] = [c, None, 0]
             return None
-        last, candidate = state
+        last, candidate, wait = state
         delta = (c - last) % mod
-        if delta == 1:
+        if delta == 1 or (candidate is not None and (c - candidate) % mod == 1):
+            # in sequence, or two consecutive frames agree on a new sequence (sender restarted)
             state[0], state[1] = c, None
+            if wait > 0:
+                state[2] = wait - 1
+                return "counter_resync", last, 0
             return None
-        if candidate is not None and (c - candidate) % mod == 1:
-            # two consecutive frames agree on a new sequence (sender restarted): resynchronise
-            state[0], state[1] = c, None
-            return None
-        if delta == 0:
+        if delta == 0:                          # the same frame again: dropped, the sequence stays trusted
             state[1] = None
             return "counter_repeated", last, 0
+        state[2] = sync                         # a jump: wait for `sync` frames in sequence
         if delta <= max_delta:
             state[0], state[1] = c, None
             return "counter_skipped", last, delta - 1

@@ -57,6 +57,7 @@ class MessageLayout:
     all_fields: tuple[tuple[str, int, int, int, SignalLayout], ...] | None = None   # decode: every signal
     user_set: frozenset = frozenset()
     counter_field: tuple[int, int] | None = None   # (start bit, mask) of the counter
+    e2e_sync: int = 0            # in-sequence frames to wait for after a counter anomaly (E2ESyncCount)
 
 
 def _build_signal(s) -> SignalLayout:
@@ -99,8 +100,9 @@ def _int_layout(m) -> tuple[tuple[str, int, int, int], ...] | None:
     return tuple(out)
 
 
-def build_message(m) -> MessageLayout:
-    """The layout of a cantools Message; ValueError if its counter or CRC breaks the e2e convention."""
+def build_message(m, e2e_sync: int = 0) -> MessageLayout:
+    """The layout of a cantools Message; ValueError if its counter or CRC breaks the e2e convention.
+    `e2e_sync`: the message's E2ESyncCount (rt.frames.database.e2e_sync_count)."""
     sigs = {s.name: _build_signal(s) for s in m.signals}
     cnt = database.counter_signal(m)
     crc = database.crc_signal(m)
@@ -121,5 +123,5 @@ def build_message(m) -> MessageLayout:
         counter=None if cnt is None else cnt.name, counter_mod=counter_mod,
         crc=None if crc is None else crc.name, crc_byte=crc_byte, cmsg=m, fields=fields,
         user_fields=user_fields, all_fields=all_fields, counter_field=counter_field,
-        user_set=frozenset(s.name for s in m.signals if s.name not in special),
+        user_set=frozenset(s.name for s in m.signals if s.name not in special), e2e_sync=int(e2e_sync),
     )

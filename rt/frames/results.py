@@ -7,10 +7,10 @@ from typing import Any
 
 EVENT_KINDS = (
     "error_frame", "remote_frame", "fd_frame", "extended_id", "unknown_id", "wrong_dlc", "bad_crc",
-    "decode_error", "counter_repeated", "counter_skipped", "counter_stale", "out_of_range", "nan",
+    "decode_error", "counter_repeated", "counter_skipped", "counter_stale", "counter_resync", "out_of_range", "nan",
     "timeout", "clamped",
 )
-_STALE_KINDS = frozenset({"counter_repeated", "counter_stale"})
+_STALE_KINDS = frozenset({"counter_repeated", "counter_stale", "counter_resync"})
 
 
 @dataclass(slots=True)
@@ -42,7 +42,8 @@ class Decoded:
 
     @property
     def fresh(self) -> bool:
-        """False when the alive counter says this is not new data (repeated or older counter)."""
+        """False when the alive counter says this is not new data (repeated or older counter) or the
+        stream is resynchronising after such an anomaly."""
         return not (_STALE_KINDS & set(self.events))
 
     def __getitem__(self, key: str) -> float | int:
@@ -71,6 +72,7 @@ class CodecStats:
     counter_repeated: int = 0
     counter_skipped: int = 0
     counter_stale: int = 0
+    counter_resync: int = 0   # in-sequence frames not used yet after a counter anomaly (E2ESyncCount)
     frames_lost: int = 0      # sum over skipped-counter gaps
     out_of_range: int = 0
     nan: int = 0

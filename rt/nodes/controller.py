@@ -42,7 +42,6 @@ import collections
 import math
 import threading
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -50,43 +49,13 @@ import can
 from rt.bus.transmit import send_all
 from rt.frames.codec import Codec
 from rt.nodes.adapters import Adapter
+from rt.nodes.controller_stats import NodeStats
+from rt.nodes.identity import SenderCheck
 from rt.timing import join, lockstep
 
 _TIME_EPS = 1e-7          # s: "more than 3 cycles" must not flip on float rounding
-_REJECT_EVENTS = frozenset({"nan", "out_of_range", "counter_repeated", "counter_stale"})
-
-
-# ---------------------------------------------------------------------------------------------------
-@dataclass
-class NodeStats:
-    steps: int = 0                 # controller steps executed (valid or safe)
-    valid_steps: int = 0
-    fault_steps: int = 0           # steps with an input missing (safe output, Fault in the ack)
-    acks: int = 0
-    cmd_frames: int = 0
-    clock_frames: int = 0          # SimClock frames processed
-    clock_repeats: int = 0         # SimClock with the same step index again (ignored)
-    clock_gaps: int = 0            # SimClock step index not previous + 1 (steps lost, or plant restarted)
-    rx_frames: int = 0             # input frames taken from the bus
-    rejected: int = 0              # input frames decoded but not used (stale counter, NaN, out of range)
-    dropped: int = 0               # input frames the codec refused (CRC, DLC, ...)
-    ignored: int = 0               # frames of messages this node does not read
-    tx_errors: int = 0
-    compute_errors: int = 0        # controller/encode raised: safe output sent instead
-    overruns: int = 0              # real-time steps that missed their deadline
-    invalid_inputs: dict[str, int] = field(default_factory=dict)   # message -> steps it was missing/implausible
-    implausible: dict[str, dict[str, int]] = field(default_factory=dict)   # message -> rule -> violations
-    redundant_frames: int = 0      # accepted frames of optional (plausibility partner) messages
-    hellos: int = 0                # join announcements sent (rt/timing/join.py)
-    syncs: int = 0                 # Plant_Sync frames received
-    re_acks: int = 0               # acknowledges sent again because Plant_Sync named them missing
-    spoofed: int = 0               # frames dropped: their bus named a sender that may not send them
-
-    def as_dict(self) -> dict:
-        d = dict(self.__dict__)
-        d["invalid_inputs"] = dict(self.invalid_inputs)
-        d["implausible"] = {m: dict(c) for m, c in self.implausible.items()}
-        return d
+_REJECT_EVENTS = frozenset({"nan", "out_of_range", "counter_repeated", "counter_skipped", "counter_stale",
+                            "counter_resync"})
 
 
 class ControllerNode:
@@ -127,14 +96,16 @@ class ControllerNode:
         self._clock_id = self.codec.frame_id(lockstep.CLOCK_MESSAGE)
         self._sync_id = self.codec.frame_id(join.SYNC_MESSAGE)
         self.hello_message = join.HELLO_MESSAGE[self.node]
-        # where the bus names senders (Zenoh source tags): the plant process, or the DBC's sender (an
-        # external HELM), may send what this node reads
-        self._may_send = {m.frame_id: frozenset({lockstep.CLOCK_SENDER, *m.senders}) for m in db.messages}
+        # sender identity (rt/nodes/identity.py): where the bus names senders, the plant process or the DBC's
+        # sender (an external HELM) may send what this node reads; a frame with one of this node's own
+        # identifiers is someone else's (no bus echoes a node's own frames to it)
+        self.sender_check = SenderCheck(db, (self.node,), also=(lockstep.CLOCK_SENDER,))
+        self._own_ids = self.sender_check.own_ids
         if bus is not None:
-            # receive only SimClock, Plant_Sync and the input messages (kernel filters on SocketCAN,
-            # callback-level filtering on the zenoh interface)
+            # receive only SimClock, Plant_Sync, the input messages and the own identifiers (kernel filters
+            # on SocketCAN, callback-level filtering on the zenoh interface)
             bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False}
-                             for i in sorted({self._clock_id, self._sync_id, *self._id_input})])
+                             for i in sorted({self._clock_id, self._sync_id, *self._id_input, *self._own_ids})])
         self.latest: dict[str, dict[str, float]] = {}     # message -> signals of the last accepted frame
         self.last_ok: dict[str, float] = {}               # message -> its time (node clock, s)
         self.pending: list[can.Message] = []               # lockstep: frames waiting for the next SimClock
@@ -144,6 +115,8 @@ class ControllerNode:
             self.stats.implausible = self.plausibility.counts   # the monitor's dict: message -> rule -> n
         self.last_step: int | None = None
         self.last_clock: int | None = None
+        self._clock_candidate: int | None = None   # a SimClock index off the sequence, not stepped
+        self._resync_asked = False          # a Plant_Sync named this node's acknowledge missing since then
         self.last_fault = False
         self.last_invalid: list[str] = []
         self.last_commands: dict[str, dict[str, Any]] = {}
@@ -244,12 +217,15 @@ class ControllerNode:
         the command frame(s) followed by the acknowledge, else []."""
         st = self.stats
         k = int(step_index)
-        if self.last_clock is not None:
+        if self.last_clock is not None and k != self.last_clock + 1:
             if k == self.last_clock:
-                st.clock_repeats += 1
+                st.clock_repeats += 1          # a re-sent burst: this step is done
                 return []
-            if k != self.last_clock + 1:
-                st.clock_gaps += 1
+            if not self._clock_follows(k):
+                st.clock_gaps += 1             # off the sequence (a spoofed clock, or lost steps): no step
+                return []
+            st.clock_resyncs += 1
+        self._clock_candidate, self._resync_asked = None, False
         self.last_clock = k
         st.clock_frames += 1
         t = round(float(sim_time), 4)     # SimTime resolution 0.1 ms
@@ -258,6 +234,16 @@ class ControllerNode:
         if not lockstep.due_at(t, self.period_ms):
             return []
         return self.step(t, k)
+
+    def _clock_follows(self, k: int) -> bool:
+        """Follow a SimClock index off the sequence only when the plant confirms it: the same index again
+        after a Plant_Sync named this node's acknowledge missing (a restarted plant joining again, or a step
+        this node never saw, re-sent). A foreign clock frame, or a replayed run of them, never makes the
+        node step."""
+        if self._clock_candidate == k and self._resync_asked:
+            return True
+        self._clock_candidate, self._resync_asked = k, False
+        return False
 
     # ------------------------------------------------------------------ join (protocol 2, rt/timing/join.py)
     def hello(self) -> can.Message:
@@ -277,7 +263,10 @@ class ControllerNode:
             return []
         if self.node in join.nodes(signals.get("Joined", 0)):
             self.joined = True
-        if (self.node in join.nodes(signals.get("AckMissing", 0)) and self._last_ack is not None
+        missing = self.node in join.nodes(signals.get("AckMissing", 0))
+        if missing and self._clock_candidate is not None:
+            self._resync_asked = True
+        if (missing and self._last_ack is not None
                 and self.last_step is not None and self.last_step == self.last_clock):
             self.stats.re_acks += 1
             m = self._last_ack          # the same bytes (same counter): the plant drops it if it had it
@@ -290,9 +279,7 @@ class ControllerNode:
             self.stats.ignored += 1
             return []
         fid = msg.arbitration_id
-        src = getattr(msg, "source", None)
-        if src is not None and src not in self._may_send.get(fid, ()):
-            self.stats.spoofed += 1
+        if self._spoofed(msg):
             return []
         if fid == self._clock_id:
             d = self.codec.decode(msg)
@@ -309,6 +296,15 @@ class ControllerNode:
         else:
             self.stats.ignored += 1
         return []
+
+    def _spoofed(self, msg: can.Message) -> bool:
+        """Count and say True for a frame that cannot be from whom it claims (rt/nodes/identity.py)."""
+        if self.sender_check.why(msg) is None:
+            return False
+        self.stats.spoofed += 1
+        if msg.arbitration_id in self._own_ids:
+            self.stats.own_id_frames += 1
+        return True
 
     def _send(self, frames) -> None:
         # command(s) + ack in order (one Zenoh sample on the zenoh interface); a full queue waited out
@@ -363,9 +359,7 @@ class ControllerNode:
                 continue
             if msg is None or msg.is_extended_id:
                 continue
-            src = getattr(msg, "source", None)
-            if src is not None and src not in self._may_send.get(msg.arbitration_id, ()):
-                self.stats.spoofed += 1
+            if self._spoofed(msg):
                 continue
             if msg.arbitration_id in ids:
                 msg.timestamp = self.now()
@@ -424,7 +418,7 @@ class ControllerNode:
                "node_stats": self.stats.as_dict(),
                "codec": {k: getattr(c, k) for k in (
                    "rx_frames", "rx_ok", "tx_frames", "bad_crc", "wrong_dlc", "unknown_id", "timeout",
-                   "counter_repeated", "counter_skipped", "counter_stale", "frames_lost", "out_of_range",
+                   "counter_repeated", "counter_skipped", "counter_stale", "counter_resync", "frames_lost", "out_of_range",
                    "nan", "clamped")}}
         if self.plausibility is not None:
             out["plausibility"] = self.plausibility.summary()

@@ -43,6 +43,7 @@ from rt.frames.codec import Codec
 from rt.nodes import plant_report
 from rt.nodes.accounting import PhaseAccumulator, accumulate
 from rt.nodes.commands import CHARGE_MODE_NAMES, CommandSupervisor
+from rt.nodes.identity import SenderCheck
 from rt.nodes.monitors import FAULT_LOG_MAX, PlantMonitors
 from rt.nodes.plant_config import PlantNodeConfig
 from rt.nodes.plant_lockstep import AckWait, Join, Lanes, Stopped
@@ -88,14 +89,9 @@ class PlantNode:
         self.senders = ("PLANT", *lockstep.daq_senders(), *(("HELM",) if helm_internal else ()))
         self.controllers = tuple(lockstep.CONTROLLER_NODES)     # built-in or external: all take part
         db = self.codec.db
-        # sender identity: a frame with one of the plant's own identifiers is someone else's (spoofed); a
-        # frame of another node whose bus names its sender (a Zenoh source tag) must come from that node
-        self._own_ids = frozenset(m.frame_id for m in db.messages if m.senders and m.senders[0] in self.senders)
-        self._sender_of = {m.frame_id: m.senders[0] for m in db.messages
-                           if m.senders and m.senders[0] not in self.senders}
-        # a plant publishing under a source tag (the launcher's private bus) takes other nodes' frames only
-        # from tagged senders: there every node publishes under its DBC name
-        self._tags_required = getattr(bus, "tag", None) is not None
+        # sender identity (rt/nodes/identity.py); a plant publishing under a source tag (the launcher's private
+        # bus) takes other nodes' frames only from tagged senders: there every node publishes under its name
+        self.sender_check = SenderCheck(db, self.senders, tags_required=getattr(bus, "tag", None) is not None)
         self._ack_ids = frozenset(self.codec.frame_id(m) for m in lockstep.ACK_NODE)
         self._last_ack: dict[int, bytes] = {}
         self.tracker = lockstep.AckTracker(timeout_s=cfg.ack_timeout_s)
@@ -194,20 +190,6 @@ class PlantNode:
     def _say(self, text: str) -> None:
         log.info("%s", text)          # the CLI shows these on stderr ("plant: ..."); rt/cli/__init__.py
 
-    def _spoofed(self, msg: can.Message) -> str | None:
-        """Why a received frame cannot be from whom it claims (None: it can)."""
-        fid = msg.arbitration_id
-        if fid in self._own_ids:
-            return "carries one of the plant's own identifiers"
-        src, want = getattr(msg, "source", None), self._sender_of.get(fid)
-        if want is None:
-            return None
-        if src is not None and src != want:
-            return f"comes from {src}, the DBC's sender is {want}"
-        if src is None and self._tags_required:
-            return f"comes from an untagged sender; on this bus {want} publishes under the tag {want}"
-        return None
-
     def _handle(self, msg: can.Message) -> None:
         fid = msg.arbitration_id
         if fid in self._ack_ids and not msg.is_extended_id:
@@ -216,7 +198,7 @@ class PlantNode:
                 self.faults["acks_resent"] += 1   # had arrived: no news, not recorded (logs stay canonical)
                 return
             self._last_ack[fid] = data
-        if not msg.is_extended_id and (why := self._spoofed(msg)) is not None:
+        if not msg.is_extended_id and (why := self.sender_check.why(msg)) is not None:
             self.faults["spoofed"] += 1
             if self.faults["spoofed"] <= 20:
                 self._note(f"spoofed frame 0x{msg.arbitration_id:03X} dropped: it {why}")

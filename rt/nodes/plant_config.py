@@ -187,6 +187,12 @@ class PlantNodeConfig:
         check_number(self.wait_log_s, "--wait-log-reader", 0.0, unit="s")
         check_profile(self.profile)
         check_params(self.params)
+        if self.faults:
+            from rt.nodes.faults.spec import FaultSpecError, load_scenario
+            try:
+                load_scenario(self.faults)
+            except FaultSpecError as exc:
+                raise ConfigError(f"--faults {exc}") from None
         from rt.bus.recorder import check_formats
         try:
             check_formats(self.record_formats)

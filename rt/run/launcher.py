@@ -53,6 +53,8 @@ class RunConfig:
     params: str | None = None         # parameter overlay (or vessel) for the plant and the controllers
     formats: str = "blf,log"          # CAN log formats of the record (rt/bus/recorder.py)
     vessel_dynamics: bool = False     # integrate the hull (1 DOF) instead of prescribing the profile's speed
+    faults: str | None = None         # fault scenario file for the plant (docs/faults.md)
+    config_file: str | None = None    # the --config file the options came from (copied into the record)
     progress: bool = True
     rt_priority: int = NODE_RT_PRIORITY
     extra_plant_args: list = field(default_factory=list)
@@ -82,6 +84,8 @@ class RunConfig:
         p.add_argument("--formats", default="blf,log", metavar="LIST",
                        help="CAN log formats of the record, comma-separated: blf, log (candump), asc, mf4 (ASAM "
                             "MDF4, needs the mdf extra); default blf,log")
+        p.add_argument("--faults", default=None, metavar="FILE",
+                       help="fault scenario for the plant (JSON or TOML, timed events; docs/faults.md)")
         p.add_argument("--vessel-dynamics", action="store_true",
                        help="integrate the hull (1 DOF, thesis eq. 4-2) instead of prescribing the profile's speed: "
                             "an ECU's thrust then shows in the vessel's motion")
@@ -94,7 +98,7 @@ class RunConfig:
 
     _OPTIONS = (("profile", "--profile"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
                 ("rate", "--rate"), ("until", "--until"), ("record", "--record"), ("ack_timeout", "--ack-timeout"),
-                ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"))
+                ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"))
     _FLAGS = (("telemetry", "--no-telemetry", False), ("restart", "--restart", True),
               ("progress", "--no-progress", False), ("vessel_dynamics", "--vessel-dynamics", True))
 
@@ -102,7 +106,8 @@ class RunConfig:
     def from_args(cls, args) -> "RunConfig":
         """The configuration of parsed `beips run` options, validated (ConfigError)."""
         cfg = cls(**fields_from_args(args, cls._OPTIONS, cls._FLAGS), external=tuple(args.external),
-                  rt_priority=NODE_RT_PRIORITY if args.rt_priority is None else args.rt_priority)
+                  rt_priority=NODE_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
+                  config_file=getattr(args, "config", None))
         cfg.validate()
         check_record_dir(cfg.record)
         return cfg
@@ -123,7 +128,7 @@ class RunConfig:
             bus=bus, profile=self.profile, mode=self.mode, speed=self.speed,
             dt=1.0 / plant_rate_hz(self.mode, self.rate), record_dir=str(record), ack_timeout_s=self.ack_timeout,
             until=self.until, external=tuple(self.external), progress=self.progress, soc0=self.soc0,
-            params=self.params, record_formats=tuple(f.strip() for f in self.formats.split(",") if f.strip()),
+            params=self.params, faults=self.faults, record_formats=tuple(f.strip() for f in self.formats.split(",") if f.strip()),
             dynamics="1dof" if self.vessel_dynamics else DEFAULT_DYNAMICS,
             rt_priority=self.rt_priority, wait_log_s=wait_log_s, print_summary=False)
 
@@ -194,6 +199,9 @@ class Launcher:
 
     def start(self) -> None:
         cfg = self.cfg
+        if cfg.config_file:          # the record says how the run was configured
+            import shutil
+            shutil.copyfile(cfg.config_file, self.record / "run_config.toml")
         plant_url, node_url = bus_urls(cfg.bus)
         self.plant_url, self.node_url = plant_url, node_url
         logs = self.record
@@ -337,8 +345,14 @@ class Launcher:
             # the plant wrote nothing (killed, crashed): the record still says what happened
             if plant is None or plant.returncode in (0, None):
                 return None
+            from rt.run.crashlog import crash_figures
             s = {"profile": self.cfg.profile, "exit": f"plant died: {describe_exit(plant.returncode)}",
-                 "faults": {}, "partial": "the plant wrote no summary: energies and SOC are not known"}
+                 "faults": {}, "partial": "the plant wrote no summary: its accounting is lost"}
+            log = crash_figures(self.record)
+            if log is not None:
+                s["from_can_log"] = log
+                s["partial"] += (f"; from {log['log']}: sim time {log['sim_time_s']} s, battery "
+                                 f"{log['battery_energy_kwh']} kWh, SOC {log['soc_first']} -> {log['soc_last']}")
         s["processes"] = {p.name: {"exit": None if p.returncode is None else describe_exit(p.returncode),
                                    "restarts": p.restarts} for p in self.sup.procs.values()}
         s["launcher_exit_status"] = rc
@@ -352,6 +366,8 @@ class Launcher:
                                      f"{self.cfg.rt_priority}: an ECU at normal priority gets only the CPU the "
                                      f"bench leaves - run it with `chrt -f {self.cfg.rt_priority}` (docs/ecu.md)")
         s["record"] = {"dir": str(self.record), "can_blf": "can.blf", "can_log": "can.log"}
+        if self.cfg.config_file:
+            s["record"]["run_config"] = "run_config.toml"
         if "TELEMETRY" in self.sup.procs and (self.record / "telemetry.rrd").exists():
             s["record"]["telemetry_rrd"] = "telemetry.rrd"
         write_summary(s, self.record)
@@ -367,7 +383,7 @@ def run(cfg: RunConfig, echo=print) -> int:
     rc = la.supervise()
     s = la.write_summary(rc)
     if s is not None and "energy_kwh" not in s:
-        echo(f"[launcher] {s['exit']}; record: {la.record}/summary.json (no energies: {s['partial']})")
+        echo(f"[launcher] {s['exit']}; record: {la.record}/summary.json ({s['partial']})")
         rc = rc or 1
     elif s is not None:
         echo(format_summary(s))

@@ -32,7 +32,7 @@ WALL = "wall_time"
 _EVENT_LEVEL = {
     "error_frame": "ERROR", "remote_frame": "WARN", "fd_frame": "WARN", "extended_id": "WARN",
     "unknown_id": "WARN", "wrong_dlc": "ERROR", "bad_crc": "ERROR", "decode_error": "ERROR",
-    "counter_repeated": "WARN", "counter_skipped": "WARN", "counter_stale": "WARN",
+    "counter_repeated": "WARN", "counter_skipped": "WARN", "counter_stale": "WARN", "counter_resync": "INFO",
     "out_of_range": "WARN", "nan": "ERROR", "timeout": "WARN", "clamped": "DEBUG",
 }
 #: codec events that mean the frame was not decoded

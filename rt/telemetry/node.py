@@ -63,7 +63,7 @@ class TelemetryNode:
         d = self.logger.stats.as_dict()
         c = self.codec.stats
         d["codec"] = {k: getattr(c, k) for k in ("rx_frames", "rx_decoded", "rx_ok", *UNDECODABLE,
-                                                  "counter_repeated", "counter_skipped", "counter_stale",
+                                                  "counter_repeated", "counter_skipped", "counter_stale", "counter_resync",
                                                   "frames_lost", "out_of_range", "nan", "timeout")}
         d["errors"] = sum(d["codec"][k] for k in UNDECODABLE)
         return d

@@ -27,6 +27,7 @@ import dbc
 from rt.bus.urls import open_bus
 
 from conftest import write_short_profile
+from helpers_frames import crc8_j1850
 
 pytestmark = pytest.mark.socketcan
 
@@ -61,16 +62,6 @@ def db() -> cantools.database.Database:
     for path in (dbc.HIL, dbc.DAQ):
         d.add_dbc_file(str(path))
     return d
-
-
-def _crc8_j1850(data: bytes) -> int:
-    """CRC-8/SAE-J1850 written out bit by bit (poly 0x1D, init 0xFF, xorout 0xFF), independent of rt/frames/codec.py."""
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def _parse_candump(text: str) -> list[tuple[float, str, int, bytes]]:
@@ -158,7 +149,7 @@ def test_lockstep_sil_over_vcan0(vcan0, db, tmp_path):
         msg.decode(data)                           # raises on a wrong length / undecodable payload
         names[msg.name] = names.get(msg.name, 0) + 1
         if msg.name in ("Drv1_Cmd", "Drv2_Cmd", "Conv_Cmd", "Chg_Cmd"):    # CRC in the last byte
-            assert data[-1] == _crc8_j1850(data[:-1]), (msg.name, data.hex())
+            assert data[-1] == crc8_j1850(data[:-1]), (msg.name, data.hex())
     # >=: a step that took longer than the plant's resend period (1 s wall, possible under TCG) repeats its burst
     assert names.get("SimClock", 0) >= steps
     for name in ("Drv1_Cmd", "Drv2_Cmd", "Conv_Cmd", "Drv1Ctrl_Ack", "Drv2Ctrl_Ack", "ConvCtrl_Ack"):
@@ -194,7 +185,7 @@ def test_candump_cansend_with_the_plant(vcan0, can_utils, db, tmp_path):
     n_crc, n_unknown = 3, 2
     # Drv1_Cmd (0x020, 6 bytes): IdRef=IqRef=0, Counter=0, Enable=0, Mode=0, then a CRC that is wrong
     payload = bytes(5)
-    bad = payload + bytes([_crc8_j1850(payload) ^ 0x5A])
+    bad = payload + bytes([crc8_j1850(payload) ^ 0x5A])
 
     def frames():
         if not dump_f.closed:

@@ -15,26 +15,15 @@ from rt.nodes import registry
 from rt.nodes.plant import PlantNode
 from rt.nodes.plant_config import PlantNodeConfig
 
+from helpers_frames import e2e_frame
 from helpers_proc import free_port
 
 DB = cantools.database.load_file(str(dbc.HIL))
 
 
-def _crc8(data: bytes) -> int:
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 def conv_cmd(vdc: float, counter: int) -> can.Message:
-    m = DB.get_message_by_name("Conv_Cmd")
-    data = bytearray(m.encode({"VdcRef": vdc, "IBattChgLim": 1000.0, "IBattDisLim": 1000.0, "Counter": counter,
-                               "Conv1Enable": 1, "Conv2Enable": 0, "CRC": 0}))
-    data[7] = _crc8(bytes(data[:7]))
-    return can.Message(arbitration_id=m.frame_id, data=bytes(data), is_extended_id=False)
+    return e2e_frame("Conv_Cmd", {"VdcRef": vdc, "IBattChgLim": 1000.0, "IBattDisLim": 1000.0,
+                                  "Conv1Enable": 1, "Conv2Enable": 0}, counter)
 
 
 def _drain_until(node: PlantNode, cond, timeout_s: float = 20.0) -> None:

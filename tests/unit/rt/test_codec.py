@@ -9,22 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from helpers_frames import crc8_j1850
 from rt.frames.codec import Codec
 from rt.frames.e2e import crc8_sae_j1850
 from rt.frames.results import EVENT_KINDS
 
 DRV = {"IdRef": -78.0, "IqRef": 300.0, "Enable": 1, "Mode": "CURRENT"}
 BATT = {"Vbatt": 552.0, "Ibatt": 498.2, "SOC": 0.5, "Temp": 40.0}
-
-
-def _crc8_bitwise(data: bytes) -> int:
-    """Textbook bit-at-a-time CRC-8/SAE-J1850: poly 0x1D, init 0xFF, MSB first, xorout 0xFF."""
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 class Recorder:
@@ -57,7 +48,7 @@ def test_crc_check_value():
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=8))
 def test_crc_table_matches_bitwise(data):
-    assert crc8_sae_j1850(data) == _crc8_bitwise(data)
+    assert crc8_sae_j1850(data) == crc8_j1850(data)
 
 
 def test_crc_matches_crccheck():
@@ -76,7 +67,7 @@ def test_frame_basics(codec):
     assert f.arbitration_id == m.frame_id and f.dlc == m.length
     # CRC is the CRC of the other bytes
     crc = m.get_signal_by_name("CRC").start // 8
-    assert f.data[crc] == _crc8_bitwise(bytes(f.data[:crc]) + bytes(f.data[crc + 1:]))
+    assert f.data[crc] == crc8_j1850(bytes(f.data[:crc]) + bytes(f.data[crc + 1:]))
     # labels and numbers encode the same
     assert codec.decode(f).signals["Mode"] == 2 == m.get_signal_by_name("Mode").choice_to_number("CURRENT")
 
@@ -173,15 +164,60 @@ def test_stale_counter_and_resync(codec):
     d = codec.decode(frames[1])               # an older frame arrives late
     assert d.events == ("counter_stale",) and not d.fresh
     assert codec.stats.counter_stale == 1
-    # sender restarts at 0: one stale frame, then the new sequence is accepted
+    # sender restarts at 0: one stale frame, then the new sequence is followed; it is used again after
+    # E2ESyncCount frames in sequence
     restarted = Codec()
-    new = [restarted.encode("Drv1_Cmd", DRV) for _ in range(3)]
+    n_sync = _sync_count("Drv1_Cmd")
+    new = [restarted.encode("Drv1_Cmd", DRV) for _ in range(n_sync + 3)]
     for _ in range(6):
         codec.decode(codec.encode("Drv1_Cmd", DRV))
     before = codec.stats.counter_errors
     codec.decode(new[0])
-    assert codec.decode(new[1]).ok and codec.decode(new[2]).ok
+    kinds = [codec.decode(f).events for f in new[1:]]
+    assert kinds == [("counter_resync",)] * n_sync + [()] * 2
     assert codec.stats.counter_errors - before <= 1
+
+
+def _sync_count(message: str) -> int:
+    """E2ESyncCount of a message read from the DBC text with cantools (the message's own attribute, else
+    the attribute's default)."""
+    import cantools
+
+    import dbc
+    db = cantools.database.load_file(str(dbc.HIL))
+    attrs = db.get_message_by_name(message).dbc.attributes
+    if "E2ESyncCount" in attrs:
+        return int(attrs["E2ESyncCount"].value)
+    return int(db.dbc.attribute_definitions["E2ESyncCount"].default_value)
+
+
+def test_after_a_counter_jump_the_stream_is_used_only_after_n_good_counters(codec):
+    """AUTOSAR-E2E-like: a jump (an impostor's frame with a valid CRC, or lost frames) is followed by
+    E2ESyncCount in-sequence frames that are counted and not used."""
+    n_sync = _sync_count("Conv_Cmd")
+    assert n_sync >= 1
+    sender = Codec()
+    cmd = {"VdcRef": 745.0, "IBattChgLim": 1000.0, "IBattDisLim": 1000.0, "Conv1Enable": 1, "Conv2Enable": 0}
+    genuine = [sender.encode("Conv_Cmd", cmd) for _ in range(6 + n_sync)]
+    for f in genuine[:3]:
+        assert codec.decode(f).ok
+    impostor = Codec()
+    for _ in range(9):                              # its counter is at 8: a jump of 6 from the genuine 2
+        bad = impostor.encode("Conv_Cmd", {**cmd, "VdcRef": 0.0})
+    d = codec.decode(bad)
+    assert not d.ok and d.events == ("counter_skipped",)
+    used = [codec.decode(f).ok for f in genuine[3:]]   # 3 is stale after the impostor's 8 ...
+    assert used == [False] * (1 + n_sync) + [True] * 2
+    assert codec.stats.counter_resync == n_sync
+
+
+def test_e2e_sync_can_be_set_by_the_node(codec):
+    c = Codec(e2e_sync=0)
+    sender = Codec()
+    frames = [sender.encode("Drv1_Cmd", DRV) for _ in range(4)]
+    c.decode(frames[0])
+    assert c.decode(frames[2]).events == ("counter_skipped",)
+    assert c.decode(frames[3]).ok
 
 
 def test_counters_are_tracked_per_sender_channel(codec):
@@ -397,7 +433,7 @@ def test_encode_matches_cantools_and_its_own_checked_path(data):
     raw = {s.name: (0 if s.name in special else round((phys[s.name] - s.offset) / s.scale)) for s in m.signals}
     want = bytearray(m.encode(raw, scaling=False, padding=False, strict=False))
     if info.crc is not None:
-        want[info.crc_byte] = _crc8_bitwise(bytes(want[:info.crc_byte]) + bytes(want[info.crc_byte + 1:]))
+        want[info.crc_byte] = crc8_j1850(bytes(want[:info.crc_byte]) + bytes(want[info.crc_byte + 1:]))
     assert bytes(got.data) == bytes(want), m.name
     assert (got.arbitration_id, got.dlc, got.is_extended_id) == (m.frame_id, m.length, False)
     if info.counter is not None:

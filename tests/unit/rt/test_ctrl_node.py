@@ -413,6 +413,40 @@ def test_frozen_alive_counter_counts_as_missing_input():
     assert node.codec.stats.counter_repeated == 4 and node.stats.rejected == 4
 
 
+def _clock(codec: Codec, k: int) -> can.Message:
+    return codec.encode(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, 10.0))
+
+
+def test_a_foreign_clock_frame_never_makes_a_controller_step():
+    """Protocol 2 clock guard (docs/lockstep.md): a controller steps on SimClock k+1 only (or follows a new
+    index the plant confirms with Plant_Sync); spoofed SimClocks, at any index, give no phantom step."""
+    from rt.timing import join
+    node = ControllerNode(registry.by_node("CONV_CTRL").make_adapter(), plausibility=False)   # due every step
+    plant = Codec()
+    for k in range(3):
+        assert node.handle(_clock(plant, k))                   # steps 0, 1, 2: commands + ack
+    for spoofed in (500, 2, 0, 7):                              # ahead, repeated, back, ahead
+        assert node.handle(_clock(plant, spoofed)) == []
+    assert node.stats.steps == 3 and node.stats.clock_gaps == 3 and node.stats.clock_repeats == 1
+    assert node.handle(_clock(plant, 3)) and node.stats.steps == 4     # the plant's next step
+    # the plant restarted: its step 0 again and again (the join), then Plant_Sync naming this node missing
+    assert node.handle(_clock(plant, 0)) == [] and node.handle(_clock(plant, 0)) == []
+    node.handle(plant.encode(join.SYNC_MESSAGE, join.sync_signals(["CONV_CTRL"], (), ["CONV_CTRL"])))
+    out = node.handle(_clock(plant, 0))
+    assert out and node.last_step == 0 and node.stats.clock_resyncs == 1 and node.stats.steps == 5
+    # a replayed run of clock frames is not a new sequence
+    assert all(node.handle(_clock(plant, k)) == [] for k in range(40, 50))
+    assert node.stats.steps == 5 and node.last_clock == 0
+
+
+def test_a_controller_flags_frames_with_its_own_identifier():
+    node = ControllerNode(registry.by_node("DRV1_CTRL").make_adapter(), plausibility=False)
+    other = Codec()
+    frame = other.encode("Drv1_Cmd", {"IdRef": 0.0, "IqRef": 0.0, "Enable": 0, "Mode": "CURRENT"})
+    assert node.handle(frame) == []
+    assert node.stats.own_id_frames == 1 and node.stats.spoofed == 1 and not node.pending
+
+
 def test_lockstep_is_deterministic():
     def once():
         with bench("converter") as (node, plant):

@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import dbc
+from helpers_frames import crc8_j1850
 from rt.frames import database
 from rt.frames.codec import Codec
 
@@ -366,15 +367,6 @@ def _extract_raw(data: bytes, s) -> int:
     return raw
 
 
-def _crc8_bitwise(data: bytes) -> int:
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 def _message(name):
     try:
         return HIL_DB.get_message_by_name(name)
@@ -405,7 +397,7 @@ def test_round_trip_every_message(name, data):
     if crc:
         b = crc[0].start // 8
         payload = bytes(frame.data[:b]) + bytes(frame.data[b + 1:])
-        assert frame.data[b] == _crc8_bitwise(payload)
+        assert frame.data[b] == crc8_j1850(payload)
     dec = codec.decode(frame)
     assert dec is not None and dec.ok, dec
     assert dec.name == name

@@ -104,9 +104,6 @@ def test_plant_valid_crc_random_values(plant_node, data):
     codec_accounts_for_every_frame(n.codec)
 
 
-_STEP = [0]
-
-
 @pytest.fixture(scope="module")
 def ctrl_nodes():
     from rt.nodes import registry
@@ -115,27 +112,27 @@ def ctrl_nodes():
 
 
 @SETTINGS
-@given(st.lists(frames(), min_size=1, max_size=40), st.integers(1, 20))
-def test_controller_status_decoding(ctrl_nodes, fs, dk):
+@given(st.lists(frames(), min_size=1, max_size=40))
+def test_controller_status_decoding(ctrl_nodes, fs):
     from rt.timing import lockstep
     c = Codec()
-    _STEP[0] += dk                       # a new SimClock step (a repeated one is ignored, by design)
-    clock = c.encode(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(_STEP[0], 10.0))
     for cn in ctrl_nodes:
         s0 = cn.stats.as_dict()
         for f in fs:
             cn.handle(f)
-        out = cn.handle(clock)           # applies the buffered frames, maybe steps
+        k = 0 if cn.last_clock is None else cn.last_clock + 1      # the plant's next step
+        out = cn.handle(c.encode(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, 10.0)))
         for m in out:
             assert c.decode(m) is not None, "controller sent an invalid frame"
         s1 = cn.stats.as_dict()
         taken = s1["rx_frames"] - s0["rx_frames"]
         ignored = s1["ignored"] - s0["ignored"]
+        own = s1["own_id_frames"] - s0["own_id_frames"]
         clocks = sum(1 for f in fs if f.arbitration_id == cn._clock_id and not f.is_extended_id
                      and not f.is_error_frame and not f.is_remote_frame)
         syncs = s1["syncs"] - s0["syncs"]
-        assert taken + ignored + clocks + syncs == len(fs)
-        assert not cn.pending
+        assert taken + ignored + own + clocks + syncs == len(fs)
+        assert cn.last_clock == k and not cn.pending      # the next step applied every buffered frame
 
 
 @pytest.fixture(scope="module")

@@ -90,6 +90,8 @@ def test_zero_is_refused_where_it_means_nothing(capsys, path, opt):
     (["run", "--soc0", "1.5"], "--soc0"),
     (["run", "--external", "DRV9_CTRL"], "--external"),
     (["run", "--rt-priority", "100"], "--rt-priority"),
+    (["run", "--faults", "/nonexistent/faults.toml"], "--faults"),
+    (["run", "--config", "/nonexistent/bench.toml"], "--config"),
 ])
 def test_bad_values_are_refused_before_anything_starts(capsys, argv, opt):
     _refused(capsys, argv, opt)
