@@ -3,8 +3,9 @@
 extra) on request (`formats`), all written with python-can's own writers, so python-can, cantools,
 can-utils and asammdf read them back. MDF4 is complete only when the recording closes.
 
-Lockstep runs are recorded canonically: frames are stamped with *sim* time and, within one lockstep
-step (between two sim-clock frames), ordered by (arbitration ID, arrival order per ID). Frames of different
+Lockstep runs are recorded canonically: frames are stamped with `epoch` + *sim* time (`epoch`: the Unix
+time the plant gives sim time 0, so log viewers show the run's real date; 0 keeps bare sim time) and,
+within one lockstep step (between two sim-clock frames), ordered by (arbitration ID, arrival order per ID). Frames of different
 senders can reach the recorder in any interleaving; this ordering makes two runs of the same scenario
 give byte-identical logs. Real-time runs are recorded in arrival order with wall-clock timestamps.
 
@@ -45,7 +46,7 @@ def check_formats(formats) -> tuple[str, ...]:
 class CanRecorder(can.Listener):
     def __init__(self, directory: str | Path, *, canonical: bool = False, flush_every_s: float = 0.5,
                  channel: str = "bench", clock: Callable[[], float] | None = None,
-                 formats=DEFAULT_FORMATS):
+                 formats=DEFAULT_FORMATS, epoch: float = 0.0):
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.formats = check_formats(formats)
@@ -61,6 +62,7 @@ class CanRecorder(can.Listener):
         self._writers = [w for w in (self._blf, self._log, self._asc, self._mf4) if w is not None]
         self.canonical = canonical
         self.clock = clock
+        self.epoch = float(epoch)
         self.flush_every_s = flush_every_s
         self._bucket: list[tuple[int, int, can.Message]] = []
         self._deferred: list[can.Message] = []        # closed steps not written yet (end_step(defer=True))
@@ -75,7 +77,7 @@ class CanRecorder(can.Listener):
         if self._closed:
             return
         if sim_time is not None:
-            msg = _restamp(msg, sim_time)
+            msg = _restamp(msg, self.epoch + sim_time)
         if self.canonical:
             self._bucket.append((msg.arbitration_id, self._seq, msg))
             self._seq += 1

@@ -129,9 +129,10 @@ class PlantNode:
         stream on buses that have one (zenoh: its `stream="log"` readers). The tap is set later."""
         rec = log = None
         if self.cfg.record_dir:
+            epoch = self.cfg.log_epoch if self.cfg.log_epoch is not None else float(int(time.time()))
             rec = self.frames.add(CanRecorder(self.cfg.record_dir, canonical=lock,
                                               clock=self.frames.sim_time if lock else None,
-                                              formats=self.cfg.record_formats))
+                                              formats=self.cfg.record_formats, epoch=epoch if lock else 0.0))
         publish = getattr(self.bus, "publish_log", None)
         if publish is not None:
             log = self.frames.add(LogStream(self.frames, publish,

@@ -46,6 +46,8 @@ class PlantNodeConfig:
     progress: bool = True
     join_timeout_s: float = 60.0           # lockstep: time for the controllers to join before the first step
     resend_s: float = 1.0                  # lockstep: re-send the first step's burst this often
+    log_epoch: float | None = 0.0          # lockstep CAN logs: the Unix time of sim time 0 (None: the wall
+                                           # clock at the start, whole seconds; 0: timestamps are sim time)
     wait_log_s: float = 0.0                # before the first step, wait up to this long for a reader of the
                                            # zenoh log stream (the launcher's telemetry node), so that it
                                            # records from t = 0
@@ -88,6 +90,10 @@ class PlantNodeConfig:
                        help="lockstep: seconds to wait before the first step for every controller to join (its "
                             "Hello or its first acknowledge), naming whom it waits for (default 300: five Python "
                             "processes in an emulated VM start slowly)")
+        p.add_argument("--log-epoch", type=float, default=None, metavar="UNIX_S",
+                       help="lockstep: the CAN log's time of sim time 0, in seconds since 1970 (default: the run's "
+                            "wall-clock start, whole seconds; frames keep sim-time spacing). Give the same value "
+                            "for byte-identical logs of two runs; 0: timestamps are sim time")
         p.add_argument("--wait-log-reader", type=float, default=0.0, metavar="S",
                        help="zenoh: before the first step wait up to S s for a reader of the plant's log stream "
                             "(`beips telemetry --bus zenoh:...&stream=log`), so that it records from t = 0 "
@@ -122,7 +128,7 @@ class PlantNodeConfig:
     _OPTIONS = (("bus", "--bus"), ("profile", "--profile"), ("mode", "--mode"), ("speed", "--speed"),
                 ("until", "--until"), ("damping", "--damping"), ("soc0", "--soc0"),
                 ("ack_timeout_s", "--ack-timeout"), ("join_timeout_s", "--join-timeout"),
-                ("wait_log_s", "--wait-log-reader"), ("faults", "--faults"), ("params", "--params"),
+                ("wait_log_s", "--wait-log-reader"), ("log_epoch", "--log-epoch"), ("faults", "--faults"), ("params", "--params"),
                 ("overrun_policy", "--overrun"),
                 ("record_dir", "--record"), ("rt_priority", "--rt-priority"), ("gc", "--gc"))
     _FLAGS = (("lock_memory", "--mlock", True), ("progress", "--no-progress", False),

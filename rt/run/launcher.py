@@ -54,6 +54,7 @@ class RunConfig:
     formats: str = "blf,log"          # CAN log formats of the record (rt/bus/recorder.py)
     vessel_dynamics: bool = False     # integrate the hull (1 DOF) instead of prescribing the profile's speed
     faults: str | None = None         # fault scenario file for the plant (docs/faults.md)
+    log_epoch: float | None = None    # lockstep CAN log time of sim time 0 (None: the wall-clock start)
     config_file: str | None = None    # the --config file the options came from (copied into the record)
     progress: bool = True
     rt_priority: int = NODE_RT_PRIORITY
@@ -86,6 +87,9 @@ class RunConfig:
                             "MDF4, needs the mdf extra); default blf,log")
         p.add_argument("--faults", default=None, metavar="FILE",
                        help="fault scenario for the plant (JSON or TOML, timed events; docs/faults.md)")
+        p.add_argument("--log-epoch", type=float, default=None, metavar="UNIX_S",
+                       help="lockstep: the CAN log's time of sim time 0 (default: the run's wall-clock start, whole "
+                            "seconds); the same value gives byte-identical logs of two runs; 0: sim time")
         p.add_argument("--vessel-dynamics", action="store_true",
                        help="integrate the hull (1 DOF, thesis eq. 4-2) instead of prescribing the profile's speed: "
                             "an ECU's thrust then shows in the vessel's motion")
@@ -98,7 +102,8 @@ class RunConfig:
 
     _OPTIONS = (("profile", "--profile"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
                 ("rate", "--rate"), ("until", "--until"), ("record", "--record"), ("ack_timeout", "--ack-timeout"),
-                ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"))
+                ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"),
+                ("log_epoch", "--log-epoch"))
     _FLAGS = (("telemetry", "--no-telemetry", False), ("restart", "--restart", True),
               ("progress", "--no-progress", False), ("vessel_dynamics", "--vessel-dynamics", True))
 
@@ -128,7 +133,7 @@ class RunConfig:
             bus=bus, profile=self.profile, mode=self.mode, speed=self.speed,
             dt=1.0 / plant_rate_hz(self.mode, self.rate), record_dir=str(record), ack_timeout_s=self.ack_timeout,
             until=self.until, external=tuple(self.external), progress=self.progress, soc0=self.soc0,
-            params=self.params, faults=self.faults, record_formats=tuple(f.strip() for f in self.formats.split(",") if f.strip()),
+            params=self.params, faults=self.faults, log_epoch=self.log_epoch, record_formats=tuple(f.strip() for f in self.formats.split(",") if f.strip()),
             dynamics="1dof" if self.vessel_dynamics else DEFAULT_DYNAMICS,
             rt_priority=self.rt_priority, wait_log_s=wait_log_s, print_summary=False)
 

@@ -133,7 +133,7 @@ def test_lockstep_runs_are_identical(short_profile, tmp_path):
     for i in range(2):
         rec = tmp_path / f"run{i}"
         r = _beips("run", "--profile", str(short_profile), "--until", "15", "--record", str(rec),
-                   "--no-telemetry", "--no-progress", timeout=300)
+                   "--no-telemetry", "--no-progress", "--log-epoch", "1766102400", timeout=300)
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
         logs.append((rec / "can.log").read_text().splitlines())
     assert len(logs[0]) > 5000

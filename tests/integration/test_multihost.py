@@ -26,6 +26,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 UNTIL = "5"                              # sim seconds of LP1: 500 lockstep steps
+LOG_EPOCH = "1766102400"                 # both runs date their logs alike (2025-12-19 00:00 UTC)
 CONTROLLERS = ("CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL")
 LOG_REFUSALS = "warn,zenoh_transport::unicast::establishment=debug,zenoh::net::routing::interceptor::access_control=trace"
 
@@ -154,11 +155,12 @@ def _plant(procs, url: str, *args: str):
 def test_spread_bench_gives_the_can_log_of_one_host(hosts, lab, procs, tmp_path):
     from rt.run.multihost import node_url
     one_host = procs.start("one-host", None, "run", "--until", UNTIL, "--no-telemetry", "--no-progress",
-                           "--record", str(tmp_path / "one"))
+                           "--record", str(tmp_path / "one"), "--log-epoch", LOG_EPOCH)
     _routers(procs, lab)
     for tag in CONTROLLERS:
         _ctrl(procs, tag, node_url(tag, directory=str(lab["hil-b"])))
-    plant = _plant(procs, node_url("PLANT", directory=str(lab["hil-a"])), "--record", str(tmp_path / "spread"))
+    plant = _plant(procs, node_url("PLANT", directory=str(lab["hil-a"])), "--record", str(tmp_path / "spread"),
+                   "--log-epoch", LOG_EPOCH)
     assert plant.wait(300) == 0, procs.log("plant")[-3000:]
     assert one_host.wait(300) == 0, procs.log("one-host")[-3000:]
     spread, one = (tmp_path / "spread" / "can.log").read_bytes(), (tmp_path / "one" / "can.log").read_bytes()

@@ -88,3 +88,34 @@ def test_as_a_listener_it_stamps_its_clock(tmp_path):
     assert got == [(aid, round(k * 0.01, 6)) for k in range(3) for aid in (0x100, 0x101)]
     assert [round(m.timestamp, 6) for m in can.LogReader(str(raw.log_path))] == [1000.0, 1000.0, 1001.0, 1001.0,
                                                                                   1002.0, 1002.0]
+
+
+def test_lockstep_logs_carry_the_runs_start_time_with_sim_time_spacing(tmp_path):
+    """By default (`beips plant`/`run`: log_epoch None) sim time 0 is the wall-clock start, so ASC/BLF
+    viewers show the run's date; the frames keep sim-time spacing; a given epoch reproduces a log."""
+    import time as _time
+
+    from rt.frames import database
+    from rt.run.inprocess import InProcessBench
+    clock = database.default_database().get_message_by_name("SimClock")
+    t0 = _time.time()
+    logs = {}
+    for name, epoch in (("wall", None), ("fixed_a", 1766102400.0), ("fixed_b", 1766102400.0)):
+        rig = InProcessBench(profile="LP1", record_dir=str(tmp_path / name), record_formats=("log", "blf"),
+                             log_epoch=epoch)
+        try:
+            rig.run(0.5)
+        finally:
+            rig.close()
+        logs[name] = (tmp_path / name / "can.log").read_bytes()
+        for fmt in ("can.log", "can.blf"):
+            ticks = [(m.timestamp, clock.decode(m.data)["SimTime"]) for m in can.LogReader(str(tmp_path / name / fmt))
+                     if m.arbitration_id == clock.frame_id]
+            base = ticks[0][0] - ticks[0][1]
+            if epoch is None:
+                assert int(t0) - 1 <= base <= _time.time() + 1, (fmt, base, t0)
+            else:
+                assert abs(base - epoch) < 1e-3, (fmt, base)
+            assert len(ticks) == 50
+            assert all(abs(ts - base - st) < 2e-6 for ts, st in ticks), fmt
+    assert logs["fixed_a"] == logs["fixed_b"]
