@@ -28,6 +28,7 @@ COMMANDS = {
     "gateway": "rt.cli.gateway",
     "router": "rt.cli.router",
     "fault": "rt.cli.fault",
+    "helm": "rt.cli.helm",
     "dbc": "rt.cli.dbc",
     "export": "rt.cli.export",
 }

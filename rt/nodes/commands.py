@@ -27,6 +27,9 @@ from rt.timing import lockstep
 # command message -> controller node, from the DBC via rt/timing/lockstep.py
 CMD_NODE = {m: n for n, ms in lockstep.COMMAND_MESSAGES.items() for m in ms}
 HELM_MESSAGES = ("Helm_Cmd", "Helm_ShoreCmd")
+# the set-points the built-in HELM node sends (helm_signals, shore_signals), by message
+HELM_SIGNALS = {"Helm_Cmd": ("Drv1SpeedRef", "Drv2SpeedRef", "Az1Ref", "Az2Ref", "Clutch1", "Clutch2"),
+                "Helm_ShoreCmd": ("ShoreConnReq", "ChargeModeReq")}
 DRIVE_COMMANDS = ("Drv1_Cmd", "Drv2_Cmd")
 CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}
 
@@ -113,6 +116,39 @@ class CommandSupervisor:
                 self.log.append(f"t={t:.2f} {name}: command timeout -> safe state")
             return None
         return st.signals
+
+    # -- the helm set-points from outside (`beips helm`, the control key) ---------------------------------
+    def helm_command(self, cmd: dict, codec, t: float) -> dict:
+        """{"op": "helm", "set": {signal: value, ...}} | {"op": "helm", "clear": true} | {"op": "helm"}: change
+        the built-in HELM's set-points (Helm_Cmd, Helm_ShoreCmd signals, each within its DBC range) from
+        the next step on; the reply holds the overrides in force. Called from the control thread."""
+        if not self.helm_internal:
+            return {"ok": False, "error": "HELM is an external node on this bench: its set-points are its own"}
+        sets = cmd.get("set") or {}
+        if not isinstance(sets, dict):
+            return {"ok": False, "error": "helm: 'set' must be an object of signal: value"}
+        checked = {}
+        for name, v in sets.items():
+            msg = next((m for m in HELM_MESSAGES if name in HELM_SIGNALS[m]), None)
+            if msg is None:
+                import difflib
+                known = [n for m in HELM_MESSAGES for n in HELM_SIGNALS[m]]
+                near = difflib.get_close_matches(str(name), known, n=1)
+                return {"ok": False, "error": f"helm: no set-point {name!r}" + (f" - did you mean {near[0]!r}?"
+                                                                               if near else "")
+                        + f"; known: {', '.join(known)}"}
+            lo, hi = codec.signal_range(msg, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+                return {"ok": False, "error": f"helm: {name} = {v!r} outside {msg}.{name}'s range [{lo:g}, {hi:g}]"}
+            checked[name] = v
+        if cmd.get("clear"):
+            self.helm_override = {}
+            self.log.append(f"t={t:.2f} helm set-points back to the profile's (control key)")
+        if checked:
+            self.helm_override = {**self.helm_override, **checked}      # one assignment: the step sees all
+            self.log.append(f"t={t:.2f} helm set " + " ".join(f"{k}={v:g}" for k, v in checked.items())
+                            + " (control key)")
+        return {"ok": True, "t": t, "override": dict(self.helm_override)}
 
     # -- commands -> plant inputs --------------------------------------------------------------------------
     def apply(self, inp: PlantIn, t: float, sample, battery) -> None:

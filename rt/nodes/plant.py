@@ -157,7 +157,8 @@ class PlantNode:
         if self.control is not None or not hasattr(self.bus, "_shared"):
             return self.control
         from rt.nodes.faults import ControlServer
-        self.control = ControlServer(self.bus, self.fault_injector())
+        self.control = ControlServer(self.bus, self.fault_injector(),
+                                     handlers={"helm": lambda cmd: self.commands.helm_command(cmd, self.codec, self.t)})
         return self.control
 
     def fault_injector(self):

@@ -94,27 +94,35 @@ def _stop(procs: list[subprocess.Popen], timeout: float = 30.0) -> None:
 
 # -------------------------------------------------------------------------------------------------------
 def test_lockstep_sil_over_vcan0(vcan0, db, tmp_path):
-    """Plant and the four controllers as five processes, lockstep over the kernel's vcan0."""
+    """Plant and the four controllers as five processes, lockstep over the kernel's vcan0; drive 1 is the
+    example ECU of docs/ecu.md (examples/ecu_drive1.py: python-can, cantools and the DBC only) on
+    socketcan:vcan0, the other three the built-in controllers."""
     prof = write_short_profile(tmp_path / "short.csv", segments=((0.0, 20.0),))
     rec = tmp_path / "rec"
     t0 = time.monotonic()
     ctrls, errs = [], []
-    for i, kind in enumerate((["converter"], ["charger"], ["drive", "--drive", "1"], ["drive", "--drive", "2"])):
+    for i, kind in enumerate((["converter"], ["charger"], ["drive", "--drive", "2"])):
         errs.append(tmp_path / f"ctrl{i}.err")     # a file, not a pipe nobody reads until the end
         with errs[-1].open("w") as ef:
             ctrls.append(_py("ctrl", *kind, "--bus", BUS, "--mode", "lockstep", "--quiet", "--start-timeout", "120",
                              stdout=subprocess.PIPE, stderr=ef, text=True))
+    ecu_err = tmp_path / "ecu.err"
+    with ecu_err.open("w") as ef:
+        ecu = subprocess.Popen([sys.executable, str(REPO / "examples" / "ecu_drive1.py"), "--dbc", str(dbc.DBC_DIR),
+                                "--interface", "socketcan", "--channel", BUS.split(":", 1)[1]],
+                               cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=ef)
     plant = _py("plant", "--bus", BUS, "--profile", str(prof), "--until", str(SIL_UNTIL_S), "--record", str(rec),
-                "--no-progress", "--no-summary", "--ack-timeout", "60",
+                "--no-progress", "--no-summary", "--ack-timeout", "60", "--external", "DRV1_CTRL",
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         out, err = plant.communicate(timeout=PLANT_WAIT_S)
     except subprocess.TimeoutExpired:
         plant.kill()
         out, err = plant.communicate()
-        pytest.fail(f"plant did not finish in {PLANT_WAIT_S} s; stderr: {err[-3000:]}")
+        pytest.fail(f"plant did not finish in {PLANT_WAIT_S} s; stderr: {err[-3000:]}; example ECU: "
+                    f"{ecu_err.read_text()[-1500:]}")
     finally:
-        _stop(ctrls)
+        _stop([*ctrls, ecu])
     wall = time.monotonic() - t0
     ctrl_out = [(p.communicate()[0], e.read_text()) for p, e in zip(ctrls, errs)]
     plant_log = ""
@@ -122,7 +130,8 @@ def test_lockstep_sil_over_vcan0(vcan0, db, tmp_path):
         plant_log = "\n".join(json.loads((rec / "plant_summary.json").read_text())["faults"]["log"][-20:])
     assert plant.returncode == 0, (f"plant rc={plant.returncode}: {err[-3000:]}\nplant fault log:\n{plant_log}\n"
                                    + "\n".join(f"controller {i}: rc={p.returncode} {o[-800:]} {e[-1500:]}"
-                                               for i, ((o, e), p) in enumerate(zip(ctrl_out, ctrls))))
+                                               for i, ((o, e), p) in enumerate(zip(ctrl_out, ctrls)))
+                                   + f"\nexample ECU: {ecu_err.read_text()[-1500:]}")
 
     s = json.loads((rec / "plant_summary.json").read_text())
     f = s["faults"]

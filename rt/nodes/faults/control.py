@@ -60,12 +60,14 @@ def control_key(channel: str) -> str:
 
 
 class ControlServer:
-    """Answers fault commands on `beips/control/<channel>/faults` (a Zenoh queryable on the session of a
+    """Answers control commands on `beips/control/<channel>/faults` (a Zenoh queryable on the session of a
     ZenohBus, so it is reachable on exactly the endpoints the bus is). The query payload is a JSON
-    command (FaultInjector.submit); the reply is the JSON result."""
+    command: the fault ops go to FaultInjector.submit, an op in `handlers` (e.g. "helm": the plant's helm
+    set-points) to its handler; the reply is the JSON result."""
 
-    def __init__(self, bus, injector: FaultInjector):
+    def __init__(self, bus, injector: FaultInjector, handlers: dict | None = None):
         self.injector = injector
+        self.handlers = dict(handlers or {})
         self.key = control_key(bus.channel)
         sess = bus._shared.session      # noqa: SLF001 - same session as the bus
         self._q = sess.declare_queryable(self.key, self._on_query)
@@ -75,7 +77,8 @@ class ControlServer:
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b"{}"
             cmd = json.loads(raw.decode("utf-8"))
-            res = self.injector.submit(cmd)
+            handler = self.handlers.get(cmd.get("op")) if isinstance(cmd, dict) else None
+            res = handler(cmd) if handler is not None else self.injector.submit(cmd)
         except (ValueError, UnicodeDecodeError) as exc:
             res = {"ok": False, "error": f"bad control payload: {exc}"}
         self.commands += 1

@@ -323,6 +323,45 @@ def test_control_key_and_cli(tmp_path):
         bus.shutdown()
 
 
+def test_helm_set_points_over_the_control_key():
+    """`beips helm set/clear/get` changes what the built-in HELM sends (Helm_Cmd as encoded for the bus),
+    each value checked against its DBC range, each change in the fault log."""
+    from rt.bus.urls import open_bus
+    from rt.nodes.plant import PlantNode
+    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.run.launcher import free_port
+    from helpers_frames import HIL
+    port = free_port()
+    bus = open_bus(f"zenoh:helm?listen=tcp/127.0.0.1:{port}")
+    cli = [sys.executable, "-m", "rt.cli", "helm", "--bus-control", f"tcp/127.0.0.1:{port}", "--channel", "helm"]
+
+    def helm(*args):
+        return subprocess.run(cli + list(args), capture_output=True, text=True, timeout=60, cwd=REPO)
+
+    def sent(signal):     # the Helm_Cmd frame the plant would send now, decoded with cantools
+        return HIL.get_message_by_name("Helm_Cmd").decode(node.codec.encode("Helm_Cmd", node._signals("Helm_Cmd"),
+                                                                             clamp=True).data)[signal]
+    try:
+        node = PlantNode(bus, PlantNodeConfig(mode="realtime", progress=False))
+        profile_ref = sent("Drv1SpeedRef")
+        r = helm("set", "Drv1SpeedRef=900", "Az1Ref=-30")
+        assert r.returncode == 0 and "Drv1SpeedRef = 900" in r.stdout, r.stderr
+        assert sent("Drv1SpeedRef") == 900 and sent("Az1Ref") == -30
+        lo, hi = HIL.get_message_by_name("Helm_Cmd").get_signal_by_name("Drv1SpeedRef").minimum, \
+            HIL.get_message_by_name("Helm_Cmd").get_signal_by_name("Drv1SpeedRef").maximum
+        r = helm("set", f"Drv1SpeedRef={hi + 1:g}")
+        assert r.returncode == 1 and f"[{lo:g}, {hi:g}]" in r.stderr and sent("Drv1SpeedRef") == 900, r.stderr
+        r = helm("set", "Drv1SpeedRf=10")
+        assert r.returncode == 1 and "did you mean 'Drv1SpeedRef'" in r.stderr
+        r = helm("clear")
+        assert r.returncode == 0 and "profile" in r.stdout and sent("Drv1SpeedRef") == profile_ref
+        assert sum("helm set Drv1SpeedRef=900 Az1Ref=-30" in line for line in node.fault_log) == 1
+        assert sum("back to the profile" in line for line in node.fault_log) == 1
+        node.close()
+    finally:
+        bus.shutdown()
+
+
 def test_cli_bad_arguments():
     base = [sys.executable, "-m", "rt.cli", "fault"]
     r = subprocess.run(base + ["inject", "warp"], capture_output=True, text=True, timeout=60, cwd=REPO)

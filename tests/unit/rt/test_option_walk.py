@@ -20,13 +20,15 @@ BASE = {
     ("fault",): (_FAULT, ["list"]),
     ("fault", "inject"): ([*_FAULT, "inject", "stuck"], []),
     ("fault", "clear"): ([*_FAULT, "clear"], []),
+    ("helm",): (["helm", "--wait", "0", "--bus-control", "tcp/127.0.0.1:9"], ["get"]),
 }
 ZERO_REFUSED = {("run", "--speed"), ("run", "--rate"), ("run", "--until"), ("run", "--ack-timeout"), ("run", "--soc0"),
                 ("sim", "--dt"), ("sim", "--until"), ("sim", "--soc0"),
                 ("plant", "--rate"), ("plant", "--speed"), ("plant", "--until"), ("plant", "--soc0"),
                 ("plant", "--ack-timeout"), ("plant", "--join-timeout"),
                 ("ctrl", "--speed"), ("ctrl", "--timeout"), ("ctrl", "--start-timeout"), ("ctrl", "--duration"),
-                ("telemetry", "--duration"), ("fault", "--timeout"), ("dbc", "--bitrate")}
+                ("telemetry", "--duration"), ("fault", "--timeout"), ("helm", "--timeout"),
+                ("dbc", "--bitrate")}
 
 
 def _options():
