@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-vcan venv clean
+.PHONY: run test test-long test-vcan venv clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,3 +35,7 @@ test: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache
+
+# The long scenarios (whole-crossing variants of tests the suite runs on shorter profiles), minutes each.
+test-long: $(STAMP)
+	CI=true $(PY) -m pytest -q --run-long -m long

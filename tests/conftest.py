@@ -17,6 +17,20 @@ if os.environ.get("VCAN_VM") == "1":
     settings.load_profile("vcan-vm")
 
 
+def pytest_addoption(parser):
+    parser.addoption("--run-long", action="store_true",
+                     help="also run the tests marked long (whole-crossing scenarios, minutes each; make test-long)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--run-long"):
+        return
+    skip = pytest.mark.skip(reason="a long scenario: run with --run-long (make test-long)")
+    for item in items:
+        if "long" in item.keywords:
+            item.add_marker(skip)
+
+
 def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -> Path:
     """A short profile stitched from LP1, sampled every second: the ramp-up into transit (the second
     converter cuts in at about 71 s and out at about 138 s) and the end of manoeuvring with the berth

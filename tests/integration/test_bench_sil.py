@@ -1,7 +1,8 @@
 """End-to-end SIL: every node in its own process (the plant in the test process for the bench API, the four
-controllers as `beips ctrl` processes), lockstep over Zenoh on loopback, the whole LP1 crossing and its
-berth rapid charge (~2500 s of sim time; ~5-6 min of wall time on a 2-core box). The determinism,
-external-ECU, real-time and shutdown tests below use the short LP1 excerpt of tests/conftest.py."""
+controllers as `beips ctrl` processes), lockstep over Zenoh on loopback, through the short LP1 excerpt of
+tests/conftest.py (transit ramp-up with the second converter cutting in and out, end of manoeuvring, the
+berth rapid charge to the 630 V cut-off: 360 s of sim time), next to the offline runner on the same
+excerpt. The whole crossing over the process bench is what `make run` and tools/bench.py run."""
 from __future__ import annotations
 
 import json
@@ -22,14 +23,13 @@ from rt.run.offline import OfflineSim
 
 REPO = Path(__file__).resolve().parents[2]
 SOC0 = 0.8     # so the berth rapid charge runs a few minutes in CC before the 630 V cut-off
-SIL_PROFILE = "LP1"
 
 
 @pytest.fixture(scope="module")
-def sil_run(tmp_path_factory):
+def sil_run(tmp_path_factory, short_profile):
     from rt.run.testbench import Bench
     rec = tmp_path_factory.mktemp("sil")
-    b = Bench(profile=SIL_PROFILE, soc0=SOC0, record_dir=rec).start()
+    b = Bench(profile=str(short_profile), soc0=SOC0, record_dir=rec).start()
     try:
         b.run_until()
         summary = b.summary()
@@ -39,20 +39,20 @@ def sil_run(tmp_path_factory):
         t_end = b.t
     finally:
         b.stop()
-    b.frames.clear()          # ~3 million frames: free them for the rest of the session
+    b.frames.clear()          # ~400 000 frames: free them for the rest of the session
     return summary, data, rec, t_end
 
 
 @pytest.fixture(scope="module")
-def offline_run():
+def offline_run(short_profile):
     """The same profile through the offline runner (no bus, controllers called in-process)."""
-    return OfflineSim(SIL_PROFILE, dt=0.01, soc0=SOC0).run(progress=False).summary
+    return OfflineSim(str(short_profile), dt=0.01, soc0=SOC0).run(progress=False).summary
 
 
-def test_the_whole_crossing_ran(sil_run):
+def test_the_whole_profile_ran(sil_run, short_profile):
     from plant.profiles import load_profile
     s, _, _, t_end = sil_run
-    assert t_end == pytest.approx(load_profile(SIL_PROFILE).duration, abs=0.011)
+    assert t_end == pytest.approx(load_profile(str(short_profile)).duration, abs=0.011)
     assert all(s["energy_kwh"][ph] > 0 for ph in ("transit", "manoeuvring", "berth")), s["energy_kwh"]
 
 
@@ -114,7 +114,7 @@ def test_energies_match_offline_runner(sil_run, offline_run):
 
 def test_can_log_readable(sil_run):
     _, _, rec, _ = sil_run
-    for name in ("can.blf", "can.log"):       # the first 20000 frames (reading all ~3 million takes a minute)
+    for name in ("can.blf", "can.log"):       # the first 20000 frames (reading all takes a while)
         ids = set()
         for i, m in enumerate(can.LogReader(str(rec / name))):
             ids.add(m.arbitration_id)
@@ -140,13 +140,18 @@ def test_lockstep_runs_are_identical(short_profile, tmp_path):
     assert logs[0] == logs[1]
 
 
-def test_external_ecu_plays_drive1(short_profile, tmp_path):
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_external_ecu_plays_drive1(short_profile, tmp_path, mode):
+    """The example ECU of docs/ecu.md (python-can, cantools, the DBC; no beips import) as DRV1_CTRL: in
+    lockstep it joins and answers every step; in real time it steps on the plant's SimClock frames."""
+    import re
+
     from rt.run.launcher import free_port
     port = free_port()
     plant = subprocess.Popen([sys.executable, "-m", "rt.cli", "plant", "--bus",
                               f"zenoh:ext?listen=tcp/127.0.0.1:{port}", "--profile", str(short_profile),
                               "--until", "30", "--external", "DRV1_CTRL", "--record", str(tmp_path),
-                              "--no-progress", "--no-summary", "--ack-timeout", "20"], cwd=REPO)
+                              "--no-progress", "--no-summary", "--ack-timeout", "20", "--mode", mode], cwd=REPO)
     conn = f"zenoh:ext?connect=tcp/127.0.0.1:{port}"
     env = dict(os.environ, PYTHONPATH="")
     procs = [subprocess.Popen([sys.executable, str(REPO / "examples/ecu_drive1.py"), "--dbc", str(dbc.DBC_DIR),
@@ -154,7 +159,7 @@ def test_external_ecu_plays_drive1(short_profile, tmp_path):
                               cwd=tmp_path, env=env)]
     for a in (["converter"], ["charger"], ["drive", "--drive", "2"]):
         procs.append(subprocess.Popen([sys.executable, "-m", "rt.cli", "ctrl", *a, "--bus", conn,
-                                       "--mode", "lockstep", "--quiet"], cwd=REPO))
+                                       "--mode", mode, "--quiet"], cwd=REPO))
     try:
         assert plant.wait(240) == 0
     finally:
@@ -164,10 +169,15 @@ def test_external_ecu_plays_drive1(short_profile, tmp_path):
             p.wait(20)
     s = json.loads((tmp_path / "plant_summary.json").read_text())
     assert s["exit"] == "completed" and s["sim_time_s"] >= 29.9
-    assert s["faults"]["command_timeouts"] == 0
-    assert s["faults"]["lockstep"]["acks"] > 3 * 3000
-    assert s["join"]["joined"]["DRV1_CTRL"] == "hello" and s["join"]["nodes"]["DRV1_CTRL"]["software"] == "1.0"
     assert sum(e[0] for e in s["energy_kwh_per_drive"].values()) > 0.1   # the ECU's drive turned propeller 1
+    if mode == "lockstep":
+        assert s["faults"]["command_timeouts"] == 0
+        assert s["faults"]["lockstep"]["acks"] > 3 * 3000
+        assert s["join"]["joined"]["DRV1_CTRL"] == "hello" and s["join"]["nodes"]["DRV1_CTRL"]["software"] == "1.0"
+    else:     # the processes start while the plant already runs: Drv1_Cmd is missed only until the ECU is up
+        late = [float(m.group(1)) for m in (re.match(r"t=([0-9.]+) Drv1_Cmd: command timeout", line)
+                                            for line in s["faults"]["log"]) if m]
+        assert all(t < 15.0 for t in late), s["faults"]["log"][-10:]
 
 
 def test_realtime_smoke(tmp_path):

@@ -111,6 +111,7 @@ def _share_for(tmp_path: Path) -> Path:
 
 @needs_vm
 @pytest.mark.slow
+@pytest.mark.long            # make test boots the VM and runs the SocketCAN tests in it on every run
 def test_vcan_round_trip_status_and_share(tmp_path):
     share = _share_for(tmp_path)
     r = _vm(["--", sys.executable, "-c", GUEST], share=share)

@@ -286,6 +286,7 @@ def test_step_size_independence_short_profile(short_profile):
 
 
 @pytest.mark.slow
+@pytest.mark.long            # test_step_size_independence_short_profile checks it on every run
 def test_step_size_independence_lp1(cli_lp1):
     """The issue's figure: LP1 per-phase energies at a 10 ms step within 1 % of a 1 ms run (about 3 CPU
     minutes for the 1 ms run)."""
