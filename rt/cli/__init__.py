@@ -31,6 +31,7 @@ COMMANDS = {
     "helm": "rt.cli.helm",
     "dbc": "rt.cli.dbc",
     "export": "rt.cli.export",
+    "fmu": "rt.cli.fmu",
 }
 
 

@@ -10,6 +10,7 @@ Drv1_Cmd/Drv2_Cmd 10 ms), send the command with alive counter and CRC.
   converter      CONV_CTRL  load sharing of the two DC/DC converters (thesis ch. 5.2.2)   -> Conv_Cmd
   charger        CHG_CTRL   shore charger CC/CV (ch. 5.2.4)                               -> Chg_Cmd
   drive --drive N DRVN_CTRL  speed PI + MTPA (ch. 5.2.3)                                  -> DrvN_Cmd
+  fmu --fmu F --node N       a co-simulation FMU as node N (a virtual ECU; rt/nodes/fmu.py)  -> N's command
 
 --mode realtime  steps on its own clock (FixedStepLoop at --speed x real time) until SIGTERM/Ctrl-C or
                  --duration; sends its *_Ack every step too (StepIndex = own step count, Overrun flag).
@@ -39,7 +40,11 @@ def run(args) -> int:
             print(text, file=sys.stderr, flush=True)
 
     try:
-        adapter = cfg.spec.make_adapter(cfg.params)
+        if cfg.kind == "fmu":
+            from rt.nodes.fmu import FmuAdapter
+            adapter = FmuAdapter(cfg.fmu, cfg.node, mapping=cfg.map)
+        else:
+            adapter = cfg.spec.make_adapter(cfg.params)
     except (ValueError, FileNotFoundError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
@@ -96,6 +101,8 @@ def _run(cfg, adapter, say, rt) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         closed = _shutdown_within(bus, 10.0)
+        if hasattr(adapter, "close"):      # an FMU: terminate and free its instance
+            adapter.close()
     summary = node.summary()
     summary["reason"] = reason
     summary["sched"] = rt.sched_label()

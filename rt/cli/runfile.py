@@ -3,7 +3,7 @@
 Each key is an option's long name without the dashes (`ack-timeout` or `ack_timeout`), each value what
 the option takes: a string or number, `true` for a flag (`restart = true`; a `--no-X` flag also as
 `X = false`), a list for an option taking several values (`external = ["DRV1_CTRL"]`). Relative paths
-(`params`, `faults`, `record`, a profile CSV) are relative to the file. Options on the command line come
+(`params`, `faults`, `record`, a profile CSV, the files of `fmu = ["NODE=FILE.fmu"]`) are relative to the file. Options on the command line come
 after the file's and win. Unknown keys, wrong types and unreadable files are refused with one line naming
 the file and the key (exit status 2, rt/cli/__init__.py).
 
@@ -24,6 +24,7 @@ from pathlib import Path
 from rt.nodes.config import ConfigError
 
 PATH_KEYS = frozenset({"params", "faults", "record"})
+NODE_PATH_KEYS = frozenset({"fmu", "fmu-map"})
 PROFILE_SUFFIXES = (".csv", ".toml", ".json")
 
 
@@ -66,6 +67,8 @@ def _tokens(key: str, value, opts: dict[str, argparse.Action], base: Path, where
     strs = [str(v) for v in values]
     if name in PATH_KEYS or (name == "profile" and strs[0].lower().endswith(PROFILE_SUFFIXES)):
         strs = [_path(v, base) for v in strs]
+    elif name in NODE_PATH_KEYS:                              # NODE=FILE: the file relative to the config
+        strs = [f"{n}={_path(p, base)}" if eq else n for n, eq, p in (v.partition("=") for v in strs)]
     return [flag, *strs] if many else [flag, strs[0]]
 
 

@@ -18,7 +18,7 @@ from rt.nodes.config import (ConfigError, check_choices, check_number, check_par
 
 @dataclass
 class CtrlConfig:
-    kind: str                              # converter | charger | drive (rt.nodes.registry.KINDS)
+    kind: str                              # converter | charger | drive (rt.nodes.registry.KINDS) | fmu
     drive: int = 1                         # drive number (kind drive)
     bus: str = "zenoh:bench"               # bus URL
     mode: str = "realtime"                 # realtime | lockstep
@@ -32,12 +32,16 @@ class CtrlConfig:
     quiet: bool = False                    # no start/stop lines on stderr
     rt_priority: int = 0                   # SCHED_FIFO priority of every thread (0: normal)
     plausibility: bool = True              # check inputs against rt/nodes/plausibility.toml
+    fmu: str | None = None                 # kind fmu: the co-simulation FMU (rt/nodes/fmu.py)
+    node: str | None = None                # kind fmu: the controller node it plays (DRV1_CTRL, ...)
+    map: str | None = None                 # kind fmu: signal <-> FMU variable map (TOML)
 
     # ------------------------------------------------------------------ the command line
     @staticmethod
     def add_arguments(parser) -> None:
         """The options of `beips ctrl`."""
-        parser.add_argument("kind", choices=registry.KINDS, help="controller to run")
+        parser.add_argument("kind", choices=(*registry.KINDS, "fmu"),
+                            help="controller to run: a built-in one, or fmu (a co-simulation FMU, --fmu --node)")
         parser.add_argument("--drive", type=int, choices=registry.DRIVES, default=1,
                             help="drive number (kind drive)")
         parser.add_argument("--bus", default="zenoh:bench",
@@ -63,13 +67,22 @@ class CtrlConfig:
         from rt.timing.realtime import add_priority_argument
         add_priority_argument(parser, "`beips run` gives the plant, each built-in controller and the telemetry node "
                                       "the same priority. Default 0: normal priority")
+        parser.add_argument("--fmu", default=None, metavar="FILE.fmu",
+                            help="kind fmu: the co-simulation FMU (FMI 2.0/3.0) that computes the commands; `beips "
+                                 "fmu info FILE` lists its variables (needs the fmi extra)")
+        parser.add_argument("--node", default=None, metavar="NODE",
+                            help="kind fmu: the controller node it plays: CONV_CTRL, CHG_CTRL, DRV1_CTRL, DRV2_CTRL")
+        parser.add_argument("--map", default=None, metavar="MAP.toml",
+                            help="kind fmu: [inputs] FMU input = \"Message.Signal\", [outputs] \"Message.Signal\" = "
+                                 "FMU output or a constant (default: by name)")
         parser.add_argument("--no-plausibility", action="store_true",
                             help="do not check inputs against the physical plausibility rules of "
                                  "rt/nodes/plausibility.toml (rate limits, redundant signals, stuck values)")
 
     _OPTIONS = (("drive", "--drive"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
                 ("timeout", "--timeout"), ("start_timeout", "--start-timeout"), ("duration", "--duration"),
-                ("params", "--params"), ("wait_peers", "--wait-peers"), ("rt_priority", "--rt-priority"))
+                ("params", "--params"), ("wait_peers", "--wait-peers"), ("rt_priority", "--rt-priority"),
+                ("fmu", "--fmu"), ("node", "--node"), ("map", "--map"))
     _FLAGS = (("ack", "--no-ack", False), ("quiet", "--quiet", True), ("plausibility", "--no-plausibility", False))
 
     @classmethod
@@ -97,7 +110,14 @@ class CtrlConfig:
 
     def validate(self) -> None:
         """Every check of the values; ConfigError (one line, naming the option) on the first that fails."""
-        _ = self.spec                                   # a known kind and drive
+        if self.kind == "fmu":
+            from rt.timing.lockstep import CONTROLLER_NODES
+            if not self.fmu or self.node not in CONTROLLER_NODES:
+                raise ConfigError(f"ctrl fmu needs --fmu FILE.fmu and --node, one of {', '.join(CONTROLLER_NODES)}")
+        else:
+            _ = self.spec                               # a known kind and drive
+            if self.fmu or self.node or self.map:
+                raise ConfigError("--fmu, --node and --map are for `beips ctrl fmu`")
         check_choices(self, self._OPTIONS, command_parser(self.add_arguments))
         check_number(self.speed, "--speed", 0.0, 1000.0, lo_open=True)
         check_number(self.timeout, "--timeout", 0.0, lo_open=True, unit="s")

@@ -55,6 +55,8 @@ class RunConfig:
     vessel_dynamics: bool = False     # integrate the hull (1 DOF) instead of prescribing the profile's speed
     faults: str | None = None         # fault scenario file for the plant (docs/faults.md)
     log_epoch: float | None = None    # lockstep CAN log time of sim time 0 (None: the wall-clock start)
+    fmu: tuple = ()                   # "NODE=FILE.fmu": that controller node is the FMU (beips ctrl fmu)
+    fmu_map: tuple = ()               # "NODE=MAP.toml": its signal <-> FMU variable map
     config_file: str | None = None    # the --config file the options came from (copied into the record)
     progress: bool = True
     rt_priority: int = NODE_RT_PRIORITY
@@ -87,6 +89,11 @@ class RunConfig:
                             "MDF4, needs the mdf extra); default blf,log")
         p.add_argument("--faults", default=None, metavar="FILE",
                        help="fault scenario for the plant (JSON or TOML, timed events; docs/faults.md)")
+        p.add_argument("--fmu", nargs="*", default=[], metavar="NODE=FILE.fmu",
+                       help="run these controller nodes as co-simulation FMUs (`beips ctrl fmu`, needs the fmi "
+                            "extra), e.g. DRV1_CTRL=drive.fmu")
+        p.add_argument("--fmu-map", nargs="*", default=[], metavar="NODE=MAP.toml",
+                       help="the signal <-> FMU variable map of an --fmu node (default: by name)")
         p.add_argument("--log-epoch", type=float, default=None, metavar="UNIX_S",
                        help="lockstep: the CAN log's time of sim time 0 (default: the run's wall-clock start, whole "
                             "seconds); the same value gives byte-identical logs of two runs; 0: sim time")
@@ -111,6 +118,7 @@ class RunConfig:
     def from_args(cls, args) -> "RunConfig":
         """The configuration of parsed `beips run` options, validated (ConfigError)."""
         cfg = cls(**fields_from_args(args, cls._OPTIONS, cls._FLAGS), external=tuple(args.external),
+                  fmu=tuple(args.fmu), fmu_map=tuple(args.fmu_map),
                   rt_priority=NODE_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
                   config_file=getattr(args, "config", None))
         cfg.validate()
@@ -121,6 +129,7 @@ class RunConfig:
         """Every check of the values, the plant's included; ConfigError (one line) on the first that fails."""
         check_choices(self, self._OPTIONS, command_parser(self.add_arguments))
         check_number(self.rate, "--rate", 1.0, 10000.0, unit="Hz")
+        self.fmu_nodes()
         if not 0 <= self.rt_priority <= 99:
             raise ConfigError(f"--rt-priority {self.rt_priority} outside 0..99")
         self.plant_config(self.bus or "zenoh:bench", Path(self.record or ".")).validate()
@@ -137,10 +146,35 @@ class RunConfig:
             dynamics="1dof" if self.vessel_dynamics else DEFAULT_DYNAMICS,
             rt_priority=self.rt_priority, wait_log_s=wait_log_s, print_summary=False)
 
+    def fmu_nodes(self) -> dict[str, tuple[str, str | None]]:
+        """node -> (FMU file, map file or None) of `--fmu` / `--fmu-map` (absolute paths); ConfigError."""
+        from rt.timing.lockstep import CONTROLLER_NODES
+
+        def pairs(items, opt):
+            out = {}
+            for item in items:
+                node, eq, path = str(item).partition("=")
+                if not eq or node not in CONTROLLER_NODES or not path:
+                    raise ConfigError(f"{opt} {item!r}: expected NODE=FILE with NODE one of {', '.join(CONTROLLER_NODES)}")
+                if not Path(path).is_file():
+                    raise ConfigError(f"{opt} {item!r}: no such file {path!r}")
+                out[node] = str(Path(path).resolve())
+            return out
+        fmus, maps = pairs(self.fmu, "--fmu"), pairs(self.fmu_map, "--fmu-map")
+        if set(maps) - set(fmus):
+            raise ConfigError(f"--fmu-map for {', '.join(sorted(set(maps) - set(fmus)))} without --fmu")
+        if set(fmus) & set(self.external):
+            raise ConfigError(f"{', '.join(sorted(set(fmus) & set(self.external)))}: --fmu or --external, not both")
+        return {n: (f, maps.get(n)) for n, f in fmus.items()}
+
     def ctrl_config(self, spec: registry.ControllerSpec, bus: str):
-        """The process of a built-in controller of this run (rt/nodes/ctrl_config.py)."""
-        return spec.ctrl_config(bus=bus, mode=self.mode, speed=self.speed, quiet=True, rt_priority=self.rt_priority,
-                                **({"params": self.params} if self.params else {}))
+        """The process of a controller of this run (rt/nodes/ctrl_config.py): built-in, or an --fmu."""
+        opts = dict(bus=bus, mode=self.mode, speed=self.speed, quiet=True, rt_priority=self.rt_priority)
+        fmu = self.fmu_nodes().get(spec.node)
+        if fmu is not None:
+            from rt.nodes.ctrl_config import CtrlConfig
+            return CtrlConfig(kind="fmu", fmu=fmu[0], node=spec.node, map=fmu[1], **opts)
+        return spec.ctrl_config(**opts, **({"params": self.params} if self.params else {}))
 
 
 PLANT_TAG = "PLANT"

@@ -1,0 +1,45 @@
+"""`beips fmu info`: what a co-simulation FMU offers, to write the map of `beips ctrl fmu`."""
+from __future__ import annotations
+
+import json
+import sys
+
+HELP = "list an FMU's FMI version, kinds and variables (for `beips ctrl fmu --map`)"
+DESCRIPTION = """\
+Read an FMU's modelDescription.xml (with fmpy, the fmi extra) and list its FMI version, whether it offers
+co-simulation (a controller node needs it), its fixed step if any, and every variable with causality,
+type, unit and start value: the inputs are what `beips ctrl fmu` feeds from received signals, the outputs
+what it encodes into the node's command (docs/ecu.md "An FMU as the ECU").
+
+examples:
+  beips fmu info drive_speed.fmu
+  beips fmu info drive_speed.fmu --json
+"""
+
+
+def add_arguments(p) -> None:
+    sub = p.add_subparsers(dest="op", metavar="OP", required=True)
+    i = sub.add_parser("info", help="list the FMU's variables")
+    i.add_argument("file", metavar="FILE.fmu")
+    i.add_argument("--json", action="store_true", help="print it as JSON")
+
+
+def run(args) -> int:
+    from rt.nodes.fmu import FmuError, info
+    try:
+        d = info(args.file)
+    except FmuError as exc:
+        print(f"beips fmu: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(d, indent=2, default=str))
+        return 0
+    kinds = [k for k, on in (("co-simulation", d["co_simulation"]), ("model exchange", d["model_exchange"])) if on]
+    print(f"{d['file']}: {d['model']}, FMI {d['fmi_version']}, {' + '.join(kinds) or 'no interface'}"
+          + (f", step {d['step_size']:g} s" if d["step_size"] else ""))
+    rows = [v for v in d["variables"] if v["causality"] in ("input", "output", "parameter")]
+    for v in rows:
+        print(f"  {v['causality']:<9} {v['type']:<8} {v['name']:<24} {v['unit'] or '-':<6} "
+              f"start {v['start'] if v['start'] is not None else '-'}")
+    print(f"{len(rows)} of {len(d['variables'])} variables (inputs, outputs, parameters)")
+    return 0

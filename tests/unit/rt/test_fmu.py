@@ -1,0 +1,107 @@
+"""FMUs as controller nodes (rt/nodes/fmu.py): a drive speed controller built as an FMI 2.0 co-simulation
+FMU with pythonfmu (tests/fmus/drive_speed.py: the bench's own controllers.drive behind FMI variables)
+plays DRV1_CTRL. Where the algorithm is the same the run must be the same: the in-process lockstep
+bench with the FMU as drive 1 gives the energies and commands of the bench with the built-in drive 1."""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from rt.nodes.fmu import FmuAdapter, FmuError
+from rt.run.inprocess import InProcessBench
+
+pytest.importorskip("fmpy", reason="the fmi extra (pip install -e '.[fmi]')")
+pytest.importorskip("pythonfmu", reason="the fmi extra (pip install -e '.[fmi]')")
+
+HERE = Path(__file__).resolve().parents[2] / "fmus"
+MAP = HERE / "drive_speed_map.toml"
+SECONDS = 3.0
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory) -> Path:
+    from pythonfmu.builder import FmuBuilder
+    out = tmp_path_factory.mktemp("fmu")
+    FmuBuilder.build_FMU(str(HERE / "drive_speed.py"), dest=str(out))
+    return out / "DriveSpeed.fmu"
+
+
+def _run(adapter=None) -> tuple[dict, list]:
+    rig = InProcessBench(profile="LP1", soc0=0.8)
+    if adapter is not None:                    # drive 1 from the FMU, on the node's own bus connection
+        from rt.nodes.controller import ControllerNode
+        _, b = rig.ctrls["DRV1_CTRL"]
+        rig.ctrls["DRV1_CTRL"] = (ControllerNode(adapter, b), b)
+        b.set_filters(None)
+    cmds = []
+    try:
+        for _ in range(int(round(SECONDS / rig.node.dt))):
+            rig.step()
+            c = rig.node.commands.cmds["Drv1_Cmd"].signals
+            cmds.append(None if c is None else (c["IdRef"], c["IqRef"], c["Enable"], c["Mode"]))
+        a = rig.node.acc
+        return {"shaft": [sum(a.motor_shaft[p][j] for p in a.motor_shaft) for j in (0, 1)],
+                "battery": sum(a.battery_out.values()), "timeouts": rig.node.faults["timeouts"]}, cmds
+    finally:
+        rig.close()
+
+
+def test_the_fmu_drive_controller_gives_the_built_in_run(fmu):
+    builtin, cmds_builtin = _run()
+    adapter = FmuAdapter(fmu, "DRV1_CTRL", mapping=MAP)
+    try:
+        assert adapter.inputs == ("Helm_Cmd", "Drv1_Status", "DcBus_Status")
+        got, cmds = _run(adapter)
+    finally:
+        adapter.close()
+    assert got["timeouts"] == 0 and builtin["shaft"][0] > 1e5
+    assert cmds == cmds_builtin                      # every Drv1_Cmd the plant used, bit for bit
+    assert got == builtin
+
+
+def test_fmu_info_lists_the_variables(fmu):
+    r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "info", str(fmu)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "FMI 2.0, co-simulation" in r.stdout
+    for line in ("input     Real     speed_ref_rpm", "output    Integer  Mode"):
+        assert line in r.stdout, r.stdout
+
+
+def _edited(fmu: Path, tmp_path: Path, old: str, new: str) -> Path:
+    out = tmp_path / "edited.fmu"
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(old, new, data.decode(), count=1).encode()
+            zout.writestr(item, data)
+    return out
+
+
+def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
+    with pytest.raises(FmuError, match=r"input\(s\) speed_ref_rpm, speed_rpm, v_dc not fed"):
+        FmuAdapter(fmu, "DRV1_CTRL")                              # no map: its input names are no signals
+    with pytest.raises(FmuError, match="Drv1_Status.Sped"):
+        FmuAdapter(fmu, "DRV1_CTRL", mapping={"inputs": {"speed_ref_rpm": "Helm_Cmd.Drv1SpeedRef",
+                                                         "speed_rpm": "Drv1_Status.Sped", "v_dc": "DcBus_Status.Vdc"}})
+    with pytest.raises(FmuError, match=r"Conv_Cmd\.VdcRef.* set by no FMU output"):
+        FmuAdapter(fmu, "CONV_CTRL", mapping={"inputs": {"speed_ref_rpm": "DcBus_Status.Vdc",
+                                                         "speed_rpm": "DcBus_Status.Vdc", "v_dc": "DcBus_Status.Vdc"}})
+    step = _edited(fmu, tmp_path, "<ModelVariables>",
+                   '<DefaultExperiment startTime="0" stepSize="0.003"/>\n\t<ModelVariables>')
+    with pytest.raises(FmuError, match=r"step size 0.003 s does not divide the node period 0.01 s"):
+        FmuAdapter(step, "DRV1_CTRL", mapping=MAP)
+    me = _edited(fmu, tmp_path, r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="DriveSpeed"/>')
+    with pytest.raises(FmuError, match="model-exchange-only"):
+        FmuAdapter(me, "DRV1_CTRL", mapping=MAP)
+    with pytest.raises(FmuError, match="no such FMU file"):
+        FmuAdapter(tmp_path / "none.fmu", "DRV1_CTRL")
+    r = subprocess.run([sys.executable, "-m", "rt.cli", "ctrl", "fmu", "--fmu", str(fmu), "--node", "DRV1_CTRL",
+                        "--mode", "lockstep", "--bus", "virtual:fmu-refused"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "not fed" in r.stderr and "Traceback" not in r.stderr, r.stderr
