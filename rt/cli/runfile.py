@@ -18,10 +18,9 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import tomllib
 from pathlib import Path
 
-from rt.nodes.config import ConfigError
+from rt.nodes.config import ConfigError, load_toml
 
 PATH_KEYS = frozenset({"params", "faults", "record"})
 NODE_PATH_KEYS = frozenset({"fmu", "fmu-map"})
@@ -75,13 +74,7 @@ def _tokens(key: str, value, opts: dict[str, argparse.Action], base: Path, where
 def file_argv(path: str, parser: argparse.ArgumentParser) -> list[str]:
     """The options of the TOML file `path` as command-line tokens for `parser` (a command's parser)."""
     where = f"--config {path}"
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise ConfigError(f"{where}: cannot read it ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    data = load_toml(path, where)
     opts = _options(parser)
     base = Path(path).resolve().parent
     out: list[str] = []

@@ -31,6 +31,18 @@ class ConfigError(ValueError):
     """A bad configuration value; its message is one line naming the option."""
 
 
+def load_toml(path, where: str, error: type[ValueError] = ConfigError) -> dict:
+    """The TOML file `path` as a dict; `error` (one line starting with `where`) if it cannot be read."""
+    import tomllib
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except OSError as exc:
+        raise error(f"{where}: cannot read it ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{where}: not valid TOML ({exc})") from None
+
+
 Options = tuple[tuple[str, str], ...]                 # (field, --option)
 Flags = tuple[tuple[str, str, bool], ...]             # (field, --flag, field value when given)
 

@@ -26,13 +26,13 @@ from __future__ import annotations
 import math
 import shutil
 import tempfile
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rt.frames import database
 from rt.nodes.adapters import Adapter
+from rt.nodes.config import load_toml
 
 FMI_VERSIONS = ("2.0", "3.0")
 
@@ -151,13 +151,7 @@ class FmuAdapter(Adapter):
 
     def _map(self, mapping):
         if isinstance(mapping, (str, Path)):
-            try:
-                with open(mapping, "rb") as f:
-                    mapping = tomllib.load(f)
-            except OSError as exc:
-                raise FmuError(f"--map {mapping}: cannot read it ({exc.strerror})") from None
-            except tomllib.TOMLDecodeError as exc:
-                raise FmuError(f"--map {mapping}: not valid TOML ({exc})") from None
+            mapping = load_toml(mapping, f"--map {mapping}", FmuError)
         commands = {n: self.db.get_message_by_name(n) for n in self.commands}
         fmu_in = [v for v in self.vars.values() if v.causality == "input"]
         fmu_out = {v.name: v for v in self.vars.values() if v.causality == "output"}
