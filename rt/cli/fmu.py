@@ -4,16 +4,22 @@ from __future__ import annotations
 import json
 import sys
 
-HELP = "list an FMU's FMI version, kinds and variables (for `beips ctrl fmu --map`)"
+HELP = "list an FMU's variables (for `beips ctrl fmu --map`), or export the plant as an FMU"
 DESCRIPTION = """\
 Read an FMU's modelDescription.xml (with fmpy, the fmi extra) and list its FMI version, whether it offers
 co-simulation (a controller node needs it), its fixed step if any, and every variable with causality,
 type, unit and start value: the inputs are what `beips ctrl fmu` feeds from received signals, the outputs
 what it encodes into the node's command (docs/ecu.md "An FMU as the ECU").
 
+`beips fmu export` packages the plant as an FMI 2.0 co-simulation FMU (pythonfmu): inputs are the
+controllers' command signals ("Drv1_Cmd.IqRef", ...), outputs the plant's status signals as the bus would
+carry them and the run's energies ("Energy.transit_kWh", ...); the profile, initial SOC and parameter
+overlay are fixed at export. The FMU runs where a Python with beips-hil and pythonfmu is installed.
+
 examples:
   beips fmu info drive_speed.fmu
   beips fmu info drive_speed.fmu --json
+  beips fmu export --out klitsa_plant.fmu --profile LP1 --soc0 0.9 --params mine.toml
 """
 
 
@@ -22,9 +28,19 @@ def add_arguments(p) -> None:
     i = sub.add_parser("info", help="list the FMU's variables")
     i.add_argument("file", metavar="FILE.fmu")
     i.add_argument("--json", action="store_true", help="print it as JSON")
+    e = sub.add_parser("export", help="package the plant as a co-simulation FMU")
+    e.add_argument("--out", required=True, metavar="FILE.fmu")
+    e.add_argument("--profile", default="LP1", help="load profile the plant FMU runs (default LP1)")
+    e.add_argument("--soc0", type=float, default=1.0, help="initial state of charge, 0..1 (default 1.0)")
+    e.add_argument("--params", default=None, metavar="FILE.toml", help="parameter overlay (docs/parameters.md)")
 
 
 def run(args) -> int:
+    if args.op == "export":
+        from rt.run.fmu_export import export_plant
+        path = export_plant(args.out, profile=args.profile, soc0=args.soc0, params=args.params)  # ConfigError: exit 2
+        print(f"wrote {path}")
+        return 0
     from rt.nodes.fmu import FmuError, info
     try:
         d = info(args.file)
