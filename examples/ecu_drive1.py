@@ -13,7 +13,8 @@ What it does (docs/lockstep.md):
   * on each SimClock: a speed PI with a q-axis-only current reference (Id = 0: below base speed MTPA of
     this motor is close to it), then Drv1_Cmd (alive counter + CRC-8/SAE-J1850) and Drv1Ctrl_Ack;
   * sends its last acknowledge again when a Plant_Sync names it in AckMissing;
-  * exits when no frame has come for 15 s after the start (the plant has finished).
+  * exits when no frame has come for --idle seconds (default 120: a plant on a loaded machine, or in an
+    emulated VM while the other nodes start, can be silent for tens of seconds) - the plant has finished.
 """
 import argparse
 import math
@@ -28,6 +29,7 @@ ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
 ap.add_argument("--dbc", default="dbc", help="directory of klitsa_daq.dbc and beips_hil.dbc")
 ap.add_argument("--interface", default="zenoh", help="python-can interface (zenoh, socketcan, pcan, ...)")
 ap.add_argument("--channel", default="bench")
+ap.add_argument("--idle", type=float, default=120.0, help="exit after this many seconds without a frame")
 ap.add_argument("--connect", action="append", default=None, help="zenoh: endpoint to connect to")
 ap.add_argument("--tag", default=None,
                 help="zenoh: publish under this source tag - DRV1_CTRL on `beips run`'s bus, which takes a "
@@ -78,7 +80,7 @@ kt = 1.5 * 12 * 0.18                   # N m/A = 1.5 x pole pairs x flux linkage
 joined, last_ack, last_step = False, None, None
 start = last = time.monotonic()
 next_hello = start
-while time.monotonic() - last < (15.0 if last_step is not None else 300.0):
+while time.monotonic() - last < (args.idle if last_step is not None else max(args.idle, 300.0)):
     if not joined and last_step is None and time.monotonic() >= next_hello:
         bus.send(frame("Drv1Ctrl_Hello", {"Protocol": 2, "SwMajor": 1, "SwMinor": 0, "DbcHash": DBC_HASH}))
         next_hello = time.monotonic() + 0.5
