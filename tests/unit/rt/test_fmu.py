@@ -64,6 +64,47 @@ def test_the_fmu_drive_controller_gives_the_built_in_run(fmu):
     assert got == builtin
 
 
+@pytest.fixture(scope="module")
+def charge_fmu(tmp_path_factory) -> Path:
+    from pythonfmu.builder import FmuBuilder
+    out = tmp_path_factory.mktemp("chgfmu")
+    FmuBuilder.build_FMU(str(HERE / "charge_cccv.py"), dest=str(out))
+    return out / "ChargeCCCV.fmu"
+
+
+def test_the_fmu_charge_controller_gives_the_built_in_charge(charge_fmu, tmp_path):
+    """Mapped by name (no map file), stepped at Chg_Cmd's 100 ms: through the start of a berth rapid charge
+    the plant receives the built-in controller's Chg_Cmd frames, value for value."""
+    from conftest import write_short_profile
+    prof = str(write_short_profile(tmp_path / "berth.csv", segments=((1630.0, 1700.0),)))
+
+    def run(adapter=None):
+        rig = InProcessBench(profile=prof, soc0=0.8)
+        if adapter is not None:
+            from rt.nodes.controller import ControllerNode
+            _, b = rig.ctrls["CHG_CTRL"]
+            rig.ctrls["CHG_CTRL"] = (ControllerNode(adapter, b), b)
+            b.set_filters(None)
+        seen = []
+        try:
+            for _ in range(3000):                       # 30 s: shore connected, contactor, CC
+                rig.step()
+                c = rig.node.commands.cmds["Chg_Cmd"].signals
+                seen.append(None if c is None else tuple(c[k] for k in ("IRef", "VLim", "ContactorReq", "Mode")))
+            return seen, rig.node.acc.charge_in
+        finally:
+            rig.close()
+    want, charged = run()
+    adapter = FmuAdapter(charge_fmu, "CHG_CTRL")
+    try:
+        assert set(adapter.in_map.values()) >= {"Batt_Status.Vbatt", "Helm_ShoreCmd.ChargeModeReq"}
+        got, charged_fmu = run(adapter)
+    finally:
+        adapter.close()
+    assert charged > 1e6 and any(c and c[3] == 1 for c in want)       # a CC charge took place
+    assert got == want and charged_fmu == charged
+
+
 def test_fmu_info_lists_the_variables(fmu):
     r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "info", str(fmu)], capture_output=True, text=True,
                        timeout=120)
