@@ -18,6 +18,7 @@ What it does (docs/lockstep.md):
 """
 import argparse
 import math
+import sys
 import time
 import zlib
 from pathlib import Path
@@ -110,4 +111,6 @@ while time.monotonic() - last < (args.idle if last_step is not None else max(arg
         bus.send(frame("Drv1_Cmd", {"IdRef": 0.0, "IqRef": torque / kt, "Enable": 1, "Mode": 2}))
         last_ack, last_step = {"StepIndex": k, "Fault": 0, "Overrun": 0}, k
         bus.send(frame("Drv1Ctrl_Ack", last_ack))
+print(f"ecu_drive1: no frame for {time.monotonic() - last:.0f} s after step {last_step}: the plant has finished",
+      file=sys.stderr)
 bus.shutdown()
