@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        if getattr(args, "config", None):
+        if getattr(args, "_options_file", False) and args.config:     # commands whose --config holds options
             args = _with_config_file(parser, argv, args)
         check_numbers(parser, args)
         return int(args._run(args) or 0)

@@ -27,6 +27,7 @@ def add_arguments(p) -> None:
                    help="take the options from this TOML file (keys = option names, e.g. profile = \"LP2\", "
                         "external = [\"DRV1_CTRL\"]; paths relative to the file); options given here win. A "
                         "copy lands in the record as run_config.toml (docs/running.md)")
+    p.set_defaults(_options_file=True)           # rt/cli/__init__.py reads --config as options (rt/cli/runfile.py)
     RunConfig.add_arguments(p)
 
 
