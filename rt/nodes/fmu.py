@@ -65,12 +65,26 @@ def _unit(v) -> str:
     return str(u or "")
 
 
+def _fmi_version(p: Path) -> str | None:
+    """The fmiVersion attribute of an FMU's modelDescription.xml (None if it cannot be read)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    try:
+        with zipfile.ZipFile(p) as z:
+            return ET.fromstring(z.read("modelDescription.xml")).get("fmiVersion")
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return None
+
+
 def read_fmu(path: str | Path):
     """(model description, variables by name) of an FMU file; FmuError if it is not one."""
     fmpy = _fmpy()
     p = Path(path)
     if not p.is_file():
         raise FmuError(f"{p}: no such FMU file")
+    version = _fmi_version(p)
+    if version is not None and version not in FMI_VERSIONS:
+        raise FmuError(f"{p}: FMI {version}; the bench runs FMI {' and '.join(FMI_VERSIONS)} co-simulation FMUs")
     try:
         md = fmpy.read_model_description(str(p))
     except Exception as exc:           # a zip without modelDescription.xml, bad XML: say which file and why

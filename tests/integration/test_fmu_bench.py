@@ -27,10 +27,10 @@ def fmu(tmp_path_factory) -> Path:
     return out / "DriveSpeed.fmu"
 
 
-def _run(rec: Path, profile: Path, *args: str, check: bool = True) -> dict:
+def _run(rec: Path, profile, *args: str, check: bool = True, timeout: float = 300) -> dict:
     r = subprocess.run([sys.executable, "-m", "rt.cli", "run", "--profile", str(profile), "--record", str(rec),
                         "--no-telemetry", "--no-progress", *args], cwd=REPO, capture_output=True, text=True,
-                       timeout=300)
+                       timeout=timeout)
     logs = "".join(f"\n--- {p.name}\n{p.read_text()[-1500:]}" for p in sorted(rec.glob("*.log")) if p.name != "can.log")
     assert r.returncode == 0 or not check, r.stdout[:1500] + r.stderr[-2000:] + logs
     return json.loads((rec / "summary.json").read_text())
@@ -65,3 +65,14 @@ def test_bad_fmu_options_are_refused_before_anything_starts(tmp_path):
         r = subprocess.run([sys.executable, "-m", "rt.cli", "run", *args], cwd=tmp_path, capture_output=True,
                            text=True, timeout=120)
         assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+
+
+@pytest.mark.long
+def test_fmu_drive_takes_drive1_through_lp1(fmu, tmp_path):
+    """The issue's figure: the whole LP1 crossing and berth charge with the FMU as drive 1, in lockstep: the
+    CAN log is byte-identical to the built-in run's (about 15 minutes for the two runs)."""
+    fmu_args = ("--fmu", f"DRV1_CTRL={fmu}", "--fmu-map", f"DRV1_CTRL={FMUS / 'drive_speed_map.toml'}")
+    s = _run(tmp_path / "fmu", "LP1", "--log-epoch", EPOCH, *fmu_args, timeout=1800)
+    _run(tmp_path / "builtin", "LP1", "--log-epoch", EPOCH, timeout=1800)
+    assert s["exit"] == "completed" and s["phase_complete"]["berth"], s["exit"]
+    assert (tmp_path / "fmu" / "can.log").read_bytes() == (tmp_path / "builtin" / "can.log").read_bytes()

@@ -141,6 +141,9 @@ def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
     me = _edited(fmu, tmp_path, r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="DriveSpeed"/>')
     with pytest.raises(FmuError, match="model-exchange-only"):
         FmuAdapter(me, "DRV1_CTRL", mapping=MAP)
+    v1 = _edited(fmu, tmp_path, 'fmiVersion="2.0"', 'fmiVersion="1.0"')
+    with pytest.raises(FmuError, match="FMI 1.0; the bench runs FMI 2.0 and 3.0"):
+        FmuAdapter(v1, "DRV1_CTRL", mapping=MAP)
     with pytest.raises(FmuError, match="no such FMU file"):
         FmuAdapter(tmp_path / "none.fmu", "DRV1_CTRL")
     r = subprocess.run([sys.executable, "-m", "rt.cli", "ctrl", "fmu", "--fmu", str(fmu), "--node", "DRV1_CTRL",
