@@ -16,7 +16,7 @@ from helpers_proc import Child, free_port
 
 pytestmark = pytest.mark.socketcan
 # a Python process starts in a few seconds here, in tens of seconds in the emulated VM beside other work
-START_S = 120.0 if os.environ.get("VCAN_VM") == "1" else 30.0
+START_S = 300.0 if os.environ.get("VCAN_VM") == "1" else 30.0   # a bound: TCG beside other work is slow
 
 
 def _vcan0_or_skip():
