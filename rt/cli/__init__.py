@@ -29,9 +29,12 @@ COMMANDS = {
     "router": "rt.cli.router",
     "fault": "rt.cli.fault",
     "helm": "rt.cli.helm",
+    "param": "rt.cli.param",
     "dbc": "rt.cli.dbc",
     "export": "rt.cli.export",
     "fmu": "rt.cli.fmu",
+    "replay": "rt.cli.replay",
+    "sweep": "rt.cli.sweep",
 }
 
 
