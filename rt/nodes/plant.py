@@ -44,6 +44,7 @@ from rt.nodes import plant_report
 from rt.nodes.accounting import PhaseAccumulator, accumulate
 from rt.nodes.commands import CHARGE_MODE_NAMES, CommandSupervisor
 from rt.nodes.identity import SenderCheck
+from rt.nodes.live_params import LiveParams
 from rt.nodes.monitors import FAULT_LOG_MAX, PlantMonitors
 from rt.nodes.plant_config import PlantNodeConfig
 from rt.nodes.plant_lockstep import AckWait, Join, Lanes, Stopped
@@ -106,6 +107,7 @@ class PlantNode:
         lock = cfg.mode == "lockstep"
         self.frames = FrameFanout(lambda: self.t)
         self.recorder, self.logstream = self._open_sinks(lock)
+        self.live = LiveParams.for_node(self)   # `beips param` (rt/nodes/live_params.py)
         self._tap: Tap | None = None
         self.loop = None
         self.rt_report = None                   # real-time mode: what realtime_context applied/refused
@@ -153,12 +155,14 @@ class PlantNode:
             self._tap = self.frames.add(Tap(self.frames, fn), first=True)
 
     def enable_control(self):
-        """Answer `beips fault` commands on beips/control/<channel>/faults (Zenoh buses only)."""
+        """Answer `beips fault`, `beips helm`, `beips param` on beips/control/<channel>/faults (Zenoh buses only)."""
         if self.control is not None or not hasattr(self.bus, "_shared"):
             return self.control
         from rt.nodes.faults import ControlServer
-        self.control = ControlServer(self.bus, self.fault_injector(),
-                                     handlers={"helm": lambda cmd: self.commands.helm_command(cmd, self.codec, self.t)})
+        helm = self.commands.helm_command
+        self.control = ControlServer(self.bus, self.fault_injector(), handlers={
+            "helm": lambda cmd: self.live.note_helm(cmd, helm(cmd, self.codec, self.t), self.t),
+            "param": lambda cmd: self.live.command(cmd, self.t)})
         return self.control
 
     def fault_injector(self):
@@ -242,12 +246,13 @@ class PlantNode:
         """The supervised commands, the profile's scenario inputs and the injected plant faults into
         the plant inputs."""
         inp, s = self.inp, self.sample
+        self.live.apply_pending(self.t)
         self.commands.apply(inp, self.t, s, self.plant.out.battery)
         mode = self.commands.chg_mode
         if mode != self._charge_mode_last:
             self.acc.charge_modes.append((round(self.t, 2), CHARGE_MODE_NAMES.get(mode, "?")))
             self._charge_mode_last = mode
-        inp.hotel_ac_w = s.hotel_kw * 1e3
+        inp.hotel_ac_w = s.hotel_kw * 1e3 * self.live.hotel_scale
         inp.prescribed_speed = s.surge_u_m_s
         inp.berth = s.berth
         if self.injector is not None:
