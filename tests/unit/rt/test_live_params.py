@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -146,3 +147,10 @@ def test_cli_refuses_before_connecting(capsys, argv, words):
     rc = main(["param", "--wait", "0", "--bus-control", "tcp/127.0.0.1:9", *argv])
     err = capsys.readouterr().err
     assert rc == 2 and all(w in err for w in words) and len(err.splitlines()) == 1, err
+
+
+def test_the_manual_lists_every_live_key_with_its_range():
+    text = (Path(__file__).resolve().parents[3] / "docs" / "running.md").read_text()
+    rows = {ln.split("|")[1].strip().strip("`"): ln.split("|")[3].strip() for ln in text.splitlines()
+            if ln.startswith("| `")}
+    assert {k: rows.get(k) for k in LIVE} == {k: e.range_text() for k, e in LIVE.items()}
