@@ -226,3 +226,31 @@ def test_sigterm_leaves_no_process(tmp_path):
     left = subprocess.run(["pgrep", "-f", str(rec)], capture_output=True, text=True).stdout.split()
     assert left == [], f"processes left behind: {left}"
     assert len(list(can.LogReader(str(rec / "can.log")))) > 100
+
+
+def test_replay_of_the_bench_log_reproduces_its_energies(sil_run, tmp_path):
+    """`beips replay` of the bench's own DAQ frames with its vessel speed written as the GPS track (NMEA):
+    the plant's accounting of the run (motor shaft energy per phase, phase times, minimum SOC) is what the
+    replay must find again - from the logged engine speeds, thruster positions and the track alone. The
+    logged energy (DAQ engine torque x speed, 20 ft-lb and 0.25 rpm steps) is an independent integration of
+    the same quantity."""
+    from rt.run.replay import run_replay
+    from rt.run.replay.gps import bench_track
+    s, _, rec, _ = sil_run
+    track = bench_track(rec / "can.log", tmp_path / "track.nmea")
+    res = run_replay(rec / "can.blf", track, out_dir=tmp_path / "replay", soc0=SOC0, dt=0.05)
+    r = res.summary
+    assert r["log"]["other_layout_frames"] > 0 and r["log"]["messages"]["Eng1_Signals"]["frames"] > 3000
+    assert all(h["gaps"] == 0 and h["wrong_dlc"] == 0 for h in r["log"]["messages"].values())
+    detected = {}
+    for p in r["phases"]:
+        detected[p["phase"]] = detected.get(p["phase"], 0.0) + p["end_s"] - p["start_s"] + 0.1
+    for ph in ("transit", "manoeuvring", "berth"):
+        assert detected[ph] == pytest.approx(s["phase_time_s"][ph], abs=2.0), (ph, detected, s["phase_time_s"])
+        e = r["comparison"]["energy"][ph]
+        known = s["energy_kwh"][ph]
+        assert e["predicted_kwh"] == pytest.approx(known, rel=0.03), (ph, e, known)
+        assert e["logged_kwh"] == pytest.approx(known, rel=0.03), (ph, e, known)
+    assert r["comparison"]["instantaneous"]["transit"][0]["mean"] < 0.05
+    assert r["battery_electric"]["soc"]["min"] == pytest.approx(s["soc"]["min"], abs=0.003)
+    assert {p.name for p in res.files} >= {"summary.json", "report.md", "replay_power.png"}
