@@ -223,6 +223,7 @@ class LiveParams:
         self.events_path = Path(events_path) if events_path is not None else None
         self.can_time = can_time or (lambda t: time.time())
         self.values = {k: float(base_value(params, k)) for k in LIVE}
+        self.base = dict(self.values)           # as the run started
         self.sources = {k: (SCENARIO[k][1] if k in SCENARIO else params.source(k)) for k in LIVE}
         self.hotel_scale = self.values["hotel.load_scale"]
         self.pending: dict[str, float] = {}
@@ -255,6 +256,10 @@ class LiveParams:
             merged = {**self.values, **self.pending}
             checked = {k: check(k, v, base_value(self.params, k)) for k, v in changes.items()}
             merged.update(checked)
+            for k in checked:                   # refused now, not at the step, if plant/ renamed an attribute
+                for w in LIVE[k].writes:
+                    if not w.startswith("PlantIn."):
+                        _attr(self.plant, w)
             for lo, hi, strict in ORDERED:
                 if merged[lo] > merged[hi] or (strict and merged[lo] == merged[hi]):
                     raise LiveParamError(f"{lo} = {merged[lo]:g} must be {'below' if strict else 'at most'} "
@@ -286,13 +291,22 @@ class LiveParams:
         values = {**self.values, **changes}
         for key, v in changes.items():
             e = LIVE[key]
-            if e.apply is not None:
-                e.apply(self.plant, v, values)
+            try:
+                if e.apply is not None:
+                    e.apply(self.plant, v, values)
+            except LiveParamError as exc:       # checked at submit; the step goes on whatever happens
+                self.log.append(f"t={t:.2f} param set {key}={v:g} not applied: {exc}")
+                continue
             old, self.values[key] = self.values[key], v
             src = LIVE_SOURCE.format(t=t)
             self.sources[key] = src
-            self.params.changes[key] = {"value": v, "base": self.params.changes.get(key, {}).get(
-                "base", base_value(self.params, key)), "source": src}
+            if key not in SCENARIO:             # the parameter set the run reports says so too
+                sec, _, name = key.partition(".")
+                section = getattr(self.params, sec)
+                section._values[name] = v       # noqa: SLF001 - read-only to everyone else
+                section.sources[name] = src
+            base = self.params.changes.get(key, {}).get("base", self.base[key])    # an overlay's base stays
+            self.params.changes[key] = {"value": v, "base": base, "source": src}
             self.log.append(f"t={t:.2f} param set {key}={v:g} (was {old:g}; control key)")
             self.event(t, {"kind": "param", "key": key, "value": v, "old": old, "unit": unit(key)})
         self.hotel_scale = self.values["hotel.load_scale"]

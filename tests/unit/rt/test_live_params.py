@@ -63,7 +63,8 @@ def test_higher_hotel_load_raises_the_dc_hotel_power_by_delta_over_eta():
     from rt.bus.urls import open_bus
     from rt.nodes.plant import PlantNode
     from rt.nodes.plant_config import PlantNodeConfig
-    node = PlantNode(open_bus("virtual:live-hotel"), PlantNodeConfig(mode="realtime", progress=False, control=False))
+    bus = open_bus("virtual:live-hotel")
+    node = PlantNode(bus, PlantNodeConfig(mode="realtime", progress=False, control=False))
     try:
         node.apply_commands()
         node.physics_step()
@@ -82,8 +83,10 @@ def test_higher_hotel_load_raises_the_dc_hotel_power_by_delta_over_eta():
         assert ch["hotel.load_scale"]["value"] == 2 and ch["hotel.load_scale"]["base"] == 1
         assert ch["hotel.eta_islanding"]["source"].startswith("live: beips param set at t = ")
         assert any("param set hotel.load_scale=2 (was 1" in line for line in node.fault_log)
+        assert ch["hotel.eta_islanding"]["base"] == 0.93 and node.params.hotel.eta_islanding == 0.8
     finally:
         node.close()
+        bus.shutdown()
 
 
 def test_converter_rating_current_and_drive_limits_reach_the_models():
