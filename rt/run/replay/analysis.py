@@ -48,7 +48,16 @@ def compare(info, series: dict, *, skip_start_s: float = 10.0, min_power_kw: flo
             rows.append({"samples": int(use.sum()), "omitted": int(sel.sum() - use.sum()),
                          "mean": round(float(e.mean()), 4), "max": round(float(e.max()), 4)})
         inst[ph] = rows
-    return {"energy": energy, "instantaneous": inst,
+    per_crossing = []
+    for c in np.unique(g["crossing"]):
+        row = {"crossing": int(c)}
+        for ph in PHASES:
+            sel = (g["crossing"] == c) & (phase == ph)
+            if sel.any():
+                row[ph] = {"logged_kwh": round(float((p_exp[0][sel] + p_exp[1][sel]).sum() * dt / 3600.0), 3),
+                           "predicted_kwh": round(float((p_mod[0][sel] + p_mod[1][sel]).sum() * dt / 3600.0), 3)}
+        per_crossing.append(row)
+    return {"energy": energy, "instantaneous": inst, "crossings": per_crossing,
             "settings": {"skip_start_s": skip_start_s, "min_power_kw": min_power_kw, "grid_s": dt}}
 
 

@@ -168,7 +168,7 @@ def build_profile(log, track=None, *, params, name: str = "replay", charge: int 
     p_exp = [eng[j] * 2 * math.pi / 60 * _on_grid(s, f"Eng{j + 1}_Signals.Eng{j + 1}_Trq", grid_abs, default=0.0) * FTLB_NM / 1e3
              for j in (0, 1)]
     info.grid = {"t_s": t_rel, "phase": phase, "p_exp_kw_1": p_exp[0], "p_exp_kw_2": p_exp[1],
-                 "eng_rpm_1": eng[0], "eng_rpm_2": eng[1], "speed_m_s": speed}
+                 "eng_rpm_1": eng[0], "eng_rpm_2": eng[1], "speed_m_s": speed, "crossing": crossing}
     return prof, info
 
 

@@ -69,6 +69,13 @@ def markdown(s: dict) -> str:
             lines.append(f"| {ph} | {e['time_s']:.0f} | {e['logged_kwh']:.2f} | {e['predicted_kwh']:.2f} | "
                          f"{_pct(e['rel_error'])} | {_pct(e['per_motor'][0]['rel_error'])} | "
                          f"{_pct(e['per_motor'][1]['rel_error'])} |")
+    if len(cmp["crossings"]) > 1:
+        lines += ["", "Per crossing (logged / predicted kWh):", "", "| crossing | " + " | ".join(PHASES) + " |",
+                  "|---:|" + "---:|" * len(PHASES)]
+        for row in cmp["crossings"]:
+            cells = [f"{row[ph]['logged_kwh']:.2f} / {row[ph]['predicted_kwh']:.2f}" if ph in row else "-"
+                     for ph in PHASES]
+            lines.append(f"| {row['crossing']} | " + " | ".join(cells) + " |")
     st = cmp["settings"]
     lines += ["", "## Instantaneous relative error (thesis eq. 7-1, Table 32 form)", "",
               f"Samples every {st['grid_s']:g} s; left out: the first {st['skip_start_s']:g} s and samples with "

@@ -33,11 +33,13 @@ def frames(seconds=60.0, *, rpm=1200.0, trq_ftlb=1000.0, az=180.0, hotel_kw=12.0
         t = k * 0.1
         if any(a <= t < b for a, b in drop):
             continue
+        n_t = rpm(t) if callable(rpm) else rpm
+        a_t = az(t) if callable(az) else az
         sig = {
-            "Eng1_Signals": {"Eng1_Speed": rpm, "Eng1_Load": 40, "Eng1_Trq": trq_ftlb, "Eng1_Throt": 50},
-            "Eng2_Signals": {"Eng2_Speed": rpm, "Eng2_Load": 40, "Eng2_Trq": trq_ftlb, "Eng2_Throt": 50},
-            "Thrust1_Signals": {"Thrst_Pos_Ref": az, "Thrst_Pos_Act": az, "Thrst_Per": 50, "Prop_Spd": 60, "Clutch_Ena": 1},
-            "Thrust2_Signals": {"Thrst_Pos_Ref": az, "Thrst_Pos_Act": az, "Thrst_Per": 50, "Prop_Spd": 60, "Clutch_Ena": 1},
+            "Eng1_Signals": {"Eng1_Speed": n_t, "Eng1_Load": 40, "Eng1_Trq": trq_ftlb, "Eng1_Throt": 50},
+            "Eng2_Signals": {"Eng2_Speed": n_t, "Eng2_Load": 40, "Eng2_Trq": trq_ftlb, "Eng2_Throt": 50},
+            "Thrust1_Signals": {"Thrst_Pos_Ref": a_t, "Thrst_Pos_Act": a_t, "Thrst_Per": 50, "Prop_Spd": 60, "Clutch_Ena": 1},
+            "Thrust2_Signals": {"Thrst_Pos_Ref": a_t, "Thrst_Pos_Act": a_t, "Thrst_Per": 50, "Prop_Spd": 60, "Clutch_Ena": 1},
             "ElecPower_Signals": {"Elec_Pwr_Act": hotel_kw},
         }
         for name, vals in sig.items():
@@ -243,3 +245,32 @@ def test_cli_replays_a_short_log(tmp_path):
     assert total == pytest.approx(expect, rel=0.01)
     assert s["replay"]["dynamics"] == "1dof"
     assert "## Log health" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_a_day_of_two_crossings(tmp_path):
+    """Berth 60 s, crossing one way (thrust toward +x), berth 60 s, back (toward -x), berth: two crossings,
+    opposite directions, per-crossing energies adding up to the per-phase totals."""
+    def rpm(t):
+        return 1300.0 if (60 <= t < 160) or (220 <= t < 320) else 650.0
+    def az(t):
+        return 180.0 if t < 190 else 0.0
+    log = write_log(tmp_path / "day.log", frames(380.0, rpm=rpm, az=az))
+    trk = tmp_path / "gps.csv"
+    rows = ["t_s,speed_m_s"] + [f"{t:.1f},{3.0 if (62 <= t < 158) or (222 <= t < 318) else 0.0}"
+                                for t in np.arange(0, 380, 0.5)]
+    trk.write_text("\n".join(rows) + "\n")
+    from rt.run.replay import run_replay
+    r = run_replay(log, trk, dt=0.05, figures=False).summary
+    berths = [p for p in r["phases"] if p["phase"] == "berth"]
+    assert len(berths) == 3 and max(p["crossing"] for p in r["phases"]) == 2   # a berth ends its crossing
+    cr = r["comparison"]["crossings"]
+    for ph in ("transit", "berth"):
+        total = sum(c[ph]["logged_kwh"] for c in cr if ph in c)
+        assert total == pytest.approx(r["comparison"]["energy"][ph]["logged_kwh"], abs=0.01)
+    from rt.run.replay.profile import build_profile
+    from rt.run.replay.gps import read_track
+    from plant.params import load
+    prof, _ = build_profile(read_daq_log(log), read_track(trk), params=load("klitsa"))
+    u = np.asarray(prof.columns["surge_u_m_s"])
+    t = np.asarray(prof.t)
+    assert u[(t > 100) & (t < 150)].min() > 2.9 and u[(t > 250) & (t < 300)].max() < -2.9
