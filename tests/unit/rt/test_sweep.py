@@ -1,0 +1,165 @@
+"""`beips sweep` pieces without a cluster: the study file (validation, did-you-mean, ranges), the day
+schedule built from one crossing, the LTO cycle-life curve at its sourced point, rainflow counting against
+a count known by construction, the Pareto front, and a failing point recorded instead of raised."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from rt.run.studies import cycle_life
+from rt.run.studies.study import StudyError, load_study
+
+THESIS = Path("/work/shared/seed/000_98a07a0fee4ef281.txt")
+
+
+def _study(tmp_path, axes: str, base: str = 'profile = "LP1"\nuntil = 60', extra: str = "") -> Path:
+    p = tmp_path / "s.toml"
+    p.write_text(f"[base]\n{base}\n[axes]\n{axes}\n{extra}")
+    return p
+
+
+# -- study file -----------------------------------------------------------------------------------
+def test_grid_and_ranges(tmp_path):
+    s = load_study(_study(tmp_path, 'battery.n_parallel = { start = 16, stop = 24, step = 4 }\n'
+                                    '"charger.p_max" = { start = 1.0e6, stop = 2.0e6, num = 3 }\n'
+                                    'damping = ["revised", "linear"]'))
+    assert s.axes["battery.n_parallel"] == [16, 20, 24]
+    assert s.axes["charger.p_max"] == [1.0e6, 1.5e6, 2.0e6]
+    assert len(s.points) == 18
+    assert s.points[0] == {"battery.n_parallel": 16, "charger.p_max": 1.0e6, "damping": "revised"}
+    assert s.points[1]["damping"] == "linear"              # the last axis varies fastest
+    keys = {s.key(p) for p in s.points}
+    assert len(keys) == 18
+    assert load_study(s.path).key(s.points[5]) == s.key(s.points[5])   # stable across loads
+
+
+@pytest.mark.parametrize("axes, msg", [
+    ('"battery.n_paralel" = [16]', "did you mean 'battery.n_parallel'"),
+    ('dampng = ["linear"]', "did you mean 'damping'"),
+    ('"converter.n_converters" = [1, 2]', "not honoured"),
+    ('battery.n_parallel = [16.5]', "whole number"),
+    ('"charger.p_max" = [-1.0]', "> 0"),
+    ('damping = ["quadratic"]', "choose one of revised, linear"),
+    ('"charger.p_max" = { start = 1.0, stop = 2.0 }', "one of num or step"),
+    ('battery.n_parallel = []', "empty list"),
+])
+def test_bad_axes_one_line(tmp_path, axes, msg):
+    with pytest.raises(StudyError, match=msg.replace("(", r"\(")) as ei:
+        load_study(_study(tmp_path, axes))
+    assert "\n" not in str(ei.value)
+
+
+def test_bad_base_and_schedule(tmp_path):
+    with pytest.raises(StudyError, match="did you mean 'until'"):
+        load_study(_study(tmp_path, "damping = ['linear']", base='profile = "LP1"\nuntill = 5'))
+    with pytest.raises(StudyError, match="no profile 'LP9'"):
+        load_study(_study(tmp_path, "damping = ['linear']", base='profile = "LP9"'))
+    with pytest.raises(StudyError, match="already is a day"):
+        load_study(_study(tmp_path, "berth_s = [300]", base='profile = "day"'))
+    with pytest.raises(StudyError, match="no such file"):
+        load_study(_study(tmp_path, "damping = ['linear']", base='log = "nope.log"'))
+
+
+def test_cli_exit_2_one_line(tmp_path, capsys):
+    from rt.cli import main
+    p = _study(tmp_path, '"battery.n_paralel" = [16]')
+    assert main(["sweep", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("beips sweep:") and "did you mean" in err and "\n" not in err
+    assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+    assert main(["sweep", str(_study(tmp_path, "damping = ['linear']")), "--scheduler", "tcp://h:x"]) == 2
+
+
+def test_dry_run_lists_points(tmp_path, capsys):
+    from rt.cli import main
+    p = _study(tmp_path, 'battery.n_parallel = [16, 20]\n"hotel_kw" = [10, 35]')
+    assert main(["sweep", str(p), "--dry-run", "--out", str(tmp_path / "o")]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4 and all("todo" in ln for ln in lines)
+
+
+# -- day schedule ----------------------------------------------------------------------------------
+def test_day_schedule_from_one_crossing():
+    from plant.profiles import load_profile
+    from rt.run.studies.schedule import berth_layout, build_day
+    lp1 = load_profile("LP1")
+    t_arr, t_on, t_off, t_end = berth_layout(lp1)
+    sail = lp1.phase_durations()["transit"] + lp1.phase_durations()["manoeuvring"]
+    day = build_day(lp1, 4, 600.0)
+    assert day.duration == pytest.approx(4 * (sail + 600.0))
+    ph = day.phase_durations()
+    assert ph["berth"] == pytest.approx(4 * 600.0)
+    t, sc = day.array("t_s"), day.array("shore_connected")
+    shore = sum((t[i + 1] - t[i]) for i in range(len(t) - 1) if sc[i] > 0.5)
+    assert shore == pytest.approx(4 * (600.0 - (t_on - t_arr) - (t_end - t_off)))
+    cr = day.array("crossing")
+    assert sorted(set(cr)) == [1, 2, 3, 4]
+    u, s = day.array("surge_u_m_s"), day.array("route_s_m")
+    assert u[cr == 1].max() > 0 and u[cr == 2].min() < 0 and u[cr == 2].max() <= 0    # way back mirrored
+    assert s[cr == 1][-1] == pytest.approx(max(lp1.columns["route_s_m"])) and s[cr == 2][-1] == pytest.approx(0)
+    # no azimuth jump at the joints: the day's steepest azimuth rate is the profile's own
+    import numpy as np
+    for c in ("azimuth_ref_deg_1", "azimuth_ref_deg_2"):
+        rate = lambda p: (np.abs(np.diff(p.array(c))) / np.diff(p.array("t_s"))).max()
+        assert rate(day) <= rate(lp1) + 1e-9
+
+
+def test_hotel_axis_replaces_the_column():
+    from plant.profiles import load_profile
+    from rt.run.studies.schedule import with_hotel
+    p = with_hotel(load_profile("LP2"), 35.0)
+    assert set(p.columns["hotel_kw"]) == {35.0} and p.sample(100.0).hotel_kw == 35.0
+
+
+# -- cycle life ------------------------------------------------------------------------------------
+def test_curve_at_the_thesis_point():
+    text = THESIS.read_text(errors="replace") if THESIS.exists() else ""
+    if text:                                   # the sourced point is what the thesis says (ch. 8.1)
+        assert "deepest DoD of 20%" in text and "30,000 cycles" in text
+    assert cycle_life.cycles_to_failure(0.20) == pytest.approx(30000.0)
+    pts = cycle_life.load_curve()
+    assert all(src.strip() for _, _, src in pts)
+    # log-log interpolation: the geometric mean of two neighbouring points at the geometric mean DoD
+    (d0, n0, _), (d1, n1, _) = pts[0], pts[1]
+    assert cycle_life.cycles_to_failure(math.sqrt(d0 * d1)) == pytest.approx(math.sqrt(n0 * n1))
+    assert cycle_life.cycles_to_failure(0.5) < cycle_life.cycles_to_failure(0.2)     # deeper, shorter
+
+
+def test_rainflow_against_a_known_count():
+    # each period: a 0.9 -> 0.95 -> 0.9 inner cycle (range 0.05) inside a 1.0 -> 0.8 -> 1.0 cycle (0.2)
+    n = 12
+    soc = [1.0, 0.9, 0.95, 0.8] * n + [1.0]
+    cyc = cycle_life.rainflow_cycles(soc)
+    count = {}
+    for r, c in cyc:
+        count[round(r, 9)] = count.get(round(r, 9), 0.0) + c
+    assert count == {0.05: n, 0.2: n}
+    d = cycle_life.damage(cyc)
+    assert d == pytest.approx(n / cycle_life.cycles_to_failure(0.05) + n / cycle_life.cycles_to_failure(0.2))
+    life = cycle_life.life_summary(soc, runs_per_day=2.0, days_per_year=365.0)
+    assert life["dod_max"] == pytest.approx(0.2)
+    assert life["life_days"] == pytest.approx(1.0 / d / 2.0)
+
+
+# -- report ----------------------------------------------------------------------------------------
+def test_pareto_front():
+    pd = pytest.importorskip("pandas")
+    from rt.run.studies.report import pareto
+    df = pd.DataFrame({"index": [0, 1, 2, 3, 4],
+                       "battery_modules": [48, 60, 60, 72, 48],
+                       "life_years": [5.0, 8.0, 7.0, 8.0, 9.0],
+                       "shore_day_kwh": [900.0, 800.0, 800.0, 800.0, 950.0],
+                       "feasible": [True, True, True, True, False]})
+    # 2 is dominated by 1 (same size and shore, shorter life), 3 by 1 (bigger, same otherwise); 4 infeasible
+    assert pareto(df) == [0, 1]
+
+
+def test_failing_point_is_recorded():
+    from rt.run.studies.metrics import run_point
+    base = {"profile": "LP1", "start": 0.0, "dt": 0.05, "dynamics": "prescribed", "damping": "revised",
+            "charge": "profile", "soc0": 1.0, "record_s": 1.0, "crossings_per_day": 18,
+            "schedule": {}, "until": 5.0}
+    rec = run_point(base, {"berth_s": 10.0}, {"soc_min": 0.0, "soc_max": 1.0})
+    assert rec["status"] == "error" and "berth_s 10 s is shorter" in rec["error"]
