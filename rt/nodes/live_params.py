@@ -14,6 +14,9 @@ bus_v_uv_trip < bus_v_ov_trip) against the values in force.
     live.command({"op": "param", "set": {"charger.p_max": 1e6}}, t)    # checked; applied at the next step
     live.apply_pending(t)                     # the node, before the physics step
 
+The control thread checks a change whole (`command`, `submit`: refused with the reason, nothing queued)
+and queues it; the step applies the queue in one go (`apply_pending`), so a step never sees half a change.
+
 `hotel.load_scale` is not in the parameter file: the bench's hotel demand comes from the load profile's
 hotel_kw column, and this key scales it (plant/hotel.py HotelLoadIn.scale: "multiplier on the profile").
 
@@ -247,9 +250,9 @@ class LiveParams:
         return [{"key": k, "value": self.values[k], "unit": unit(k), "range": LIVE[k].range_text(),
                  "source": self.sources[k], **({"pending": pending[k]} if k in pending else {})} for k in keys]
 
-    def submit(self, changes: dict, t: float) -> dict:
+    def submit(self, changes: dict, t: float | None = None) -> dict:
         """Check `changes` {key: value} all together (all or none; LiveParamError) and queue them for the next
-        step. Returns the checked values."""
+        step; returns the checked values. In a test: `bench.plant.live.submit({"charger.p_max": 1.5e6})`."""
         if not isinstance(changes, dict) or not changes:
             raise LiveParamError("param: 'set' must be an object of key: value")
         with self._lock:

@@ -3,6 +3,7 @@ in rt/nodes/ do the rest:
   commands.py        command supervision (freshness, safe states, rejected frames, built-in HELM);
   status.py          the signals of every message the plant sends (status, DAQ rest-bus, helm);
   monitors.py        protection trips and a stuck azimuth servo;
+  live_params.py     the parameters `beips param` changes while it runs (applied before a step);
   sinks.py           the frame sinks (CAN recorder, log stream, test tap), fed from one fan-out;
   plant_lockstep.py  the acknowledge wait of a lockstep step (re-sends, start-up) and the lanes;
   plant_report.py    the step timing, the faults and the run summary.
