@@ -6,8 +6,10 @@ point never raises.
 
 Metrics (from the run summary and the series recorded every `record_s`):
   min_soc, dod_max (deepest rainflow cycle), soc_end; e_prop_kwh (propulsive motor energy, thesis
-  Table 34 definition, summary energy_kwh), e_batt_out_kwh (battery discharge energy), e_crossing_kwh
-  (battery discharge per crossing, mean), e_day_kwh (per operating day), shore_kwh (charger output
+  Table 34 definition, summary energy_kwh), e_crossing_prop_kwh / _max_kwh (the same per crossing: the
+  runner's summary "crossings" when it has them, else the run's total / crossings), e_batt_out_kwh
+  (battery discharge energy), e_crossing_kwh / e_crossing_max_kwh (battery discharge per crossing, mean /
+  largest), e_day_kwh (battery discharge per operating day), shore_kwh (charger output
   energy, summary charge_energy_kwh), shore_connected_s; peak battery discharge / charge power, peak
   charger power, peak converter power, converter utilisation (mean |P_conv| / installed, peak /
   installed); C-rates (|I| / pack Ah, thesis Table 18/19); cycle life (cycle_life.py).
@@ -67,7 +69,6 @@ def run_point(base: dict, point: dict, constraints: dict, days_per_year: float =
 
 def _run(base: dict, point: dict, constraints: dict, days_per_year: float) -> dict:
     from rt.run.offline import OfflineSim
-    from .cycle_life import life_summary
     prof, runs_per_day = scenario(base, point)
     p = params_of(base, point)
     sim = OfflineSim(prof, dt=base["dt"], dynamics=base["dynamics"], damping=point.get("damping", base["damping"]),
@@ -128,8 +129,14 @@ def reduce(summary: dict, series: dict, p, prof, record_s: float, runs_per_day: 
         "trips": sum(summary.get("protection", {}).get("trips", {}).values()),
         "energy_balance_rel_error": summary.get("energy_balance_rel_error"),
     }
-    if isinstance(summary.get("crossings"), list):
-        m["crossings_in_summary"] = len(summary["crossings"])
+    cs = summary.get("crossings")
+    tot = [c.get("energy_kwh_total") for c in cs] if isinstance(cs, list) else []
+    if tot and all(isinstance(x, (int, float)) for x in tot):     # the runner's per-crossing accounting
+        m["e_crossing_prop_kwh"] = sum(tot) / len(tot)
+        m["e_crossing_prop_max_kwh"] = max(tot)
+    else:
+        m["e_crossing_prop_kwh"] = m["e_prop_kwh"] / n_cross
+        m["e_crossing_prop_max_kwh"] = m["e_crossing_prop_kwh"]
     m.update(life_summary(soc, runs_per_day, days_per_year))
     ok = {
         "ok_soc_window": constraints["soc_min"] <= m["min_soc"] and max(soc, default=0) <= constraints["soc_max"],
