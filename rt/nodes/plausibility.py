@@ -18,7 +18,8 @@ Rule kinds (x = the supervised signal, y = a second signal):
             optionally only while a condition signal of y's message has a value. Catches offset, noise and
             stuck once the truth moves away.
     stuck   x bit-identical (the decoded value is a function of the raw bits) for >= min_samples samples
-            while y changed by more than threshold since the first y sample of that run.
+            while y changed by more than threshold since the first y sample of that run - not while a
+            relax condition was seen within relax_s (a held value is the physics then, e.g. Vbatt in CV).
 
 A violation flags the rule's `message` (the one the controller uses; with two disagreeing sources the
 monitor cannot tell which is wrong, so it distrusts the controlling one: fail-safe). A flagged message
@@ -250,18 +251,31 @@ class PairRule(_PartnerRule):
 
 class StuckRule(_PartnerRule):
     kind = "stuck"
-    __slots__ = ("partner", "psignal", "min_samples", "threshold", "_x", "_n", "_t0", "_ref")
+    __slots__ = ("partner", "psignal", "min_samples", "threshold", "relax", "relax_value", "relax_s",
+                 "_x", "_n", "_t0", "_ref", "_relax_t")
 
-    def __init__(self, message, signal, partner, psignal, min_samples, threshold):
+    def __init__(self, message, signal, partner, psignal, min_samples, threshold, relax=None, relax_value=0.0,
+                 relax_s=0.0):
         self.message, self.signal, self.partner, self.psignal = message, signal, partner, psignal
         self.min_samples, self.threshold = int(min_samples), float(threshold)
+        # (message, signal) whose value relax_value, seen within relax_s, makes a held value expected
+        # (e.g. the charger in CV holds the battery terminal voltage while the current decays)
+        self.relax, self.relax_value, self.relax_s = relax, float(relax_value), float(relax_s)
         self.id = f"stuck:{signal}~{psignal}"
         self._x = None
         self._n = 0
         self._t0 = -math.inf
         self._ref = None
+        self._relax_t = -math.inf
+
+    def messages(self):
+        return (self.message, self.partner) + ((self.relax[0],) if self.relax else ())
 
     def on(self, name, s, t):
+        if self.relax is not None and name == self.relax[0]:
+            v = s.get(self.relax[1])
+            if v is not None and v == self.relax_value:
+                self._relax_t = t
         if name == self.message:
             x = s.get(self.signal)
             if x is None:
@@ -277,6 +291,9 @@ class StuckRule(_PartnerRule):
             return None
         if self._ref is None:
             self._ref = y
+            return None
+        if t - self._relax_t <= self.relax_s + _EPS:
+            self._ref = y                   # a held value is expected now: judge only what follows
             return None
         if self._n >= self.min_samples and abs(y - self._ref) > self.threshold:
             return f"{self.signal} = {self._x:.6g} for {self._n} samples while {self.psignal} moved {y - self._ref:+.4g}"
@@ -366,7 +383,9 @@ def load_rules(path: str | Path | None = None, params=None):
                             clamp_min=r.get("clamp_min"), cond=cond, cond_value=float(r.get("when_value", 1)))
         elif kind == "stuck":
             pm, ps = _ref(r.get("partner"), where)
-            rule = StuckRule(msg, sig, pm, ps, int(L("min_samples")), L("threshold"))
+            relax = _ref(r["relax"], where) if "relax" in r else None
+            rule = StuckRule(msg, sig, pm, ps, int(L("min_samples")), L("threshold"), relax=relax,
+                             relax_value=float(r.get("relax_value", 0)), relax_s=L("relax_s", 0.0) if relax else 0.0)
         else:
             raise RuleError(f"{where}: unknown kind {kind!r} (rate, pair, stuck)")
         rule.limits = lim

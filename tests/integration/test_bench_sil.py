@@ -112,6 +112,17 @@ def test_energies_match_offline_runner(sil_run, offline_run):
         assert abs(a - b) / b < 0.10, f"{ph}: bench {a:.3f} kWh vs offline {b:.3f} kWh"
 
 
+def test_berth_charge_matches_offline_runner(sil_run, offline_run):
+    """The charge runs CC to 630 V and then CV to the end of the excerpt on both paths: the same shore
+    energy within 3 % (Chg_Cmd every 100 ms on the bus vs in-process), and no charger FAULT - a CV-held
+    terminal voltage is not a stuck sensor (rt/nodes/plausibility.toml)."""
+    s, _, _, _ = sil_run
+    off = offline_run
+    modes = [m for _, m in s["charge_mode_transitions"]]
+    assert "FAULT" not in modes and modes[-1] == "CV", s["charge_mode_transitions"]
+    assert s["charge_energy_kwh"] == pytest.approx(off["charge_energy_kwh"], rel=0.03)
+
+
 def test_can_log_readable(sil_run):
     _, _, rec, _ = sil_run
     for name in ("can.blf", "can.log"):       # the first 20000 frames (reading all takes a while)

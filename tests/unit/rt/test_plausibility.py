@@ -338,3 +338,18 @@ def test_rate_rule_uses_the_sender_cycle_for_bunched_frames():
     assert r.on("Drv1_Status", {"Speed": 1000.0}, 5.000) is None
     assert r.on("Drv1_Status", {"Speed": 1000.0 + 0.5 * max_step}, 5.000) is None    # same arrival time
     assert r.on("Drv1_Status", {"Speed": 1000.0 + 0.5 * max_step + 3 * max_step}, 5.0001) is not None
+
+
+@pytest.mark.parametrize("mode, fires", [(2, False), (1, True)])
+def test_stuck_vbatt_is_expected_in_cv(mode, fires):
+    """In CV (thesis ch. 5.2.4) the charger holds the terminal at 630 V while the current decays: Vbatt
+    bit-identical while Ibatt moves by hundreds of amperes is the physics, not a stuck sensor. In CC the
+    same pattern cannot happen (R0 x 50 A > 0.36 V = 18 bits) and is flagged."""
+    mon = PlausibilityMonitor.for_inputs(CHG_IN)
+    fired = 0
+    for k in range(100):                       # 2 s of 20 ms Batt_Status, Chg_Status every 100 ms
+        t = 0.02 * k
+        if k % 5 == 0:
+            mon.observe("Chg_Status", {"VOut": 630.0, "ContactorClosed": 1, "Mode": mode}, t)
+        fired += mon.observe("Batt_Status", {"Vbatt": 630.0, "Ibatt": -4000.0 + 20.0 * k, "SOC": 0.9}, t)
+    assert (mon.counts.get("Batt_Status", {}).get("stuck:Vbatt~Ibatt", 0) > 0) is fires, mon.counts
