@@ -46,6 +46,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--app-id", default="beips", help="Rerun application id (beips)")
     parser.add_argument("--recording-id", default=None, help="Rerun recording id (default: random)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--events", metavar="FILE.jsonl", default=None,
+                        help="also log the lines of a plant's side file (can.events.jsonl in a record directory: "
+                             "live parameter and helm changes) under /log/events; `beips run` passes its own")
     parser.add_argument("--stats", action="store_true", help="print the node counters as JSON at exit")
     from rt.timing.realtime import add_priority_argument
     add_priority_argument(parser, "`beips run` gives it the plant's and the controllers' priority, so that it "
@@ -123,7 +126,8 @@ def _run(args) -> int:
             print("beips telemetry: no usable sink", file=sys.stderr)
             return 2
         try:
-            node = TelemetryNode(args.bus, rec, flush_hz=args.flush_hz, track_hz=args.track_hz)
+            node = TelemetryNode(args.bus, rec, flush_hz=args.flush_hz, track_hz=args.track_hz,
+                                 events_file=args.events)
         except (BusURLError, BusOpenError) as exc:
             print(f"beips telemetry: {exc}", file=sys.stderr)
             return 2

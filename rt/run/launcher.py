@@ -268,7 +268,9 @@ class Launcher:
             from rt.telemetry.sinks import optimize_budget_s
             rrd = str(self.record / "telemetry.rrd")
             # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
+            from rt.nodes.live_params import EVENTS_FILE
             self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd,
+                                                   "--events", str(self.record / EVENTS_FILE),
                                                    "--rt-priority", str(cfg.rt_priority)),
                            essential=False, log_path=str(logs / "telemetry.log"),
                            stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)

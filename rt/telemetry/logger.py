@@ -326,6 +326,11 @@ class TelemetryLogger(can.Listener):
         s.add(self.sim, wall, value)
         self._buffered += 1
 
+    def log_event_at(self, key: str, level: str, text: str, sim: float, wall: float) -> None:
+        """A /log/events line at a given sim time (events that do not come as frames, e.g. the plant's side
+        file of live changes)."""
+        self._events.add(key, level, text, sim, wall)
+
     def log_fault(self, key: str, level: str, text: str, wall: float) -> None:
         """A /log/faults line (rate-limited per `key`)."""
         self._faults.add(key, level, text, self.sim, wall)

@@ -17,9 +17,11 @@ docs/telemetry.md.
 """
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
+from pathlib import Path
 
 from rt.telemetry.logger import UNDECODABLE, TelemetryLogger
 
@@ -35,7 +37,7 @@ class TelemetryNode:
           TelemetryLogger.
     """
 
-    def __init__(self, bus, rec, *, flush_hz: float = 4.0, send_blueprint: bool = True, **kw):
+    def __init__(self, bus, rec, *, flush_hz: float = 4.0, send_blueprint: bool = True, events_file=None, **kw):
         if isinstance(bus, str):
             from rt.bus.urls import open_bus
             self.bus = open_bus(bus)
@@ -50,6 +52,8 @@ class TelemetryNode:
         if send_blueprint:
             from rt.telemetry.blueprint import default_blueprint
             rec.send_blueprint(default_blueprint(self.logger.codec.db))
+        # the plant's side file of the CAN log (can.events.jsonl: live parameter and helm changes), tailed
+        self.events = EventTail(events_file) if events_file else None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -93,6 +97,8 @@ class TelemetryNode:
                         continue
                 now = time.monotonic()
                 if now >= next_flush:
+                    if self.events is not None:
+                        self.events.feed(lg)
                     lg.flush()
                     next_flush = max(next_flush + period, now + 0.2 * period)
         except BaseException as exc:  # pragma: no cover - reported by stop()
@@ -131,6 +137,8 @@ class TelemetryNode:
             self._thread.join(timeout)
         if drain_s > 0:
             self.drain(drain_s, quiet_s)
+        if self.events is not None:
+            self.events.feed(self.logger)
         self.logger.stop()
         if self._own_bus:
             try:
@@ -139,3 +147,49 @@ class TelemetryNode:
                 LOG.exception("bus shutdown failed")
         self._closed = True
         return self.stats
+
+
+class EventTail:
+    """New lines of a JSON-lines side file (rt/nodes/live_params.py EVENTS_FILE) into /log/events at their
+    sim time. A file that does not exist yet is looked for again at the next flush; an unparsable line is
+    counted in `bad`."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.pos = 0
+        self.lines = 0
+        self.bad = 0
+        self._part = b""
+
+    def feed(self, lg) -> int:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.pos)
+                data = f.read()
+        except OSError:
+            return 0
+        self.pos += len(data)
+        *done, self._part = (self._part + data).split(b"\n")
+        for raw in done:
+            try:
+                ev = json.loads(raw)
+                t = float(ev["t"])
+            except (ValueError, KeyError, TypeError):
+                self.bad += 1
+                continue
+            lg.log_event_at(f"side:{self.lines}", "INFO", event_text(ev), t, time.time())
+            self.lines += 1
+        return len(done)
+
+
+def event_text(ev: dict) -> str:
+    """One line for a side-file event."""
+    kind = ev.get("kind")
+    if kind == "param":
+        return (f"param set {ev.get('key')} = {ev.get('value')} {ev.get('unit') or ''}".rstrip()
+                + f" (was {ev.get('old')})")
+    if kind == "helm":
+        if ev.get("clear"):
+            return "helm: set-points back to the load profile"
+        return "helm set " + " ".join(f"{k}={v}" for k, v in (ev.get("set") or {}).items())
+    return json.dumps(ev, sort_keys=True)
