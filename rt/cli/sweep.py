@@ -21,6 +21,7 @@ examples:
   beips sweep examples/study.toml --workers 2 --out runs/study
   beips sweep examples/study.toml --scheduler tcp://10.0.0.5:8786
   beips sweep examples/study.toml --dry-run
+  beips sweep examples/study.toml --optimize
 """
 
 
@@ -33,6 +34,9 @@ def add_arguments(p) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes of the local cluster (default: one per core)")
     p.add_argument("--dashboard", action="store_true", help="local cluster: Dask dashboard on 127.0.0.1")
+    p.add_argument("--optimize", action="store_true",
+                   help="instead of the whole grid: the smallest battery.n_parallel meeting the constraints for "
+                        "each combination of the other axes (bisection over the strings axis' range)")
     p.add_argument("--retry-failed", action="store_true", help="rerun the points stored as failed")
     p.add_argument("--dry-run", action="store_true", help="validate the study and list its points, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -71,6 +75,11 @@ def run(args) -> int:
     todo = [t for t in todo_all if t[1] not in done]
     print(f"beips sweep: {study.name}: {len(study.points)} points, {len(study.points) - len(todo)} already "
           f"done, {len(todo)} to run -> {study.out}", file=sys.stderr)
+    if args.optimize:
+        from rt.run.studies.optimize import SIZE_AXIS, search_range
+        lo, hi = search_range(study)
+        print(f"beips sweep: --optimize: bisection over {SIZE_AXIS} in [{lo}, {hi}] for each combination "
+              "of the other axes", file=sys.stderr)
     if args.dry_run:
         for i, key, pt in todo_all:
             state = done.get(key, {}).get("status", "todo")
@@ -78,14 +87,21 @@ def run(args) -> int:
         return 0
     study.out.mkdir(parents=True, exist_ok=True)
     errors = 0
-    if todo:
+    optimum = None
+    if todo or args.optimize:
         try:
             client, lc = cluster.open_client(args.scheduler, args.workers, args.dashboard)
         except OSError as exc:
             print(f"beips sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
             return 2
         try:
-            errors = cluster.run_points(study, todo, client, progress=not args.no_progress)
+            if args.optimize:
+                from rt.run.studies.optimize import optimize
+                optimum = optimize(study, client, cluster.run_points,
+                                   lambda out: cluster.load_done(out, retry_failed=args.retry_failed),
+                                   progress=not args.no_progress)
+            else:
+                errors = cluster.run_points(study, todo, client, progress=not args.no_progress)
         except KeyboardInterrupt:
             print("beips sweep: interrupted; finished points are stored, rerun to continue", file=sys.stderr)
             return 130
@@ -94,16 +110,21 @@ def run(args) -> int:
             if lc is not None:
                 lc.close()
     done = cluster.load_done(study.out)
-    df = report.table(study, done)
+    df = report.table(study, done, report.searched_points(study, done) if args.optimize else None)
     pq, csv = report.write_tables(df, study.out)
     try:
         figs = report.figures(df, study, study.out)
     except ImportError:
         figs = []
-    md = report.report_md(df, study, study.out, figs)
+    md = report.report_md(df, study, study.out, figs, optimum)
     n_ok = int((df["status"] == "ok").sum())
     n_feas = int(df["feasible"].sum()) if "feasible" in df else 0
     print(f"{n_ok}/{len(df)} points ok, {errors} failed in this run, {n_feas} feasible; "
           f"Pareto front {len(report.pareto(df))} points")
-    print(f"written: {csv}, {pq.name}, {md.name}" + (f", figures/ ({len(figs)})" if figs else ""))
+    if optimum is not None:
+        for row in optimum:
+            print("smallest battery: " + ", ".join(f"{k}={v}" for k, v in row.items()
+                                                    if k in study.axes or k in ("n_parallel_min", "note") and v))
+    print(f"written: {csv}, {pq.name}, {md.name}" + (f", figures/ ({len(figs)})" if figs else "")
+          + (", optimum.csv" if optimum is not None else ""))
     return 0 if int((df["status"] == "error").sum()) == 0 else 1

@@ -45,9 +45,7 @@ def open_client(scheduler: str | None, workers: int | None, dashboard: bool = Fa
     """(client, cluster-or-None)."""
     import logging
 
-    import dask
     from dask.distributed import Client, LocalCluster
-    dask.config.set({"distributed.worker.daemon": False})
     for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
                  "distributed.worker", "distributed.http.proxy"):
         logging.getLogger(name).setLevel(logging.ERROR)

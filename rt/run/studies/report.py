@@ -14,11 +14,24 @@ OBJECTIVES = (("battery_modules", "min"), ("life_years", "max"), ("shore_day_kwh
 VOLATILE = ("energy_balance_rel_error",)     # kept in the point files, not in the table
 
 
-def table(study, done: dict):
-    """A pandas DataFrame of all points in grid order (index, key, axes, status, error, metrics)."""
+def searched_points(study, done: dict) -> list[dict]:
+    """The stored points of this study's base (any values, e.g. an --optimize search), in axis order."""
+    names = list(study.axes)
+    order = {a: {repr(v): i for i, v in enumerate(study.axes[a])} for a in names}
+    pts = [r["point"] for r in done.values()
+           if isinstance(r.get("point"), dict) and set(r["point"]) == set(names) and study.key(r["point"]) in done]
+    def rank(p):
+        return [(0, p[a], 0) if isinstance(p[a], (int, float)) else (1, 0, order[a].get(repr(p[a]), len(order[a])))
+                for a in names]
+    return sorted(pts, key=rank)
+
+
+def table(study, done: dict, points: list[dict] | None = None):
+    """A pandas DataFrame of the points (default: the grid) in order (index, key, axes, status, error,
+    metrics)."""
     import pandas as pd
     rows = []
-    for idx, point in enumerate(study.points):
+    for idx, point in enumerate(study.points if points is None else points):
         key = study.key(point)
         rec = done.get(key, {"status": "missing"})
         row = {"index": idx, "key": key, **point, "status": rec.get("status"), "error": rec.get("error", "")}
@@ -107,7 +120,7 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def report_md(df, study, out: Path, figs: list[Path]) -> Path:
+def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None = None) -> Path:
     axes = list(study.axes)
     n = len(df)
     ok = df[df["status"] == "ok"]
@@ -152,6 +165,15 @@ def report_md(df, study, out: Path, figs: list[Path]) -> Path:
             lines.append(f"- #{int(r['index'])} " + ", ".join(f"{a}={_fmt(r[a])}" for a in axes)
                          + f": {r['error']}")
         lines.append("")
+    if optimum is not None:
+        import pandas as pd
+        pd.DataFrame(optimum).to_csv(out / "optimum.csv", index=False, float_format="%.9g")
+        lines += ["## Smallest battery (--optimize)", "",
+                  "Bisection over battery.n_parallel for each combination of the other axes, assuming a "
+                  "bigger pack never breaks a constraint a smaller one meets (optimum.csv).", ""]
+        cols = [c for c in optimum[0] if c != "key"] if optimum else []
+        lines += ["| " + " | ".join(cols) + " |", "|---" * len(cols) + "|"]
+        lines += ["| " + " | ".join(_fmt(r.get(c)) for c in cols) + " |" for r in optimum] + [""]
     if figs:
         lines += ["## Figures", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs] + [""]
     lines += ["Full table: results.parquet / results.csv (one row per point, grid order); per-point "

@@ -163,3 +163,29 @@ def test_failing_point_is_recorded():
             "schedule": {}, "until": 5.0}
     rec = run_point(base, {"berth_s": 10.0}, {"soc_min": 0.0, "soc_max": 1.0})
     assert rec["status"] == "error" and "berth_s 10 s is shorter" in rec["error"]
+
+
+def test_optimize_bisection_finds_the_smallest_feasible_pack(tmp_path):
+    """Bisection against a stand-in feasibility (n_parallel >= threshold, per damping): the smallest
+    feasible value, each found in about log2(range) evaluations, shared through the point store."""
+    from rt.run.studies.optimize import optimize
+    s = load_study(_study(tmp_path, "battery.n_parallel = [4, 40]\ndamping = ['revised', 'linear']"))
+    need = {"revised": 17, "linear": 13}
+    store, calls = {}, []
+
+    def run_points(study, todo, client, progress=True):
+        for _, key, p in todo:
+            calls.append(p)
+            store[key] = {"status": "ok", "point": p,
+                          "metrics": {"feasible": p["battery.n_parallel"] >= need[p["damping"]]}}
+        return 0
+    rows = optimize(s, None, run_points, lambda out: dict(store), progress=False)
+    assert {r["damping"]: r["n_parallel_min"] for r in rows} == need
+    assert len(calls) <= 2 * (1 + math.ceil(math.log2(40 - 4 + 1)))
+    n = len(calls)
+    optimize(s, None, run_points, lambda out: dict(store), progress=False)
+    assert len(calls) == n                                  # a rerun evaluates nothing new
+    need["linear"] = 99
+    store.clear()
+    rows = optimize(s, None, run_points, lambda out: dict(store), progress=False)
+    assert [r["n_parallel_min"] for r in rows if r["damping"] == "linear"] == [None]
