@@ -98,7 +98,7 @@ def figures(df, study, out: Path) -> list[Path]:
             g = g.sort_values(xcol)
             lab = ", ".join(f"{a}={_fmt(v)}" for a, v in zip(others, gk)) or None
             ax.plot(g[xcol], g[ycol].replace([math.inf], float("nan")), marker="o", label=lab)
-        if ycol == "min_soc":
+        if ycol == "min_soc" and study.constraints["soc_min"] > 0:
             ax.axhline(study.constraints["soc_min"], color="k", ls="--", lw=0.8, label="soc_min")
         ax.set_xlabel("battery energy [kWh]" if xcol == "battery_kwh" else xcol)
         ax.set_ylabel(label)

@@ -10,7 +10,7 @@
     [constraints]  soc_min, soc_max, life_years_min (optional)
 
 Points are the Cartesian product of the axes in file order (the last axis varies fastest); each point has
-a key (hash of the resolved base and the point's values) that names its result in the store.
+a key (hash of the resolved base, the point's values and the input files' contents) that names its result in the store.
 """
 from __future__ import annotations
 
@@ -58,14 +58,41 @@ class Study:
     constraints: dict
     days_per_year: float
     points: list[dict] = field(default_factory=list)
+    fingerprint: str = ""          # digest of the files the scenario reads (inputs(base))
 
     def key(self, point: dict) -> str:
-        return point_key(self.base, point)
+        return point_key(self.base, point, self.fingerprint)
 
 
-def point_key(base: dict, point: dict) -> str:
-    blob = json.dumps({"schema": SCHEMA, "base": base, "point": point}, sort_keys=True, default=str)
+def point_key(base: dict, point: dict, fingerprint: str = "") -> str:
+    blob = json.dumps({"schema": SCHEMA, "base": base, "point": point, "files": fingerprint},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def inputs(base: dict) -> list[Path]:
+    """The files a point's result depends on besides the code: profile or log (+ GPS), the parameter
+    set and overlay, the cycle-life curve."""
+    from plant.params import PARAM_DIR
+    from plant.profiles import PROFILE_DIR
+    from .cycle_life import CURVE_FILE
+    files = [PARAM_DIR / "klitsa.toml", CURVE_FILE]
+    if "log" in base:
+        files += [Path(base["log"])] + ([Path(base["gps"])] if "gps" in base else [])
+    else:
+        prof = base["profile"]
+        files.append(Path(prof) if prof.endswith(".csv") else PROFILE_DIR / f"{prof}.csv")
+    if "params" in base:
+        files.append(Path(base["params"]))
+    return files
+
+
+def fingerprint(base: dict) -> str:
+    h = hashlib.sha256()
+    for f in inputs(base):
+        h.update(f.name.encode())
+        h.update(hashlib.sha256(f.read_bytes()).digest() if f.exists() else b"missing")
+    return h.hexdigest()[:16]
 
 
 def _near(key: str, known) -> str:
@@ -222,7 +249,7 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
                                       _num(f"{fn}: [constraints] life_years_min", con["life_years_min"], 0))}
     if constraints["soc_min"] >= constraints["soc_max"]:
         raise StudyError(f"{fn}: [constraints] soc_min must be below soc_max")
-    study = Study(path, name, outdir, base, axes, constraints, days_per_year)
+    study = Study(path, name, outdir, base, axes, constraints, days_per_year, fingerprint=fingerprint(base))
     names = list(axes)
     study.points = [dict(zip(names, combo)) for combo in itertools.product(*(axes[a] for a in names))]
     return study
@@ -238,6 +265,11 @@ def _base(fn: str, root: Path, b: dict) -> dict:
         out["log"] = str((root / str(b["log"])).resolve())
         if not Path(out["log"]).exists():
             raise StudyError(f"{where} log: no such file {out['log']}")
+        try:
+            from rt.run.replay import load_replay_profile  # noqa: F401  (called per point, lazily)
+        except ImportError as exc:
+            raise StudyError(f"{where} log: replaying a DAQ log needs rt.run.replay.load_replay_profile, "
+                             f"not available here ({exc})") from None
         if "gps" in b:
             out["gps"] = str((root / str(b["gps"])).resolve())
             if not Path(out["gps"]).exists():

@@ -189,3 +189,15 @@ def test_optimize_bisection_finds_the_smallest_feasible_pack(tmp_path):
     store.clear()
     rows = optimize(s, None, run_points, lambda out: dict(store), progress=False)
     assert [r["n_parallel_min"] for r in rows if r["damping"] == "linear"] == [None]
+
+
+def test_key_follows_the_input_files(tmp_path):
+    """Editing an input file (here a parameter overlay) changes every key; rewriting it unchanged does not."""
+    ov = tmp_path / "ov.toml"
+    ov.write_text("[hotel]\np_mean = 12000.0\n")
+    p = _study(tmp_path, "damping = ['linear']", base='profile = "LP1"\nparams = "ov.toml"')
+    k0 = load_study(p).key({"damping": "linear"})
+    ov.write_text("[hotel]\np_mean = 12000.0\n")
+    assert load_study(p).key({"damping": "linear"}) == k0
+    ov.write_text("[hotel]\np_mean = 13000.0\n")
+    assert load_study(p).key({"damping": "linear"}) != k0
