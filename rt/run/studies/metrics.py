@@ -26,8 +26,8 @@ import traceback
 TOL = 1e-3      # relative tolerance of the rating checks (recorded samples of a regulated quantity)
 
 
-def scenario(base: dict, point: dict):
-    """(profile, runs_per_day) of a design point."""
+def scenario(base: dict, point: dict, params=None):
+    """(profile, runs_per_day) of a design point (`params`: its parameter set, for a replayed log)."""
     from plant.profiles import load_profile
     from .schedule import build_day, window, with_hotel
     if "log" in base:
@@ -35,7 +35,10 @@ def scenario(base: dict, point: dict):
             from rt.run.replay import load_replay_profile
         except ImportError as exc:
             raise RuntimeError(f"a replayed log as base needs rt.run.replay.load_replay_profile ({exc})") from None
-        prof = load_replay_profile(base["log"], gps_path=base.get("gps"))
+        try:
+            prof = load_replay_profile(base["log"], gps_path=base.get("gps"), params=params)
+        except TypeError:             # an implementation without the params keyword
+            prof = load_replay_profile(base["log"], gps_path=base.get("gps"))
     else:
         prof = load_profile(base["profile"])
     runs_per_day = 1.0 if max(prof.columns["crossing"]) > 1 else float(base["crossings_per_day"])
@@ -69,8 +72,8 @@ def run_point(base: dict, point: dict, constraints: dict, days_per_year: float =
 
 def _run(base: dict, point: dict, constraints: dict, days_per_year: float) -> dict:
     from rt.run.offline import OfflineSim
-    prof, runs_per_day = scenario(base, point)
     p = params_of(base, point)
+    prof, runs_per_day = scenario(base, point, p)
     sim = OfflineSim(prof, dt=base["dt"], dynamics=base["dynamics"], damping=point.get("damping", base["damping"]),
                      params=p, soc0=point.get("soc0", base["soc0"]), record_every_s=base["record_s"],
                      charge=point.get("charge", base["charge"]))

@@ -293,7 +293,9 @@ def _base(fn: str, root: Path, b: dict) -> dict:
     if "until" in b:
         out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
     out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
-    out["dynamics"] = _choice(f"{where} dynamics", b.get("dynamics", "prescribed"), DYNAMICS)
+    # a replayed log without a GPS track has no speed over ground: the hull computes it (as beips replay)
+    dyn0 = "1dof" if "log" in out and "gps" not in out else "prescribed"
+    out["dynamics"] = _choice(f"{where} dynamics", b.get("dynamics", dyn0), DYNAMICS)
     out["damping"] = _choice(f"{where} damping", b.get("damping", "revised"), DAMPING)
     out["charge"] = _choice(f"{where} charge", b.get("charge", "profile"), CHARGE)
     out["soc0"] = _num(f"{where} soc0", b.get("soc0", 1.0), 0.0, 1.0, lo_open=True)

@@ -201,3 +201,25 @@ def test_key_follows_the_input_files(tmp_path):
     assert load_study(p).key({"damping": "linear"}) == k0
     ov.write_text("[hotel]\np_mean = 13000.0\n")
     assert load_study(p).key({"damping": "linear"}) != k0
+
+
+def test_replayed_log_as_base(tmp_path):
+    """A bench-made DAQ log (the replay tests' writer) as the base: a bigger pack, a higher min SOC."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("_replay_helpers", Path(__file__).with_name("test_replay.py"))
+    try:
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        log = mod.write_log(tmp_path / "day.log", mod.frames(60.0))
+    except Exception as exc:                     # the replay package or its test helpers are not there
+        pytest.skip(f"no DAQ log writer: {exc}")
+    from rt.run.studies.metrics import run_point
+    p = tmp_path / "s.toml"
+    p.write_text('[base]\nlog = "day.log"\n[axes]\nbattery.n_parallel = [10, 20]\n')
+    s = load_study(p)
+    assert s.base["dynamics"] == "1dof"           # no GPS track: the hull computes the speed
+    a, b = (run_point(s.base, pt, s.constraints) for pt in s.points)
+    assert a["status"] == b["status"] == "ok", (a.get("error"), b.get("error"))
+    assert a["metrics"]["min_soc"] < b["metrics"]["min_soc"] < 1.0
+    # the same energy leaves either pack, to within the difference in its losses
+    assert a["metrics"]["e_batt_out_kwh"] == pytest.approx(b["metrics"]["e_batt_out_kwh"], rel=0.01)
