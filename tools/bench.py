@@ -17,6 +17,12 @@ Figures (row | ours | baseline | ratio = ours / baseline):
   offline          offline LP1 (rt.run.offline.OfflineSim, dt 10 ms) wall time and real-time factor; the full day
                    (run for at most --budget s of wall time and extrapolated if it would take longer - the
                    row says so). Baseline: real time (the profile duration). CPU time is reported too.
+  day_fast         the 18-crossing day with the fast step policy (rt.run.offline.OfflineSim(fast=True), macro
+                   step 0.1 s, 10 ms around events) beside the 10 ms reference, both in this phase
+                   (tools/bench_offline.py day_compare): wall and CPU time of each, and the accuracy - the
+                   largest relative difference of the per-crossing phase energies, of the per-crossing
+                   minimum SOC and of the per-crossing shore energy (criterion 0.1 %). Baseline: the 10 ms
+                   day; target <= 60 s (moonshot 20 s). --quick runs the first 1200 s of the day.
   rt_loop          rt.timing.loop.FixedStepLoop at 1 kHz for 60 s (quick 10 s) against the naive
                    ``work(); time.sleep(dt)`` loop (tools/bench_loop.py run_fixed / run_naive), both doing
                    the same busy work: the plant step's measured 1 ms median. Execution and wake-up
@@ -92,7 +98,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 TOOLS = ROOT / "tools"
 
-PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
+PHASES = ("bus_load", "step_cost", "offline", "day_fast", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
           "lockstep_zenoh_nolane", "lockstep_zenoh_callback", "lockstep_zenoh_normal_prio",
           "lockstep_zenoh_telemetry", "lockstep_zenoh_multihost", "lockstep_virtual",
           "rtt", "vcan_rtt", "telemetry")
@@ -100,11 +106,14 @@ PHASES = ("bus_load", "step_cost", "offline", "rt_loop", "plant_rt", "lockstep_z
 # durations per mode
 MODES = {
     "full": dict(step_n=20000, offline_lp1=None, day=True, loop_s=60.0, plant_rt_s=60.0, lockstep_until=None,
-                 rtt_n=5000, vcan=True, telemetry_s=30.0, budget=300.0, phase_timeout=1500.0),
+                 rtt_n=5000, vcan=True, telemetry_s=30.0, budget=300.0, phase_timeout=1500.0, day_fast_until=None,
+                 day_fast_timeout=3600.0),
     "quick": dict(step_n=3000, offline_lp1=150.0, day=False, loop_s=10.0, plant_rt_s=4.0, lockstep_until=60.0,
-                  rtt_n=1000, vcan=False, telemetry_s=4.0, budget=25.0, phase_timeout=120.0),
+                  rtt_n=1000, vcan=False, telemetry_s=4.0, budget=25.0, phase_timeout=120.0, day_fast_until=1200.0,
+                  day_fast_timeout=600.0),
     "smoke": dict(step_n=300, offline_lp1=5.0, day=False, loop_s=1.0, plant_rt_s=1.0, lockstep_until=2.0,
-                  rtt_n=100, vcan=False, telemetry_s=1.0, budget=20.0, phase_timeout=90.0),
+                  rtt_n=100, vcan=False, telemetry_s=1.0, budget=20.0, phase_timeout=90.0, day_fast_until=20.0,
+                  day_fast_timeout=90.0),
 }
 
 STEP_BUDGET_US = 150.0            # PREAMBLE: electrical plant + two drives, median, CPython
@@ -291,6 +300,18 @@ def ph_offline(cfg) -> dict:
     else:
         res["day"] = {"skipped": "--quick: the full day is not run"}
     return res
+
+
+def ph_day_fast(cfg) -> dict:
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("bench_offline", TOOLS / "bench_offline.py")
+    bo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bo)
+    d = bo.day_compare(cfg.get("day_fast_until"), cfg.get("fast_dt", 0.1))
+    for row in d["crossings"]:                 # keep the JSON small: the figures, not the whole summaries
+        for k in ("ref", "fast"):
+            row[k] = {x: row[k][x] for x in ("energy_kwh", "soc_min", "shore_energy_kwh")}
+    return d
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -913,7 +934,8 @@ def ph_telemetry(cfg) -> dict:
     return res
 
 
-PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_offline, "rt_loop": ph_rt_loop,
+PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_offline, "day_fast": ph_day_fast,
+            "rt_loop": ph_rt_loop,
             "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh,
             "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged,
             "lockstep_zenoh_nolane": ph_lockstep_zenoh_nolane,
@@ -985,6 +1007,29 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
         add(f"offline {prof}{part} real-time factor (CPU-time RTF)",
             f"{_f(d['real_time_factor'])}x ({_f(d['cpu_real_time_factor'])}x)", "1x (real time)",
             _f(d["real_time_factor"], "{:.1f}"))
+    # fast day
+    df = R.get("day_fast", {})
+    if "fast" in df:
+        r, f = df["ref"], df["fast"]
+        lab = "day" if df.get("t_end_s") is None else f"day (first {f['sim_s']:.0f} s)"
+        add(f"day_fast: {lab} wall time [s], fast vs {df['dt_s']*1e3:g} ms", _f(f["wall_s"]), _f(r["wall_s"]),
+            _ratio(f["wall_s"], r["wall_s"]))
+        add(f"day_fast: {lab} CPU time [s], fast vs {df['dt_s']*1e3:g} ms", _f(f["cpu_s"]), _f(r["cpu_s"]),
+            _ratio(f["cpu_s"], r["cpu_s"]))
+        add(f"day_fast: {lab} plant steps", str(f["plant_steps"]), str(r["plant_steps"]),
+            _ratio(f["plant_steps"], r["plant_steps"]))
+        if df.get("t_end_s") is None:
+            add("day_fast: day wall time vs the 60 s target [s]", _f(f["wall_s"]), "60 (target; moonshot 20)",
+                _ratio(f["wall_s"], 60.0))
+        crit = 100.0 * df["criterion_rel"]
+        for key, name, where in (("worst_energy_rel_error", "per-crossing phase energy", "worst_energy_where"),
+                                 ("worst_soc_min_rel_error", "per-crossing min SOC", "worst_soc_min_crossing"),
+                                 ("worst_shore_rel_error", "per-crossing shore energy", "worst_shore_crossing")):
+            v = 100.0 * abs(df[key])
+            add(f"day_fast: {lab} {name}, largest |fast - ref| / ref [%] ({df['n_crossings']} crossings; at "
+                f"{df[where] if df[where] is not None else '-'})", _f(v, "{:.4f}"), f"{crit:g} (criterion)", _ratio(v, crit))
+    else:
+        na("day_fast", df)
     # rt loop
     rl = R.get("rt_loop", {})
     if "naive" in rl:
@@ -1231,13 +1276,14 @@ def main(argv=None) -> int:
                 extra.update(work_us=round(sc["median_us"], 1),
                              work_source="busy-spin of the measured whole-plant step median at 1 ms")
         la0 = os.getloadavg()
-        R[ph] = run_phase_subprocess(ph, mode, extra, cfg["phase_timeout"])
+        timeout = max(cfg["phase_timeout"], cfg["day_fast_timeout"]) if ph == "day_fast" else cfg["phase_timeout"]
+        R[ph] = run_phase_subprocess(ph, mode, extra, timeout)
         R[ph]["loadavg_before"] = la0
         print(f" {R[ph].get('phase_wall_s', 0):.1f} s" + (f"  [{R[ph]['error']}]" if "error" in R[ph] else ""),
               flush=True)
         if base_dir is not None:
             print(f"  {ph} ({args.against}) ...", end="", flush=True)
-            B[ph] = run_phase_subprocess(ph, mode, extra, cfg["phase_timeout"], root=base_dir)
+            B[ph] = run_phase_subprocess(ph, mode, extra, timeout, root=base_dir)
             print(f" {B[ph].get('phase_wall_s', 0):.1f} s" + (f"  [{B[ph]['error']}]" if "error" in B[ph] else ""),
                   flush=True)
     info["loadavg_end"] = os.getloadavg()

@@ -9,6 +9,9 @@ Figures (wall time and process CPU time; on a shared box the CPU time is the fai
   day_10ms     the 18-crossing day (42483 s) at 10 ms (target < 10 min), with per-crossing propulsive
                energies; --day-dt adds the day at coarser steps and the largest per-crossing relative
                energy difference against 10 ms (the test suite runs the day at 50 ms on this basis)
+  day_fast     the day with the fast step policy (OfflineSim(fast=True)) beside the 10 ms reference, both
+               in this run: wall and CPU time, and the per-crossing phase energies, minimum SOC and shore
+               energy with their relative differences (criterion 0.1 %); --fast-day runs only this
   profile      cProfile top-15 (by own time) of LP1 at 10 ms over --profile-s sim seconds
   scaling      LP1 over the first --scale-s sim seconds at 1, 2, 5, 10, 20, 50, 100 ms: us per step and
                CPU per simulated second
@@ -77,6 +80,77 @@ def day_run(dt: float) -> dict:
             "energy_balance_rel_error": plant.energy_residual()[0] / plant.energy_residual()[1]}
 
 
+def _timed_sim(profile: str, t_end: float | None, **kw) -> tuple[dict, dict]:
+    sim = OfflineSim(profile, record_every_s=10.0, **kw)
+    c0, w0 = time.process_time(), time.perf_counter()
+    res = sim.run(t_end, progress=False)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    return res.summary, {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "plant_steps": res.steps,
+                         "sim_s": round(sim.k * sim.dt, 2),
+                         "energy_balance_rel_error": res.summary["energy_balance_rel_error"]}
+
+
+def _rel(a: float, b: float) -> float | None:
+    return None if b == 0 else (a - b) / abs(b)
+
+
+def day_compare(t_end: float | None = None, fast_dt: float = 0.1, dt: float = 0.01, profile: str = "day") -> dict:
+    """The fast day beside the dt reference (same run, same machine): speed and the accuracy criterion -
+    per crossing and phase the propulsive motor energy, the minimum SOC and the shore energy, with the
+    relative differences fast vs reference (phases under 0.01 kWh in the reference are not compared)."""
+    s_ref, t_ref = _timed_sim(profile, t_end, dt=dt)
+    s_fast, t_fast = _timed_sim(profile, t_end, dt=dt, fast=True, fast_dt=fast_dt)
+    rows, worst = [], {"energy": (0.0, None), "soc_min": (0.0, None), "shore": (0.0, None)}
+    for cr, cf in zip(s_ref["crossings"], s_fast["crossings"]):
+        row = {"crossing": cr["crossing"], "ref": cr, "fast": cf, "rel_error": {}}
+        for ph, e in cr["energy_kwh"].items():
+            if e >= 0.01:
+                r = _rel(cf["energy_kwh"][ph], e)
+                row["rel_error"][ph] = r
+                if abs(r) > abs(worst["energy"][0]):
+                    worst["energy"] = (r, f"{cr['crossing']} {ph}")
+        r = _rel(cf["soc_min"], cr["soc_min"])
+        row["rel_error"]["soc_min"] = r
+        if abs(r) > abs(worst["soc_min"][0]):
+            worst["soc_min"] = (r, cr["crossing"])
+        if cr["shore_energy_kwh"] >= 0.01:
+            r = _rel(cf["shore_energy_kwh"], cr["shore_energy_kwh"])
+            row["rel_error"]["shore"] = r
+            if abs(r) > abs(worst["shore"][0]):
+                worst["shore"] = (r, cr["crossing"])
+        rows.append(row)
+    return {"profile": profile, "dt_s": dt, "fast_dt_s": fast_dt, "t_end_s": t_end, "ref": t_ref, "fast": t_fast,
+            "crossings": rows, "n_crossings": len(rows),
+            "worst_energy_rel_error": worst["energy"][0], "worst_energy_where": worst["energy"][1],
+            "worst_soc_min_rel_error": worst["soc_min"][0], "worst_soc_min_crossing": worst["soc_min"][1],
+            "worst_shore_rel_error": worst["shore"][0], "worst_shore_crossing": worst["shore"][1],
+            "soc_min_ref": s_ref["soc"]["min"], "soc_min_fast": s_fast["soc"]["min"],
+            "criterion_rel": 1e-3,
+            "speedup_cpu": round(t_ref["cpu_s"] / max(t_fast["cpu_s"], 1e-9), 1),
+            "speedup_wall": round(t_ref["wall_s"] / max(t_fast["wall_s"], 1e-9), 1)}
+
+
+def print_day_compare(d: dict) -> None:
+    r, f = d["ref"], d["fast"]
+    print(f"{d['profile']} over {r['sim_s']:.0f} s: {d['dt_s']*1e3:g} ms reference wall {r['wall_s']} s / CPU {r['cpu_s']} s "
+          f"({r['plant_steps']} steps); fast (fast_dt {d['fast_dt_s']:g} s) wall {f['wall_s']} s / CPU {f['cpu_s']} s "
+          f"({f['plant_steps']} steps): {d['speedup_cpu']}x (CPU)")
+    print(f"  {'crossing':>8} {'transit':>16} {'manoeuvring':>16} {'berth':>16} {'min SOC':>18} {'shore kWh':>16}")
+    for row in d["crossings"]:
+        cr, cf, e = row["ref"], row["fast"], row["rel_error"]
+
+        def cell(key, a, b):
+            x = e.get(key)
+            return f"{b:8.3f} {100*x:+.3f}%" if x is not None else f"{b:8.3f}      - "
+        print(f"  {row['crossing']:>8} " + " ".join(cell(ph, cr["energy_kwh"][ph], cf["energy_kwh"][ph]).rjust(16)
+                                                     for ph in ("transit", "manoeuvring", "berth"))
+              + " " + cell("soc_min", cr["soc_min"], cf["soc_min"]).rjust(18)
+              + " " + cell("shore", cr["shore_energy_kwh"], cf["shore_energy_kwh"]).rjust(16))
+    print(f"  worst: phase energy {100*d['worst_energy_rel_error']:+.4f} % ({d['worst_energy_where']}), "
+          f"min SOC {100*d['worst_soc_min_rel_error']:+.4f} %, shore {100*d['worst_shore_rel_error']:+.4f} % "
+          f"(criterion 0.1 %)")
+
+
 def profile_top(t_sim: float, n_top: int = 15) -> tuple[str, list]:
     sim = OfflineSim("LP1", dt=0.01)
     pr = cProfile.Profile()
@@ -102,8 +176,17 @@ def main(argv=None) -> int:
     ap.add_argument("--day-dt", type=float, nargs="*", default=[0.05], help="also run the day at these steps")
     ap.add_argument("--profile-s", type=float, default=300.0, help="sim seconds under cProfile")
     ap.add_argument("--scale-s", type=float, default=300.0, help="sim seconds per step size in the scaling run")
+    ap.add_argument("--fast-day", action="store_true", help="only the day_fast comparison")
+    ap.add_argument("--fast-dt", type=float, default=0.1, help="macro step of the fast policy [s]")
+    ap.add_argument("--until", type=float, default=None, help="day_fast: stop at this sim time [s]")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
+    if a.fast_day:
+        d = day_compare(a.until, a.fast_dt)
+        print_day_compare(d)
+        if a.json:
+            Path(a.json).write_text(json.dumps(d, indent=2, default=str) + "\n")
+        return 0
     if a.quick:
         a.frac_1ms, a.no_day, a.profile_s, a.scale_s = 0.02, True, 60.0, 60.0
     out: dict = {"python": platform.python_version(), "cpus": os.cpu_count(), "load_avg_start": os.getloadavg()}

@@ -14,11 +14,17 @@ writes it with the time series into the output directory.
 By default the measured speed profile drives the hull (prescribed speed: the thesis' "no vessel
 dynamics" validation set); --vessel-dynamics integrates the hull instead.
 
+--fast takes macro steps of --fast-dt (default 0.1 s) through the steady stretches and --dt steps around
+every event of the profile (phase, clutch, berth, shore, charge request, crossing) - the same model, a
+multirate step policy: the 18-crossing day in well under a minute, its per-crossing phase energies and
+minimum SOC within 0.1 % of the 10 ms run (docs/benchmarks.md, row day_fast).
+
 examples:
   beips sim --profile LP1
   beips sim --profile LP2 --damping linear --out runs/lp2-linear
   beips sim --profile LP1 --charge rapid
   beips sim --profile day --dt 0.01 --out runs/day --plot
+  beips sim --profile day --fast --out runs/day-fast
 """
 
 
@@ -33,6 +39,10 @@ def add_arguments(p) -> None:
                    help="gearbox/PTO damping: 'revised' (linear, saturated below at 28 kW; default) or "
                         "'linear' (the original 16.6 Nm/(rad/s))")
     p.add_argument("--dt", type=float, default=0.01, help="plant step [s] (default 0.01; 0.001 available)")
+    p.add_argument("--fast", action="store_true",
+                   help="multirate step policy: --fast-dt macro steps in steady stretches, --dt around events")
+    p.add_argument("--fast-dt", type=float, default=0.1,
+                   help="macro step of --fast [s] (default 0.1; a multiple of --dt, at most 0.2)")
     p.add_argument("--until", type=float, default=None, help="stop at this sim time [s] (default: profile end)")
     p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge, 0..1 (default 1.0)")
     p.add_argument("--params", default=None, metavar="FILE.toml",
@@ -56,6 +66,7 @@ def run(args) -> int:
     try:
         check_number(args.dt, "--dt", 1e-4, 0.1, unit="s")
         check_number(args.soc0, "--soc0", 0.0, 1.0, lo_open=True)
+        check_number(args.fast_dt, "--fast-dt", args.dt, 0.2, unit="s")
         check_number(args.until, "--until", 0.0, lo_open=True, unit="s")
         check_record_dir(args.out, "--out")
         check_params(args.params)
@@ -65,8 +76,7 @@ def run(args) -> int:
     dynamics = ("3dof" if args.dof == 3 else "1dof") if args.vessel_dynamics else "prescribed"
     try:
         sim = OfflineSim(args.profile, dt=args.dt, dynamics=dynamics, damping=args.damping, soc0=args.soc0,
-                         params=args.params,
-                         charge=args.charge)
+                         params=args.params, charge=args.charge, fast=args.fast, fast_dt=args.fast_dt)
     except (ProfileError, ParameterError, FileNotFoundError, ValueError) as exc:
         print(f"beips sim: {exc}", file=sys.stderr)
         return 2

@@ -25,6 +25,31 @@ TABLE34 = {
 J_PER_KWH = 3.6e6
 
 
+class CrossingAccumulator:
+    """Energies [J], times [s] and SOC of one crossing of the day (the profile's `crossing` column)."""
+    __slots__ = ("crossing", "motor", "time", "shore", "battery_out", "soc_start", "soc_end", "soc_min")
+
+    def __init__(self, crossing: int):
+        self.crossing = crossing
+        self.motor = {p: 0.0 for p in PHASES}     # propulsive motor energy, both drives
+        self.time = {p: 0.0 for p in PHASES}
+        self.shore = 0.0                          # energy from the shore charger
+        self.battery_out = 0.0                    # battery terminal energy (+ out)
+        self.soc_start = math.nan
+        self.soc_end = math.nan
+        self.soc_min = math.inf
+
+    def as_dict(self) -> dict:
+        kwh = {p: round(v / J_PER_KWH, 4) for p, v in self.motor.items()}
+        return {"crossing": self.crossing, "energy_kwh": kwh,
+                "energy_kwh_total": round(sum(self.motor.values()) / J_PER_KWH, 4),
+                "phase_time_s": {p: round(v, 2) for p, v in self.time.items()},
+                "soc_start": round(self.soc_start, 6), "soc_end": round(self.soc_end, 6),
+                "soc_min": round(self.soc_min, 6),
+                "shore_energy_kwh": round(self.shore / J_PER_KWH, 4),
+                "battery_out_kwh": round(self.battery_out / J_PER_KWH, 4)}
+
+
 @dataclass
 class PhaseAccumulator:
     """Integrates energies per phase [J] for one run. Fed once per plant step."""
@@ -52,10 +77,28 @@ class PhaseAccumulator:
     derated_s: dict = field(default_factory=lambda: {p: [0.0, 0.0] for p in PHASES})   # drive derated to I_cont
     chg_cap_s: float = 0.0            # charger at its power rating (Table 29: 2.76 MW)
     chg_cap_i: list = field(default_factory=lambda: [math.inf, -math.inf])   # battery charge current then [A]
+    crossings: dict = field(default_factory=dict)   # crossing number -> CrossingAccumulator (add(crossing=))
+    _cx: CrossingAccumulator | None = None          # the crossing fed last
 
     def add(self, phase: str, dt: float, *, p_shaft, p_dc, p_batt, p_ocv, p_conv_in, p_conv_out, p_hotel,
-            p_charge, soc, v_bus):
+            p_charge, soc, v_bus, crossing: int | None = None):
         ph = phase if phase in self.time else ("berth" if phase == "layover" else "transit")
+        if crossing is not None:
+            cx = self._cx
+            if cx is None or cx.crossing != crossing:
+                cx = self.crossings.get(crossing)
+                if cx is None:
+                    cx = self.crossings[crossing] = CrossingAccumulator(crossing)
+                self._cx = cx
+            cx.motor[ph] += (p_shaft[0] + p_shaft[1]) * dt
+            cx.time[ph] += dt
+            cx.shore += p_charge * dt
+            cx.battery_out += p_batt * dt
+            if cx.soc_start != cx.soc_start:
+                cx.soc_start = soc
+            cx.soc_end = soc
+            if soc < cx.soc_min:
+                cx.soc_min = soc
         ms, dc = self.motor_shaft[ph], self.drive_dc[ph]
         ms[0] += p_shaft[0] * dt
         ms[1] += p_shaft[1] * dt
@@ -128,7 +171,19 @@ def phase_complete(acc: PhaseAccumulator, profile_phase_s: dict | None, dt: floa
 def build_summary(acc: PhaseAccumulator, *, profile: str, dt: float, damping: str, dynamics: str,
                   extra: dict | None = None, profile_phase_s: dict | None = None) -> dict:
     """The run summary. `profile_phase_s` (Profile.phase_durations()): the Table 34 comparison is made only
-    for the phases the run went through completely; a partial phase is marked so, with no error."""
+    for the phases the run went through completely; a partial phase is marked so, with no error.
+
+    `crossings` (when the steps were fed with their crossing number, as the offline runner does): a list,
+    one dict per crossing of the profile's `crossing` column in order, with the keys
+      crossing            int, the crossing number (1..18 in the day, 1 in LP1-LP3)
+      energy_kwh          {transit, manoeuvring, berth}: propulsive motor energy of both drives [kWh]
+                          (the definition of `energy_kwh`; layover counts as berth)
+      energy_kwh_total    their sum [kWh]
+      phase_time_s        {transit, manoeuvring, berth}: time in each phase [s]
+      soc_start, soc_end, soc_min   battery SOC at the first / last step of the crossing and its minimum
+      shore_energy_kwh    energy delivered by the shore charger during the crossing's berth [kWh]
+      battery_out_kwh     battery terminal energy, + delivered [kWh]
+    (empty when the crossing was not fed, e.g. by the real-time plant node)."""
     kwh = {ph: sum(acc.motor_shaft[ph]) / J_PER_KWH for ph in PHASES}
     per_drive = {ph: [round(v / J_PER_KWH, 3) for v in acc.motor_shaft[ph]] for ph in PHASES}
     dc_kwh = {ph: round(sum(acc.drive_dc[ph]) / J_PER_KWH, 3) for ph in PHASES}
@@ -191,17 +246,19 @@ def build_summary(acc: PhaseAccumulator, *, profile: str, dt: float, damping: st
         "drive_overload_s": {ph: [round(v, 2) for v in acc.overload_s[ph]] for ph in PHASES},
         "drive_derated_s": {ph: [round(v, 2) for v in acc.derated_s[ph]] for ph in PHASES},
         "efficiency": eff,
+        "crossings": [acc.crossings[c].as_dict() for c in sorted(acc.crossings)],
     }
     if extra:
         summary.update(extra)
     return summary
 
 
-def accumulate(acc: PhaseAccumulator, phase: str, dt: float, o, ocv0: float) -> None:
-    """Feed one plant step's outputs to the per-phase energy accumulator."""
+def accumulate(acc: PhaseAccumulator, phase: str, dt: float, o, ocv0: float, crossing: int | None = None) -> None:
+    """Feed one plant step's outputs to the per-phase energy accumulator (and to the per-crossing one when
+    `crossing` is given)."""
     d0, d1 = o.drives
     acc.add(phase, dt, p_shaft=(d0.p_mech, d1.p_mech), p_dc=(d0.p_dc, d1.p_dc),
             p_batt=o.battery.p_terminal, p_ocv=(o.battery.energy_ocv_J - ocv0) / dt if dt > 0 else 0.0,
             p_conv_in=o.grid.p_batt_side, p_conv_out=o.grid.p_conv, p_hotel=o.hotel_ac_w,
-            p_charge=o.charger.p_out, soc=o.battery.soc, v_bus=o.grid.v_bus)
+            p_charge=o.charger.p_out, soc=o.battery.soc, v_bus=o.grid.v_bus, crossing=crossing)
     acc.add_limits(phase, dt, o.drives, o.charger, o.battery.current)

@@ -3,6 +3,19 @@
 The controllers run at the periods of their command messages in the DBC (Conv_Cmd, Chg_Cmd,
 Drv1_Cmd/Drv2_Cmd cycle times) and see the plant outputs of the step they run on; their commands act
 from that step on - the same causality as the lockstep bench (rt/timing/lockstep.py), without the bus.
+
+
+Fast day (`fast=True`, `beips sim --fast`): the step policy is multirate in time. The plant and the
+controllers take macro steps of `fast_dt` (default FAST_DT = 0.1 s, the charge controller's period) through
+the steady stretches, and fall back to `dt` around every event of the profile (a change of phase, clutch,
+berth restraint, shore connection, charge request or crossing: from the event on for FAST_REFINE_S) and
+while the charge controller is closing or in CV. Every component is the same model: the machine current
+loops, the DC bus, the battery RC branches and the charger lag are advanced exactly for any step
+(plant/pmsm.py, plant/dcbus.py, plant/battery.py, plant/charger.py), the shaft and hull are
+semi-implicit; the controllers run when their DBC period is due and integrate over the time since their
+last run. Steps are counted in ticks of `dt`, so phase edges and records stay on the same grid.
+tools/bench.py row `day_fast` measures the day both ways and their per-crossing differences
+(docs/benchmarks.md); tests/unit/rt/test_offline_fast.py checks a short segment.
 """
 from __future__ import annotations
 
@@ -13,7 +26,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from controllers.charge import CHARGE_FULL, CHARGE_RAPID, ST_CC, ST_CV, ChargeController, ChargeIn
+from controllers.charge import (CHARGE_FULL, CHARGE_RAPID, ST_CC, ST_CV, ST_CLOSING, ST_OPENING, ChargeController,
+                                ChargeIn)
 from controllers.drive import DriveController, DriveCtrlIn
 from controllers.load_sharing import LoadSharingController, LoadSharingIn
 from plant.hull import DEFAULT_DYNAMICS
@@ -24,6 +38,9 @@ from rt.nodes.accounting import PhaseAccumulator, accumulate, build_summary
 
 CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}  # controllers/charge.py MODE_*
 CHARGE_CHOICES = {"profile": None, "rapid": CHARGE_RAPID, "full": CHARGE_FULL}   # OfflineSim(charge=...)
+FAST_DT = 0.1          # s, macro step of the fast policy (fast=True) through steady stretches
+FAST_REFINE_S = 2.0    # s at dt after each profile event (discrete column or phase change)
+_EVENT_COLUMNS = ("clutch_1", "clutch_2", "berth_restraint", "shore_connected", "charge_request", "crossing")
 
 SERIES_COLUMNS = (
     "t_s", "phase", "speed_ref_rpm_1", "speed_ref_rpm_2", "speed_rpm_1", "speed_rpm_2", "torque_nm_1",
@@ -43,6 +60,21 @@ def controller_periods() -> dict[str, float]:
             "drive": database.cycle_time_s(db.get_message_by_name("Drv1_Cmd"))}
 
 
+class _DriveCtrlIn(DriveCtrlIn):
+    """The drive controller input, reused every step (no allocation)."""
+    __slots__ = ()
+
+    def __init__(self):
+        DriveCtrlIn.__init__(self, enable=True)
+
+    def set(self, speed_ref_rpm: float, speed_rpm: float, v_dc: float, torque_nm: float) -> "_DriveCtrlIn":
+        self.speed_ref_rpm = speed_ref_rpm
+        self.speed_rpm = speed_rpm
+        self.v_dc = v_dc
+        self.torque_nm = torque_nm
+        return self
+
+
 @dataclass
 class SimResult:
     summary: dict
@@ -54,11 +86,13 @@ class SimResult:
 class OfflineSim:
     """Plant + controllers in-process. `dynamics`: 'prescribed' (the profile's speed drives the hull,
     the thesis' validation set), '1dof' or '3dof' (vessel dynamics). `charge`: 'profile' (the profile's
-    charge_request column: 1 rapid, 2 full), or 'rapid' / 'full' for every berth charge of the run."""
+    charge_request column: 1 rapid, 2 full), or 'rapid' / 'full' for every berth charge of the run.
+    `fast`: the multirate step policy of the module docstring (macro step `fast_dt`, `dt` around events);
+    `step()` then takes one policy step (dt or fast_dt) - `run()` is the way to drive it."""
 
     def __init__(self, profile: str = "LP1", *, dt: float = 0.01, dynamics: str = DEFAULT_DYNAMICS,
                  damping: str = "revised", params=None, soc0: float = 1.0, record_every_s: float = 0.1,
-                 charge: str = "profile"):
+                 charge: str = "profile", fast: bool = False, fast_dt: float = FAST_DT):
         if charge not in CHARGE_CHOICES:
             raise ValueError(f"charge '{charge}' unknown; choose one of {', '.join(CHARGE_CHOICES)}")
         self.charge_override = CHARGE_CHOICES[charge]
@@ -77,6 +111,7 @@ class OfflineSim:
         self._cdt = {k: self._every[k] * self.dt for k in per}
         self.record_every = max(1, int(round(record_every_s / self.dt)))
         self.inp = PlantIn()
+        self._dci = (_DriveCtrlIn(), _DriveCtrlIn())
         self.acc = PhaseAccumulator()
         self._series = {c: [] for c in SERIES_COLUMNS}
         self._last_mode = None
@@ -86,24 +121,85 @@ class OfflineSim:
         s0 = self.profile.sample(0.0)
         self.plant.reset_ship(motor_speed_rpm=s0.speed_ref_rpm, azimuth_deg=s0.azimuth_ref_deg,
                               clutch=s0.clutch, u=s0.surge_u_m_s, berth=s0.berth)
-        self.k = 0
+        self.k = 0                     # steps taken (ticks of dt)
+        self.fast = bool(fast)
+        self.steps = 0                 # plant steps taken (= k unless fast)
+        self._due = {k: 0 for k in per}
+        self._last = {k: None for k in per}
+        if self.fast:
+            self.fast_m = max(1, int(round(float(fast_dt) / self.dt)))     # ticks per macro step
+            self.fast_dt = self.fast_m * self.dt
+            self._refine_until = self._event_ticks()
+            self._ev_i = 0
+        self._n_end = 1 << 62          # tick count run() stops at (the fast policy does not step past it)
+
+    def _event_ticks(self) -> list[tuple[int, int]]:
+        """Tick windows [start, end) refined to dt: FAST_REFINE_S from each profile event on."""
+        prof = self.profile
+        cols = [prof.columns[c] for c in _EVENT_COLUMNS if c in prof.columns]
+        n_ref = int(round(FAST_REFINE_S / self.dt))
+        out = []
+        for i in range(1, len(prof.t)):
+            if prof.phase[i] != prof.phase[i - 1] or any(c[i] != c[i - 1] for c in cols):
+                k0 = int(math.floor((prof.t[i] - prof.t[0]) / self.dt + 1e-9))
+                k0 -= k0 % self.fast_m                      # window starts on the macro grid
+                k1 = k0 + n_ref
+                k1 += (-k1) % self.fast_m
+                if out and k0 <= out[-1][1]:
+                    out[-1] = (out[-1][0], max(out[-1][1], k1))
+                else:
+                    out.append((k0, k1))
+        return out
+
+    def _fast_ticks(self) -> int:
+        """Ticks of the next step of the fast policy: dt inside an event window, while the charge controller
+        is closing the contactors or in CV, or off the macro grid; else fast_dt."""
+        k, m = self.k, self.fast_m
+        if k % m:
+            return 1
+        ev = self._refine_until
+        i = self._ev_i
+        while i < len(ev) and ev[i][1] <= k:
+            i += 1
+        self._ev_i = i
+        if i < len(ev) and ev[i][0] <= k:
+            return 1
+        if k + m > self._n_end:
+            return 1
+        st = self._last_state
+        if st == ST_CLOSING or st == ST_OPENING:
+            return 1
+        return m
 
     # -- controllers -------------------------------------------------------------------------------
+    def _due_dt(self, name: str, k: int) -> float:
+        """Controller step [s] if `name` is due at tick k (its DBC period has passed), else 0. It integrates
+        over the time since its last run (= its period at a fixed dt; more after a macro step)."""
+        if k < self._due[name]:
+            return 0.0
+        last = self._last[name]
+        self._last[name] = k
+        self._due[name] = k + self._every[name]
+        return self._cdt[name] if last is None else (k - last) * self.dt
+
     def _controllers(self, k: int, s, out) -> None:
         inp = self.inp
         b, g, c = out.battery, out.grid, out.charger
-        if k % self._every["drive"] == 0:
-            iq, idr, en = list(inp.iq_ref), list(inp.id_ref), list(inp.drive_enable)
-            for j in (0, 1):
-                ci = DriveCtrlIn(speed_ref_rpm=s.speed_ref_rpm[j], speed_rpm=out.ship.motor_speed_rpm[j],
-                                 v_dc=g.v_bus, enable=True, torque_nm=out.drives[j].torque)
-                co = self.drv_ctrl[j].step(self._cdt["drive"], ci)
-                idr[j], iq[j], en[j] = co.id_ref, co.iq_ref, co.enable
-            inp.id_ref, inp.iq_ref, inp.drive_enable = tuple(idr), tuple(iq), tuple(en)
-        if k % self._every["charger"] == 0:
+        cdt = self._due_dt("drive", k)
+        if cdt:
+            ci = self._dci
+            co0 = self.drv_ctrl[0].step(cdt, ci[0].set(s.speed_ref_rpm[0], out.ship.motor_speed_rpm[0], g.v_bus,
+                                                       out.drives[0].torque))
+            co1 = self.drv_ctrl[1].step(cdt, ci[1].set(s.speed_ref_rpm[1], out.ship.motor_speed_rpm[1], g.v_bus,
+                                                       out.drives[1].torque))
+            inp.id_ref = (co0.id_ref, co1.id_ref)
+            inp.iq_ref = (co0.iq_ref, co1.iq_ref)
+            inp.drive_enable = (co0.enable, co1.enable)
+        cdt = self._due_dt("charger", k)
+        if cdt:
             req = s.charge_request
             mode = self.charge_override or (req if req > 0 else CHARGE_RAPID)
-            co = self.chg_ctrl.step(self._cdt["charger"], ChargeIn(
+            co = self.chg_ctrl.step(cdt, ChargeIn(
                 shore_connected=c.connected, request=req > 0, charge_mode=mode, v_batt=b.v_term,
                 i_batt=b.current, contactor_closed=c.contactor_closed, i_avail=c.i_avail))
             inp.charger_contactor_req, inp.charger_i_ref, inp.charger_v_limit = co.contactor_req, co.i_ref, co.v_limit
@@ -114,9 +210,10 @@ class OfflineSim:
             if self._last_state in (ST_CC, ST_CV) and co.state not in (ST_CC, ST_CV):
                 self._charge_end(out, co, req)
             self._last_state = co.state
-        if k % self._every["converter"] == 0:
+        cdt = self._due_dt("converter", k)
+        if cdt:
             p_meas = out.drives[0].p_dc + out.drives[1].p_dc + out.islanding.p_dc
-            lo = self.conv_ctrl.step(self._cdt["converter"], LoadSharingIn(
+            lo = self.conv_ctrl.step(cdt, LoadSharingIn(
                 p_meas=p_meas, v_batt=b.v_term, i_batt_max_discharge=b.i_max_discharge,
                 i_batt_max_charge=b.i_max_charge, i_charger=c.i_out,
                 fault1=g.conv1.mode == 3, fault2=g.conv2.mode == 3, run=True))
@@ -141,19 +238,22 @@ class OfflineSim:
 
     # -- one step ----------------------------------------------------------------------------------
     def step(self) -> None:
+        """One plant step: dt, or with `fast` the policy's step (dt or fast_dt)."""
         k = self.k
-        dt = self.dt
+        m = self._fast_ticks() if self.fast else 1
+        dt = self.dt if m == 1 else self.fast_dt
         plant = self.plant
         out = plant.out
-        s = self.profile.sample(k * dt)
+        s = self.profile.sample(k * self.dt)
         self._controllers(k, s, out)
         apply_scenario(self.inp, s)
         ocv0 = out.battery.energy_ocv_J
         o = plant.step(dt, self.inp)
-        accumulate(self.acc, s.phase, dt, o, ocv0)
-        if k % self.record_every == 0:
+        accumulate(self.acc, s.phase, dt, o, ocv0, s.crossing)
+        if (-k) % self.record_every < m:              # a record tick lies in [k, k + m)
             self._record(s, o)
-        self.k = k + 1
+        self.k = k + m
+        self.steps += 1
 
     def _record(self, s, o) -> None:
         d0, d1 = o.drives
@@ -171,6 +271,8 @@ class OfflineSim:
     def run(self, t_end: float | None = None, *, progress: bool = True) -> SimResult:
         t_end = self.profile.duration if t_end is None else float(t_end)
         n = int(math.floor(t_end / self.dt + 1e-9))
+        k_start, s_start = self.k, self.steps
+        self._n_end = n
         bar = None
         if progress:
             from tqdm import tqdm
@@ -178,18 +280,20 @@ class OfflineSim:
                        file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
         t0 = time.perf_counter()
         chunk = max(1, int(round(10.0 / self.dt)))
-        done = 0
-        while done < n:
-            m = min(chunk, n - done)
-            for _ in range(m):
-                self.step()
-            done += m
+        if self.fast:
+            chunk = max(1, chunk // self.fast_m)
+        step = self.step
+        while self.k < n:
+            for _ in range(chunk):
+                step()
+                if self.k >= n:
+                    break
             if bar is not None:
-                bar.update(round(done * self.dt) - bar.n)
+                bar.update(round((self.k - k_start) * self.dt) - bar.n)
         wall = time.perf_counter() - t0
         if bar is not None:
             bar.close()
-        return SimResult(self.summary(wall), self._series, wall, n)
+        return SimResult(self.summary(wall), self._series, wall, self.steps - s_start)
 
     def summary(self, wall: float = 0.0) -> dict:
         """The run summary of the steps taken so far (rt.nodes.accounting.build_summary + runner extras)."""
@@ -206,6 +310,9 @@ class OfflineSim:
                                  "real_time_factor": round(t_sim / wall, 1) if wall > 0 else None,
                                  "sim_time_s": round(t_sim, 3),
                                  "energy_balance_rel_error": resid / ref,
+                                 "step_policy": {"fast": self.fast, "dt_s": self.dt,
+                                                 "fast_dt_s": self.fast_dt if self.fast else None,
+                                                 "plant_steps": self.steps},
                                  "charge_ends": self.charge_ends,
                                  "protection": {"trips": dict(pr.trips), "causes": list(pr.causes[-10:]),
                                                 "battery_soc_clamps": o.battery.soc_clamps}})
