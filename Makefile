@@ -29,6 +29,7 @@ VCAN_TESTS ?= $(wildcard tests/integration/test_socketcan*.py)
 test: $(STAMP)
 	@vm=0; host=0; \
 	$(MAKE) --no-print-directory test-vcan || vm=$$?; \
+	bash tools/ensure-chromium.sh; \
 	CI=true $(PY) -m pytest -q || host=$$?; \
 	echo "make test: SocketCAN tests in the VM $$([ $$vm = 0 ] && echo passed || echo FAILED), host suite $$([ $$host = 0 ] && echo passed || echo FAILED)"; \
 	[ $$vm = 0 ] && [ $$host = 0 ]
