@@ -1,6 +1,6 @@
 """`beips sweep` on Dask: a 3 x 3 x 2 study (battery strings x charger power x damping) on a local cluster
-and on a separately started `dask scheduler` + two `dask worker` processes (loopback only, no dashboards)
-gives identical tables; killed with SIGKILL halfway, a rerun recomputes only the missing points and ends
+of one worker and on a separately started `dask scheduler` + two `dask worker` processes (loopback only,
+no dashboards) gives identical tables (so also independent of the worker count and completion order); killed with SIGKILL halfway, a rerun recomputes only the missing points and ends
 with the same table. The table's physics is checked too: min SOC rises with the strings, the shore
 energy stays within the charger rating x the shore-connected time and rises with the charger power.
 
@@ -93,7 +93,7 @@ def scheduler(tmp_path_factory):
 @pytest.fixture(scope="module")
 def local_table(study, tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
-    r = _sweep(study, out, "--workers", "2")
+    r = _sweep(study, out, "--workers", "1")
     assert r.returncode == 0, r.stderr[-2000:]
     return pd.read_parquet(out / "results.parquet"), out
 
