@@ -127,4 +127,4 @@ def run(args) -> int:
                                                     if k in study.axes or k in ("n_parallel_min", "note") and v))
     print(f"written: {csv}, {pq.name}, {md.name}" + (f", figures/ ({len(figs)})" if figs else "")
           + (", optimum.csv" if optimum is not None else ""))
-    return 0 if int((df["status"] == "error").sum()) == 0 else 1
+    return 0 if int(df["status"].isin(["error", "missing"]).sum()) == 0 else 1

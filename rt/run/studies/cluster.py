@@ -58,11 +58,14 @@ def open_client(scheduler: str | None, workers: int | None, dashboard: bool = Fa
 
 
 def run_points(study, todo: list[tuple[int, str, dict]], client, *, progress: bool = True) -> int:
-    """Submit the points still to do, store each as it completes; returns the number of errors."""
+    """Submit the points still to do, store each as it completes; returns the number of failed points.
+    A point whose task the cluster lost (a worker died, the scheduler went away) is not stored - a rerun
+    computes it - and is reported on stderr."""
     from dask.distributed import as_completed
     from .metrics import run_point
     bar = None
-    total = len(study.points)
+    search = any(idx < 0 for idx, _, _ in todo)            # --optimize rounds: points off the grid
+    total = len(todo) if search else len(study.points)
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=total, initial=total - len(todo), unit="pt", desc=study.name, file=sys.stderr,
@@ -72,13 +75,19 @@ def run_points(study, todo: list[tuple[int, str, dict]], client, *, progress: bo
         f = client.submit(run_point, study.base, point, study.constraints, study.days_per_year,
                           key=f"point-{key}", pure=False, retries=0)
         futs[f] = (idx, key, point)
-    errors = 0
+    errors = lost = 0
     for f in as_completed(list(futs)):
         idx, key, point = futs[f]
         try:
             rec = f.result()
-        except Exception as exc:           # worker died, lost task, unpicklable result ...
-            rec = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
+        except Exception as exc:           # the cluster lost it (the point's own errors come back as records)
+            lost += 1
+            if lost == 1:
+                print(f"beips sweep: the cluster lost a point ({type(exc).__name__}: {exc}); "
+                      "lost points are not stored, rerun to compute them", file=sys.stderr)
+            if bar is not None:
+                bar.update(1)
+            continue
         rec = {"key": key, "index": idx, "point": point, **rec}
         if rec["status"] != "ok":
             errors += 1
@@ -89,4 +98,6 @@ def run_points(study, todo: list[tuple[int, str, dict]], client, *, progress: bo
                 bar.set_postfix(errors=errors)
     if bar is not None:
         bar.close()
-    return errors
+    if lost:
+        print(f"beips sweep: {lost} point(s) lost by the cluster; rerun to compute them", file=sys.stderr)
+    return errors + lost
