@@ -70,6 +70,6 @@ def life_summary(soc, runs_per_day: float, days_per_year: float) -> dict:
     return {"rainflow_cycles": round(full, 1),
             "dod_max": max((r for r, _ in cyc), default=0.0),
             "damage_per_run": d,
-            "life_cycles_equiv": life_runs * max(1.0, full) if d > 0 else math.inf,
+            "life_cycles": life_runs * full if d > 0 else math.inf,      # counted cycles to end of life
             "life_days": life_days,
             "life_years": life_days / days_per_year}

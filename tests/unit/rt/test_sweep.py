@@ -141,6 +141,7 @@ def test_rainflow_against_a_known_count():
     life = cycle_life.life_summary(soc, runs_per_day=2.0, days_per_year=365.0)
     assert life["dod_max"] == pytest.approx(0.2)
     assert life["life_days"] == pytest.approx(1.0 / d / 2.0)
+    assert life["rainflow_cycles"] == 2 * n and life["life_cycles"] == pytest.approx(2 * n / d)
 
 
 # -- report ----------------------------------------------------------------------------------------
