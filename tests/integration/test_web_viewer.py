@@ -278,9 +278,11 @@ def plot_regions(nodes, names: list[str]) -> dict[str, tuple[int, int, int, int]
     return out
 
 
-def colour_coverage(png: Path, box, margin: int = 6) -> float:
+def colour_coverage(png: Path, box, margin: int = 2) -> float:
     """Fraction of the columns of `box` (shrunk by `margin`) holding a coloured pixel (max - min channel > 60):
-    a series drawn across the plot. Grid, axes and text are grey; a legend is a few columns wide."""
+    a series drawn across the plot. Grid, axes, text and the time cursor are grey; a legend's coloured dots
+    take a few columns. A line at the top or bottom of its plot (the auto-scaled range ends there) lies on
+    the box's edge: hence the small margin."""
     from PIL import Image
     x0, y0, x1, y1 = box
     img = np.asarray(Image.open(png).convert("RGB"), dtype=np.int16)[y0 + margin:y1 - margin, x0 + margin:x1 - margin]
@@ -308,6 +310,8 @@ def _expected_views():
 
 @pytest.mark.slow
 def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(tmp_path, chromium, quiet_env):
+    """`--serve` as a user opens it: the blueprint's views on screen, SOC and DC bus drawn once 2 s of
+    frames arrived, HTTP and gRPC on 127.0.0.1 only."""
     from playwright.sync_api import sync_playwright
 
     from rt.telemetry.node import TelemetryNode
@@ -372,14 +376,16 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
                 boxes = plot_regions(nodes, power)
                 # the tab bar between the viewport's top and the first row of view titles: two tabs (the
                 # tree gives tab buttons no label), the first (Powertrain) selected
+                viewport = next(p["bounds"] for r, p in nodes if r == "pane" and p.get("label") == "Viewport")
                 top = min(b[1] for b in boxes.values()) - 24
-                tabs = sorted((p["bounds"][0], p.get("toggled")) for r, p in nodes if r == "button"
-                              and "label" not in p and "bounds" in p and p["bounds"][3] <= top)
+                tabs = sorted((p["bounds"][0], p.get("toggled")) for r, p in nodes if r == "button" and "label" not in p
+                              and "bounds" in p and viewport[1] <= p["bounds"][1] and p["bounds"][3] <= top)
                 assert [t for _x, t in tabs] == ["true", "false"], tabs
                 assert len({b[0] for b in boxes.values()}) == 4 and len({b[1] for b in boxes.values()}) == 3, boxes
                 for name, (x0, y0, x1, y1) in boxes.items():
                     assert 0 <= x0 < x1 <= WIDTH and 0 <= y0 < y1 <= HEIGHT and (x1 - x0) > 200 and (y1 - y0) > 80, \
                         (name, boxes[name])
+                assert viewer_timelines(page).get("sim_time") is None      # no data yet
                 page.screenshot(path=str(before))
 
                 # data arrives: SOC and DC bus drawn across their plots, the drive-torque view stays blank
@@ -392,12 +398,11 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
                 def drawn():
                     page.screenshot(path=str(after))
                     cov = {n: colour_coverage(after, boxes[n]) for n in (soc_view, dc_view)}
-                    return cov if min(cov.values()) > 0.6 else None
+                    return cov if min(cov.values()) > 0.75 else None
                 cov_after = _wait("the SOC and DC-bus series were never drawn", drawn, end, every=2.0)
                 t_drawn = time.monotonic() - t0
-                for name, (sev, summary) in ((v["name"], (r.get(1), r.get(2))) for v in viewer_views(page)
-                                             for r in v["reports"]):
-                    assert name not in (soc_view, dc_view), (name, sev, summary)
+                reports = {v["name"]: v["reports"] for v in viewer_views(page)}
+                assert reports[soc_view] == [] and reports[dc_view] == [], reports    # no warning or error
             finally:
                 browser.close()
     finally:
