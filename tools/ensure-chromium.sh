@@ -3,7 +3,8 @@
 #
 # The test (tests/integration/test_web_viewer.py) drives /usr/bin/chromium with Playwright; Playwright's own
 # browser download is never used. As root with apt-get the package is installed (apt lists refreshed when the
-# package is not found); otherwise this says why and exits 0, and the test skips with the same reason.
+# package is not found, or when the install fails on a stale list); not root or no apt-get: this says so and
+# the test is skipped with the same reason. Always exits 0: the test reports a failed install itself.
 set -uo pipefail
 PKGS=(chromium)
 
@@ -28,7 +29,7 @@ if ! install; then
     apt-get update -qq || true
     if ! install; then
         tail -n 20 "$log"
-        echo "ensure-chromium: apt-get install ${PKGS[*]} failed: the web viewer's browser test will be skipped"
+        echo "ensure-chromium: apt-get install ${PKGS[*]} failed: the web viewer's browser test will fail"
     fi
 fi
 [ -x /usr/bin/chromium ] && echo "ensure-chromium: $(/usr/bin/chromium --version 2>/dev/null) ready in $(( $(date +%s) - t0 )) s"
