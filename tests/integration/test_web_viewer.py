@@ -2,9 +2,9 @@
 
 What a user sees is read from the viewer itself, not from our code:
 - the views of the blueprint, as the viewer reports them (`viewer_state()` of the Rerun web viewer's
-  JavaScript handle: the `GetViewerStateResponse` protobuf of Rerun's viewer-control API) and as drawn on
-  screen (the egui AccessKit tree through the handle's `inspect()`: each view's title and its place in
-  the 4 x 3 grid of the "Powertrain" tab);
+  JavaScript handle, `window._handle` once the app started: the `GetViewerStateResponse` protobuf of
+  Rerun's viewer-control API) and as drawn on screen (the egui AccessKit tree through the handle's
+  `inspect()`: each view's title and its place in the 4 x 3 grid of the "Powertrain" tab);
 - the SOC and DC-bus series drawn: coloured pixels across the plot regions of those two views in a
   screenshot taken after the data arrived, compared with one taken before (and with a view that gets no
   data, which must stay blank);
@@ -49,7 +49,7 @@ STEPS = 200            # 2 s of sim time at 10 ms
 
 
 @pytest.fixture
-def chromium(tmp_path):
+def chromium():
     """Path of Debian's chromium; installs it (tools/ensure-chromium.sh) as root with apt-get, else skips."""
     if not os.path.exists(CHROMIUM):
         if os.geteuid() != 0 or shutil.which("apt-get") is None:
