@@ -76,7 +76,9 @@ def _run(base: dict, point: dict, constraints: dict, days_per_year: float) -> di
     prof, runs_per_day = scenario(base, point, p)
     sim = OfflineSim(prof, dt=base["dt"], dynamics=base["dynamics"], damping=point.get("damping", base["damping"]),
                      params=p, soc0=point.get("soc0", base["soc0"]), record_every_s=base["record_s"],
-                     charge=point.get("charge", base["charge"]))
+                     charge=point.get("charge", base["charge"]),
+                     **({"fast": True, **({"fast_dt": base["fast_dt"]} if "fast_dt" in base else {})}
+                        if base.get("fast") else {}))
     until = base.get("until")
     res = sim.run(min(until, prof.duration) if until else None, progress=False)
     return reduce(res.summary, res.series, p, prof, base["record_s"], runs_per_day, days_per_year, constraints)

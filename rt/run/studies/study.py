@@ -1,7 +1,7 @@
 """Study files of `beips sweep`: parse, validate (one clear message per error) and expand the grid.
 
     [study]   name, out (results directory, relative to the study file), days_per_year
-    [base]    profile | log (+ gps), start, until, dt, dynamics, damping, soc0, charge, hotel_kw, params,
+    [base]    profile | log (+ gps), start, until, dt, fast, fast_dt, dynamics, damping, soc0, charge, hotel_kw, params,
               record_s, crossings_per_day; [base.schedule] crossings, berth_s (a day built from a
               single-crossing profile, rt/run/studies/schedule.py)
     [axes]    "battery.n_parallel" = [16, 20, 24] | { start, stop, num } | { start, stop, step };
@@ -35,8 +35,8 @@ SPECIAL_AXES = {"damping": "gearbox/PTO damping model (OfflineSim argument): 're
                 "charge": "berth charges: 'profile', 'rapid' or 'full' (OfflineSim argument)"}
 REFUSED = {"converter.n_converters": "the plant models exactly two DC/DC converters (plant/dcbus.py conv1, "
                                      "conv2); converter.n_converters is not honoured, vary converter.p_rated"}
-BASE_KEYS = ("profile", "log", "gps", "start", "until", "dt", "dynamics", "damping", "soc0", "charge",
-             "hotel_kw", "params", "record_s", "crossings_per_day", "schedule")
+BASE_KEYS = ("profile", "log", "gps", "start", "until", "dt", "fast", "fast_dt", "dynamics", "damping", "soc0",
+             "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "schedule")
 SCHEDULE_KEYS = ("crossings", "berth_s")
 STUDY_KEYS = ("name", "out", "days_per_year")
 CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min")
@@ -293,6 +293,17 @@ def _base(fn: str, root: Path, b: dict) -> dict:
     if "until" in b:
         out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
     out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
+    if "fast" in b:
+        if not isinstance(b["fast"], bool):
+            raise StudyError(f"{where} fast: {b['fast']!r} must be true or false")
+        if b["fast"]:
+            out["fast"] = True
+    if "fast_dt" in b:
+        if not out.get("fast"):
+            raise StudyError(f"{where} fast_dt: applies only with fast = true")
+        out["fast_dt"] = _num(f"{where} fast_dt", b["fast_dt"], out["dt"], 0.2)
+        if abs(out["fast_dt"] / out["dt"] - round(out["fast_dt"] / out["dt"])) > 1e-9:
+            raise StudyError(f"{where} fast_dt: {out['fast_dt']:g} s must be a multiple of dt {out['dt']:g} s")
     # a replayed log without a GPS track has no speed over ground: the hull computes it (as beips replay)
     dyn0 = "1dof" if "log" in out and "gps" not in out else "prescribed"
     out["dynamics"] = _choice(f"{where} dynamics", b.get("dynamics", dyn0), DYNAMICS)

@@ -60,6 +60,10 @@ def test_bad_base_and_schedule(tmp_path):
         load_study(_study(tmp_path, "berth_s = [300]", base='profile = "day"'))
     with pytest.raises(StudyError, match="no such file"):
         load_study(_study(tmp_path, "damping = ['linear']", base='log = "nope.log"'))
+    with pytest.raises(StudyError, match="only with fast = true"):
+        load_study(_study(tmp_path, "damping = ['linear']", base='profile = "LP1"\nfast_dt = 0.1'))
+    with pytest.raises(StudyError, match="multiple of dt"):
+        load_study(_study(tmp_path, "damping = ['linear']", base='profile = "LP1"\nfast = true\nfast_dt = 0.12'))
 
 
 def test_cli_exit_2_one_line(tmp_path, capsys):
