@@ -235,6 +235,21 @@ class PMSMDrive:
         r, dr = tab[k]
         return [ri + f * di for ri, di in zip(r, dr)]
 
+    def _advance(self, tab: list, wm: float, x: list, idr: float, iqr: float) -> list:
+        """_apply(_phi(tab, wm), x, idr, iqr) without building the interpolated matrix: the same
+        operations in the same order (bit for bit), one list less per step."""
+        s = (wm - self.w_grid0) / _GRID_DW
+        k = int(s)
+        if s <= 0.0 or k >= self.n_grid - 1:
+            return self._apply(self._phi(tab, wm), x, idr, iqr)
+        f = s - k
+        r, d = tab[k]
+        x0, x1, x2, x3, x4, x5 = x
+        return [(r[j] + f * d[j]) * x0 + (r[j + 1] + f * d[j + 1]) * x1 + (r[j + 2] + f * d[j + 2]) * x2
+                + (r[j + 3] + f * d[j + 3]) * x3 + (r[j + 4] + f * d[j + 4]) * x4
+                + (r[j + 5] + f * d[j + 5]) * x5 + (r[j + 6] + f * d[j + 6]) * idr
+                + (r[j + 7] + f * d[j + 7]) * iqr + (r[j + 8] + f * d[j + 8]) for j in (0, 9, 18, 27, 36, 45)]
+
     @staticmethod
     def _apply(m: list, x: list, idr: float, iqr: float) -> list:
         x0, x1, x2, x3, x4, x5 = x
@@ -358,7 +373,7 @@ class PMSMDrive:
         vd, vq = self._vcmd(x, idr, iqr, we)
         sat = vd * vd + vq * vq > vmax2
         if not sat:
-            xn = self._apply(self._phi(tab, wm), x, idr, iqr)
+            xn = self._advance(tab, wm, x, idr, iqr)
             vd, vq = self._vcmd(xn, idr, iqr, we)
             sat = vd * vd + vq * vq > vmax2
         if sat:

@@ -145,7 +145,25 @@ class Protection:
                 self._t_bus = 0.0
                 self._db_bus.t = 0.0
                 self._log(f"DC bus {inp.v_bus:.1f} V: converters restart")
-        # motor over-speed
+        # motor over-speed (the common case - no trip latched, both speeds inside - allocates nothing)
+        sp = inp.speed_rpm
+        t_os = q.n_overspeed_trip_rpm
+        if o.drive_trip[0] or o.drive_trip[1] or abs(sp[0]) > t_os or abs(sp[1]) > t_os:
+            self._overspeed(dt, inp)
+        # charger over-current
+        if not o.charger_trip:
+            if self._db_chg.update(inp.i_charger > q.chg_i_trip, dt, q.chg_delay_s):
+                o.charger_trip = True
+                o.trips["charger_oc"] += 1
+                self._log(f"charger over-current {inp.i_charger:.0f} A -> contactors open")
+        elif not inp.charger_req:
+            o.charger_trip = False
+            self._db_chg.t = 0.0
+            self._log("charger request withdrawn: over-current trip cleared")
+        return o
+
+    def _overspeed(self, dt: float, inp: ProtectionIn) -> None:
+        q, o = self.q, self.out
         dtr = list(o.drive_trip)
         for k in (0, 1):
             n = abs(inp.speed_rpm[k])
@@ -161,17 +179,6 @@ class Protection:
                     dtr[k] = False
                     self._log(f"drive {k + 1} at {n:.0f} rpm: may restart")
         o.drive_trip = (dtr[0], dtr[1])
-        # charger over-current
-        if not o.charger_trip:
-            if self._db_chg.update(inp.i_charger > q.chg_i_trip, dt, q.chg_delay_s):
-                o.charger_trip = True
-                o.trips["charger_oc"] += 1
-                self._log(f"charger over-current {inp.i_charger:.0f} A -> contactors open")
-        elif not inp.charger_req:
-            o.charger_trip = False
-            self._db_chg.t = 0.0
-            self._log("charger request withdrawn: over-current trip cleared")
-        return o
 
     def _battery_cause(self, v: float, i: float, soc: float) -> int:
         """The first battery window the present state violates (BATT_FAULT_*), 0 if none."""

@@ -18,7 +18,7 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    (run for at most --budget s of wall time and extrapolated if it would take longer - the
                    row says so). Baseline: real time (the profile duration). CPU time is reported too.
   day_fast         the 18-crossing day with the fast step policy (rt.run.offline.OfflineSim(fast=True), macro
-                   step 0.1 s, 10 ms around events) beside the 10 ms reference, both in this phase
+                   step 0.15 s, 10 ms around events) beside the 10 ms reference, both in this phase
                    (tools/bench_offline.py day_compare): wall and CPU time of each, and the accuracy - the
                    largest relative difference of the per-crossing phase energies, of the per-crossing
                    minimum SOC and of the per-crossing shore energy (criterion 0.1 %). Baseline: the 10 ms
@@ -307,7 +307,7 @@ def ph_day_fast(cfg) -> dict:
     spec = importlib.util.spec_from_file_location("bench_offline", TOOLS / "bench_offline.py")
     bo = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bo)
-    d = bo.day_compare(cfg.get("day_fast_until"), cfg.get("fast_dt", 0.1))
+    d = bo.day_compare(cfg.get("day_fast_until"), cfg.get("fast_dt"))
     for row in d["crossings"]:                 # keep the JSON small: the figures, not the whole summaries
         for k in ("ref", "fast"):
             row[k] = {x: row[k][x] for x in ("energy_kwh", "soc_min", "shore_energy_kwh")}

@@ -94,10 +94,13 @@ def _rel(a: float, b: float) -> float | None:
     return None if b == 0 else (a - b) / abs(b)
 
 
-def day_compare(t_end: float | None = None, fast_dt: float = 0.1, dt: float = 0.01, profile: str = "day") -> dict:
+def day_compare(t_end: float | None = None, fast_dt: float | None = None, dt: float = 0.01,
+                profile: str = "day") -> dict:
     """The fast day beside the dt reference (same run, same machine): speed and the accuracy criterion -
     per crossing and phase the propulsive motor energy, the minimum SOC and the shore energy, with the
     relative differences fast vs reference (phases under 0.01 kWh in the reference are not compared)."""
+    from rt.run.offline import FAST_DT
+    fast_dt = FAST_DT if fast_dt is None else fast_dt
     s_ref, t_ref = _timed_sim(profile, t_end, dt=dt)
     s_fast, t_fast = _timed_sim(profile, t_end, dt=dt, fast=True, fast_dt=fast_dt)
     rows, worst = [], {"energy": (0.0, None), "soc_min": (0.0, None), "shore": (0.0, None)}
@@ -177,7 +180,7 @@ def main(argv=None) -> int:
     ap.add_argument("--profile-s", type=float, default=300.0, help="sim seconds under cProfile")
     ap.add_argument("--scale-s", type=float, default=300.0, help="sim seconds per step size in the scaling run")
     ap.add_argument("--fast-day", action="store_true", help="only the day_fast comparison")
-    ap.add_argument("--fast-dt", type=float, default=0.1, help="macro step of the fast policy [s]")
+    ap.add_argument("--fast-dt", type=float, default=None, help="macro step of the fast policy [s] (default FAST_DT)")
     ap.add_argument("--until", type=float, default=None, help="day_fast: stop at this sim time [s]")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)

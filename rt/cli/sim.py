@@ -14,10 +14,10 @@ writes it with the time series into the output directory.
 By default the measured speed profile drives the hull (prescribed speed: the thesis' "no vessel
 dynamics" validation set); --vessel-dynamics integrates the hull instead.
 
---fast takes macro steps of --fast-dt (default 0.1 s) through the steady stretches and --dt steps around
+--fast takes macro steps of --fast-dt (default 0.15 s) through the steady stretches and --dt steps around
 every event of the profile (phase, clutch, berth, shore, charge request, crossing) - the same model, a
 multirate step policy: the 18-crossing day in well under a minute, its per-crossing phase energies and
-minimum SOC within 0.1 % of the 10 ms run (docs/benchmarks.md, row day_fast).
+minimum SOC within 0.1 % of the 10 ms run (docs/fast-day.md).
 
 examples:
   beips sim --profile LP1
@@ -41,8 +41,8 @@ def add_arguments(p) -> None:
     p.add_argument("--dt", type=float, default=0.01, help="plant step [s] (default 0.01; 0.001 available)")
     p.add_argument("--fast", action="store_true",
                    help="multirate step policy: --fast-dt macro steps in steady stretches, --dt around events")
-    p.add_argument("--fast-dt", type=float, default=0.1,
-                   help="macro step of --fast [s] (default 0.1; a multiple of --dt, at most 0.2)")
+    p.add_argument("--fast-dt", type=float, default=0.15,
+                   help="macro step of --fast [s] (default 0.15; rounded to a multiple of --dt, at most 0.2)")
     p.add_argument("--until", type=float, default=None, help="stop at this sim time [s] (default: profile end)")
     p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge, 0..1 (default 1.0)")
     p.add_argument("--params", default=None, metavar="FILE.toml",

@@ -6,14 +6,16 @@ from that step on - the same causality as the lockstep bench (rt/timing/lockstep
 
 
 Fast day (`fast=True`, `beips sim --fast`): the step policy is multirate in time. The plant and the
-controllers take macro steps of `fast_dt` (default FAST_DT = 0.1 s, the charge controller's period) through
-the steady stretches, and fall back to `dt` around every event of the profile (a change of phase, clutch,
+controllers take macro steps of `fast_dt` (default FAST_DT = 0.15 s) through the steady stretches, and fall back to `dt` around every event of the profile (a change of phase, clutch,
 berth restraint, shore connection, charge request or crossing: from the event on for FAST_REFINE_S) and
 while the charge controller is closing or in CV. Every component is the same model: the machine current
 loops, the DC bus, the battery RC branches and the charger lag are advanced exactly for any step
 (plant/pmsm.py, plant/dcbus.py, plant/battery.py, plant/charger.py), the shaft and hull are
 semi-implicit; the controllers run when their DBC period is due and integrate over the time since their
-last run. Steps are counted in ticks of `dt`, so phase edges and records stay on the same grid.
+last run. Steps are counted in ticks of `dt`, so phase edges and records stay on the same grid. What bounds
+the macro step is the explicit coupling of the drive speed loop (controllers/drive.py, kp h / J_design) with
+the shaft: LP1 matches the 10 ms run to 2e-4 up to 0.2 s, loses 4 % of the manoeuvring energy at 0.25 s and
+diverges at 0.3 s; 0.15 s keeps a margin of 1.7 to that edge.
 tools/bench.py row `day_fast` measures the day both ways and their per-crossing differences
 (docs/benchmarks.md); tests/unit/rt/test_offline_fast.py checks a short segment.
 """
@@ -38,7 +40,7 @@ from rt.nodes.accounting import PhaseAccumulator, accumulate, build_summary
 
 CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}  # controllers/charge.py MODE_*
 CHARGE_CHOICES = {"profile": None, "rapid": CHARGE_RAPID, "full": CHARGE_FULL}   # OfflineSim(charge=...)
-FAST_DT = 0.1          # s, macro step of the fast policy (fast=True) through steady stretches
+FAST_DT = 0.15         # s, macro step of the fast policy (fast=True) through steady stretches
 FAST_REFINE_S = 2.0    # s at dt after each profile event (discrete column or phase change)
 _EVENT_COLUMNS = ("clutch_1", "clutch_2", "berth_restraint", "shore_connected", "charge_request", "crossing")
 
