@@ -87,8 +87,26 @@ def inputs(base: dict) -> list[Path]:
     return files
 
 
+def model_files() -> list[Path]:
+    """The code and data a point's result depends on: the physics, the control laws, the frame periods the
+    offline runner takes from the DBC, the runner, its accounting, the replay and the study metrics."""
+    import controllers
+    import dbc
+    import plant
+    import rt.run
+    roots = [Path(plant.__file__).parent, Path(controllers.__file__).parent]
+    files = [f for r in roots for f in r.rglob("*") if f.is_file() and f.suffix in (".py", ".toml", ".csv", ".json", ".npz")]
+    run = Path(rt.run.__file__).parent
+    files += [run / "offline.py", run.parent / "nodes" / "accounting.py", *sorted((run / "replay").glob("*.py")),
+              *sorted((run / "studies").glob("*.py")), *sorted(Path(dbc.__file__).parent.glob("*.dbc"))]
+    return sorted(set(files))
+
+
 def fingerprint(base: dict) -> str:
     h = hashlib.sha256()
+    for f in model_files():
+        h.update(str(f.name).encode())
+        h.update(hashlib.sha256(f.read_bytes()).digest())
     for f in inputs(base):
         h.update(f.name.encode())
         h.update(hashlib.sha256(f.read_bytes()).digest() if f.exists() else b"missing")
