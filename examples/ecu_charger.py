@@ -173,6 +173,7 @@ class ChargerEcu:
         self.last_step: int | None = None   # StepIndex of the last acknowledge
         self.last_ack: dict | None = None
         self.steps = self.faults = 0
+        self.last_mode: int | None = None
 
     # -- join ---------------------------------------------------------------------------------------
     def send_hello(self) -> None:
@@ -208,7 +209,7 @@ class ChargerEcu:
 
     def fresh_inputs(self, t: float) -> dict | None:
         """All inputs, or None when one is missing or older than three of its cycle times."""
-        for frame_id, m in self.inputs.items():
+        for m in self.inputs.values():
             if m.name not in self.latest or t - self.stamp[m.name] > 3 * m.cycle_time / 1000.0 + 1e-6:
                 return None
         return self.latest
@@ -241,10 +242,10 @@ class ChargerEcu:
         self.send_ack(self.last_ack)        # ... then the acknowledge of this step
         self.steps += 1
         self.faults += fault
-        if self.verbose and (self.steps % 100 == 0 or cmd["Mode"] != getattr(self, "_last_mode", None)):
+        if self.verbose and (self.steps % 100 == 0 or cmd["Mode"] != self.last_mode):
             self.log(f"t={t:8.1f} s step {k}: mode {cmd['Mode']} IRef {cmd['IRef']:.0f} A "
                      f"contactor {cmd['ContactorReq']} fault {fault}")
-        self._last_mode = cmd["Mode"]
+        self.last_mode = cmd["Mode"]
 
     def send_ack(self, ack: dict) -> None:
         self.bus.send(self.ack.frame(ack))
@@ -273,10 +274,10 @@ class ChargerEcu:
             elif fid in self.inputs:
                 self.on_input(self.inputs[fid], bytes(msg.data))
 
-    def run_realtime(self) -> int:
+    def run_realtime(self, idle_timeout: float) -> int:
         """No SimClock: step on our own clock every 100 ms (the plant times out after 300 ms)."""
         next_hello = 0.0
-        t0 = time.monotonic()
+        t0 = last_rx = time.monotonic()
         k = 0
         while True:
             now = time.monotonic()
@@ -288,10 +289,14 @@ class ChargerEcu:
                 msg = self.bus.recv(timeout=remaining)
                 if msg is None:
                     continue
+                last_rx = time.monotonic()
                 if msg.arbitration_id == self.sync.frame_id:
                     self.on_sync(bytes(msg.data))
                 elif msg.arbitration_id in self.inputs:
                     self.on_input(self.inputs[msg.arbitration_id], bytes(msg.data))
+            if time.monotonic() - last_rx > idle_timeout:
+                self.log(f"no frame for {idle_timeout:.0f} s: the plant has gone")
+                return 0
             k += 1
             t = k * self.period
             for name in self.unstamped:
@@ -316,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lane", action="store_true",
                    help="zenoh, lockstep: read the plant's 100 ms lane instead of every frame")
     p.add_argument("--realtime", action="store_true", help="step on the wall clock (beips run --mode realtime)")
-    p.add_argument("--idle-timeout", type=float, default=120.0, help="exit after this long without SimClock")
+    p.add_argument("--idle-timeout", type=float, default=120.0, help="exit after this many seconds without a SimClock (real time: without any frame)")
     p.add_argument("--verbose", action="store_true", help="print the mode changes and every 100th step")
     a = p.parse_args(argv)
     dbc_file = a.dbc / "beips_hil.dbc"
@@ -333,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     ecu = ChargerEcu(bus, db, dbc_file, a.verbose)
     ecu.log(f"on {a.interface}:{a.channel}, DbcHash 0x{ecu.hash:08X}")
     try:
-        return ecu.run_realtime() if a.realtime else ecu.run_lockstep(a.idle_timeout)
+        return ecu.run_realtime(a.idle_timeout) if a.realtime else ecu.run_lockstep(a.idle_timeout)
     except KeyboardInterrupt:
         return 0
     except Refused as e:

@@ -17,7 +17,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import can
@@ -128,9 +127,9 @@ def test_berth_charge_goes_cc_then_cv_then_off(charger_run):
     assert SHORE_ON <= t_cc <= SHORE_ON + 0.5     # the first 100 ms steps after the request
     assert t_cc < t_cv < SHORE_OFF <= t_off <= SHORE_OFF + 0.5
     # independent of the summary: the charger's own status in the CAN log
-    t, chg = decode_log(record, "Chg_Status")
-    v_cc = [r["VOut"] for ti, r in zip(t, chg) if r["Mode"] == 1 and r["ContactorClosed"]]
-    v_cv = [r["VOut"] for ti, r in zip(t, chg) if r["Mode"] == 2]
+    _, chg = decode_log(record, "Chg_Status")
+    v_cc = [r["VOut"] for r in chg if r["Mode"] == 1 and r["ContactorClosed"]]
+    v_cv = [r["VOut"] for r in chg if r["Mode"] == 2]
     assert v_cc and max(v_cc) < V_CUTOFF + 0.5   # CC below the cut-off ...
     assert v_cv and min(v_cv) > V_CUTOFF - 2.0   # ... CV at it
     assert max(v_cv) <= V_CUTOFF + 0.5
