@@ -36,6 +36,9 @@ def free_port() -> int:
 NODE_RT_PRIORITY = 10
 
 
+# the example ECUs shipped in examples/ (docs/ecu.md), printed for the node they play
+EXAMPLE_ECUS = {"DRV1_CTRL": "examples/ecu_drive1.py", "CHG_CTRL": "examples/ecu_charger.py"}
+
 @dataclass
 class RunConfig:
     profile: str = "LP1"
@@ -307,8 +310,10 @@ class Launcher:
                       f"connect=[\"{ep}\"], tag=\"{tag}\")")
             self.echo(f"[launcher]   {tag} on a real CAN interface: beips gateway --a \"{node_url}&tag={tag}\" "
                       f"--b socketcan:can0")
-        self.echo(f"[launcher]   the example ECU (DRV1_CTRL): python examples/ecu_drive1.py --channel bench "
-                  f"--connect {ep} --tag DRV1_CTRL")
+        for tag in self.cfg.external:
+            ex = EXAMPLE_ECUS.get(tag)
+            if ex:
+                self.echo(f"[launcher]   the example ECU ({tag}): python {ex} --channel bench --connect {ep} --tag {tag}")
 
     def write_pids(self) -> None:
         """pids.json in the record directory: the plant's process-fault hook (`beips fault inject kill`)
