@@ -57,16 +57,18 @@ def _run(cfg, rt) -> int:
         node.stop()
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    rc, detail = 0, None
+    rc, detail, why = 0, None, "lockstep timeout"
     try:
         node.run()
     except LockstepTimeout as exc:
         print(f"beips plant: {exc}", file=sys.stderr)
         rc, detail = 3, str(exc)
+        if getattr(exc, "refused", None):
+            why = "join refused"
     finally:
         summary = node.summary()
         summary["timing"]["sched"] = rt.sched_label()
-        summary["exit"] = "stopped" if node.stopped else ("lockstep timeout" if rc == 3 else "completed")
+        summary["exit"] = "stopped" if node.stopped else (why if rc == 3 else "completed")
         if detail:
             summary["exit_detail"] = detail          # who did not acknowledge / join, or who was refused
         node.close()
