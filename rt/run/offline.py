@@ -4,20 +4,21 @@ The controllers run at the periods of their command messages in the DBC (Conv_Cm
 Drv1_Cmd/Drv2_Cmd cycle times) and see the plant outputs of the step they run on; their commands act
 from that step on - the same causality as the lockstep bench (rt/timing/lockstep.py), without the bus.
 
-
 Fast day (`fast=True`, `beips sim --fast`): the step policy is multirate in time. The plant and the
-controllers take macro steps of `fast_dt` (default FAST_DT = 0.15 s) through the steady stretches, and fall back to `dt` around every event of the profile (a change of phase, clutch,
-berth restraint, shore connection, charge request or crossing: from the event on for FAST_REFINE_S) and
-while the charge controller is closing or in CV. Every component is the same model: the machine current
-loops, the DC bus, the battery RC branches and the charger lag are advanced exactly for any step
-(plant/pmsm.py, plant/dcbus.py, plant/battery.py, plant/charger.py), the shaft and hull are
+controllers take macro steps of `fast_dt` (default FAST_DT = 0.15 s) through the steady stretches, and
+fall back to `dt` around every event of the profile (a change of phase, clutch, berth restraint, shore
+connection, charge request or crossing: from the event on for FAST_REFINE_S), while the charge controller
+closes or opens the charger contactors, and while a CC charge is within FAST_CC_BAND_V of its voltage
+limit (so the cut-off or the switch to CV falls on the dt grid). Every component is the same model: the
+machine current loops, the DC bus, the battery RC branches and the charger lag are advanced exactly for
+any step (plant/pmsm.py, plant/dcbus.py, plant/battery.py, plant/charger.py), the shaft and hull are
 semi-implicit; the controllers run when their DBC period is due and integrate over the time since their
-last run. Steps are counted in ticks of `dt`, so phase edges and records stay on the same grid. What bounds
-the macro step is the explicit coupling of the drive speed loop (controllers/drive.py, kp h / J_design) with
-the shaft: LP1 matches the 10 ms run to 2e-4 up to 0.2 s, loses 4 % of the manoeuvring energy at 0.25 s and
-diverges at 0.3 s; 0.15 s keeps a margin of 1.7 to that edge.
-tools/bench.py row `day_fast` measures the day both ways and their per-crossing differences
-(docs/benchmarks.md); tests/unit/rt/test_offline_fast.py checks a short segment.
+last run. Steps are counted in ticks of `dt`, so phase edges and records stay on the same grid. What
+bounds the macro step is the explicit coupling of the drive speed loop (controllers/drive.py,
+kp h / J_design) with the shaft: LP1 matches the 10 ms run to 2e-4 up to 0.2 s, loses 4 % of the
+manoeuvring energy at 0.25 s and diverges at 0.3 s; 0.15 s keeps a margin of 1.7 to that edge.
+tools/bench.py row `day_fast` measures the day both ways with their per-crossing differences
+(docs/fast-day.md); tests/unit/rt/test_offline_fast.py checks a short stretch.
 """
 from __future__ import annotations
 
@@ -42,6 +43,7 @@ CHARGE_MODE_NAMES = {0: "OFF", 1: "CC", 2: "CV", 3: "COMPLETE", 4: "FAULT"}  # c
 CHARGE_CHOICES = {"profile": None, "rapid": CHARGE_RAPID, "full": CHARGE_FULL}   # OfflineSim(charge=...)
 FAST_DT = 0.15         # s, macro step of the fast policy (fast=True) through steady stretches
 FAST_REFINE_S = 2.0    # s at dt after each profile event (discrete column or phase change)
+FAST_CC_BAND_V = 1.0   # V: dt steps while a CC charge is this close to its voltage limit (the cut-off / CV switch)
 _EVENT_COLUMNS = ("clutch_1", "clutch_2", "berth_restraint", "shore_connected", "charge_request", "crossing")
 
 SERIES_COLUMNS = (
@@ -171,17 +173,21 @@ class OfflineSim:
         st = self._last_state
         if st == ST_CLOSING or st == ST_OPENING:
             return 1
+        if st == ST_CC and self.plant.out.battery.v_term > self.chg_ctrl.v_limit - FAST_CC_BAND_V:
+            return 1
         return m
 
     # -- controllers -------------------------------------------------------------------------------
     def _due_dt(self, name: str, k: int) -> float:
         """Controller step [s] if `name` is due at tick k (its DBC period has passed), else 0. It integrates
-        over the time since its last run (= its period at a fixed dt; more after a macro step)."""
+        over the time since its last run (= its period at a fixed dt; more after a macro step). Between
+        macro steps it runs on the ticks of its period grid, the ticks it runs on at a fixed dt."""
         if k < self._due[name]:
             return 0.0
         last = self._last[name]
         self._last[name] = k
-        self._due[name] = k + self._every[name]
+        e = self._every[name]
+        self._due[name] = k + e - k % e                 # next tick on the period grid (as at a fixed dt)
         return self._cdt[name] if last is None else (k - last) * self.dt
 
     def _controllers(self, k: int, s, out) -> None:
