@@ -112,7 +112,7 @@ MODES = {
                   rtt_n=1000, vcan=False, telemetry_s=4.0, budget=25.0, phase_timeout=120.0, day_fast_until=1200.0,
                   day_fast_timeout=600.0),
     "smoke": dict(step_n=300, offline_lp1=5.0, day=False, loop_s=1.0, plant_rt_s=1.0, lockstep_until=2.0,
-                  rtt_n=100, vcan=False, telemetry_s=1.0, budget=20.0, phase_timeout=90.0, day_fast_until=20.0,
+                  rtt_n=100, vcan=False, telemetry_s=1.0, budget=20.0, phase_timeout=90.0, day_fast_until=5.0,
                   day_fast_timeout=90.0),
 }
 
