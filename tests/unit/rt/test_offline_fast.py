@@ -75,3 +75,16 @@ def test_fast_energy_balance_closes(runs):
     _, f, _, fast = runs
     resid, refj = fast.plant.energy_residual()
     assert abs(resid / refj) < 1e-4
+
+
+def test_cli_fast_writes_the_per_crossing_summary(tmp_path):
+    import json
+
+    from rt.cli import main
+    out = tmp_path / "day"
+    assert main(["sim", "--profile", "day", "--fast", "--until", "60", "--no-progress", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["step_policy"]["fast"] is True and s["step_policy"]["fast_dt_s"] == pytest.approx(0.15)
+    assert s["step_policy"]["plant_steps"] < 6000 / 5                # 60 s at 10 ms would be 6000
+    (c,) = s["crossings"]
+    assert c["crossing"] == 1 and sum(c["phase_time_s"].values()) == pytest.approx(60.0, abs=0.02)
