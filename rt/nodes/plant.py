@@ -306,7 +306,7 @@ class PlantNode:
         t0 = time.perf_counter()
         ocv0 = self.plant.out.battery.energy_ocv_J
         o = self.plant.step(self.dt, self.inp)
-        accumulate(self.acc, self.sample.phase, self.dt, o, ocv0)
+        accumulate(self.acc, self.sample.phase, self.dt, o, ocv0, self.sample.crossing)
         n = o.grid.n_active
         if (n, self._n_active) in ((1, 2), (2, 1)):      # a cut-in or cut-out of the second converter
             self.acc.switches += 1
