@@ -62,3 +62,24 @@ def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -
 def short_profile(tmp_path_factory) -> Path:
     return write_short_profile(tmp_path_factory.mktemp("profiles") / "short.csv")
 
+
+
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """The suite instantiates pythonfmu-built FMUs in this process (tests/unit/rt/test_fmu.py,
+    test_plant_fmu.py). Their libraries' exit-time destructors free the embedded interpreter state twice
+    (NTNU-IHB/PythonFMU#229) and glibc may then abort the finished test run. Everything is reported by
+    now: leave with the session's status without running the libraries' destructors (the same way
+    `beips ctrl fmu` leaves, rt/cli/ctrl.py)."""
+    import sys
+    if _EXIT_STATUS and any(m.startswith("pythonfmu") for m in sys.modules):
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        os._exit(_EXIT_STATUS[-1])

@@ -48,7 +48,28 @@ def run(args) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
-    return run_at_priority("beips ctrl", cfg.rt_priority, lambda rt: _run(cfg, adapter, say, rt), say=say)
+    rc = run_at_priority("beips ctrl", cfg.rt_priority, lambda rt: _run(cfg, adapter, say, rt), say=say)
+    if cfg.kind == "fmu":
+        _leave_without_library_destructors(rc)
+    return rc
+
+
+def _leave_without_library_destructors(rc: int) -> None:
+    """End an FMU node's process without running the FMU library's exit-time destructors.
+
+    An FMU's shared library stays loaded until the process exits, and its destructors then run after the
+    interpreter has finalized. FMUs built with pythonfmu 0.7 free their interpreter state twice there
+    (NTNU-IHB/PythonFMU#229: `finalizePythonInterpreter` reads freed memory), and glibc may abort the
+    process with "corrupted double-linked list" after a run that went well. The node has closed its bus,
+    freed the instance and printed its statistics by now, so it flushes its streams and leaves."""
+    import os
+    import sys
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
 
 
 def _run(cfg, adapter, say, rt) -> int:
