@@ -93,13 +93,6 @@ class Profile:
             return np.asarray(self.phase)
         return np.asarray(self.columns[name], dtype=float)
 
-    def phase_durations(self) -> dict[str, float]:
-        """Seconds per phase label (each row's label holds until the next row)."""
-        out: dict[str, float] = {}
-        for i in range(len(self.t) - 1):
-            out[self.phase[i]] = out.get(self.phase[i], 0.0) + self.t[i + 1] - self.t[i]
-        return out
-
     def _index(self, t: float) -> int:
         ts = self.t
         i = self._i

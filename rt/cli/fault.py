@@ -71,6 +71,23 @@ def endpoint_error(args) -> str | None:
     return None
 
 
+def assignments(items: list[str], form: str) -> dict | str:
+    """{NAME: number} from NAME=NUMBER items (whole numbers as int), or why not (one line naming `form`,
+    e.g. "SIGNAL=NUMBER, e.g. Drv1SpeedRef=900")."""
+    import math
+    out = {}
+    for item in items:
+        name, eq, text = item.partition("=")
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not eq or not name or not math.isfinite(v):
+            return f"{item!r}: expected {form}"
+        out[name] = int(v) if v.is_integer() else v
+    return out
+
+
 def run(args) -> int:
     from rt.nodes.faults import send_control
     ep = args.bus_control

@@ -1,7 +1,6 @@
 """`beips helm`: change the built-in HELM's set-points of a running bench over the Zenoh control key."""
 from __future__ import annotations
 
-import math
 import sys
 
 HELP = "set, clear or show the helm set-points (speed, azimuth, clutch, shore) of a running bench"
@@ -30,27 +29,13 @@ def add_arguments(p) -> None:
     sub.add_parser("get", help="show the overrides in force")
 
 
-def _values(items: list[str]) -> dict | str:
-    out = {}
-    for item in items:
-        name, eq, text = item.partition("=")
-        try:
-            v = float(text)
-        except ValueError:
-            v = math.nan
-        if not eq or not name or not math.isfinite(v):
-            return f"{item!r}: expected SIGNAL=NUMBER, e.g. Drv1SpeedRef=900"
-        out[name] = int(v) if v.is_integer() else v
-    return out
-
-
 def run(args) -> int:
-    from rt.cli.fault import endpoint_error
+    from rt.cli.fault import assignments, endpoint_error
     from rt.nodes.faults import send_control
     why = endpoint_error(args)
     cmd: dict = {"op": "helm"}
     if args.op == "set":
-        vals = _values(args.values)
+        vals = assignments(args.values, "SIGNAL=NUMBER, e.g. Drv1SpeedRef=900")
         if isinstance(vals, str):
             why = why or vals
         else:

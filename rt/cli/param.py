@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 HELP = "show or change the live plant parameters (hotel, charger, converter, drive, protection) of a running bench"
@@ -37,20 +36,17 @@ def add_arguments(p) -> None:
 
 def _values(items: list[str]) -> dict | str:
     """{key: number} from KEY=VALUE items, each checked against the live registry; or why not (one line)."""
+    from rt.cli.fault import assignments
     from rt.nodes.live_params import LIVE, LiveParamError, _klitsa, base_value, check, unknown_key
+    vals = assignments(items, "KEY=NUMBER, e.g. charger.p_max=1.5e6")
+    if isinstance(vals, str):
+        return vals
     out = {}
-    for item in items:
-        key, eq, text = item.partition("=")
-        try:
-            v = float(text)
-        except ValueError:
-            v = math.nan
-        if not eq or not key or math.isnan(v):
-            return f"{item!r}: expected KEY=NUMBER, e.g. charger.p_max=1.5e6"
+    for key, v in vals.items():
         if key not in LIVE:
             return unknown_key(key)
         try:
-            out[key] = check(key, int(v) if v.is_integer() else v, base_value(_klitsa(), key))
+            out[key] = check(key, v, base_value(_klitsa(), key))
         except LiveParamError as exc:
             return str(exc)
     return out

@@ -18,6 +18,7 @@ EXPECTED = {
     "bus_load": ["total_percent", "budget_percent", "bitrate"],
     "step_cost": ["dt_1ms", "dt_10ms", "baseline"],
     "offline": ["LP1", "day"],
+    "day_fast": ["ref", "fast", "crossings", "worst_energy_rel_error", "worst_soc_min_rel_error", "criterion_rel"],
     "rt_loop": ["naive", "fixed_step_loop", "work_us", "rate_hz"],
     "plant_rt": ["alone", "with_controllers", "with_controllers_telemetry", "plant_sched"],
     "lockstep_zenoh": ["wall_s", "sim_s", "real_time_factor", "where_time_goes", "startup_s", "plant_sched"],
@@ -34,7 +35,7 @@ PLANT_RT_KEYS = ["exec_median_us", "exec_p99_us", "exec_max_us", "late_p50_us", 
                  "overruns", "overrun_pct", "steps"]
 SUBSYSTEMS = ["battery", "charger", "grid", "islanding", "drive1", "drive2", "ship", "plant_total",
               "electrical_plus_drives"]
-ROW_PREFIXES = ["step cost 1 ms", "step cost 10 ms", "offline LP1", "offline day", "1 kHz loop",
+ROW_PREFIXES = ["step cost 1 ms", "step cost 10 ms", "offline LP1", "offline day", "day_fast: ", "1 kHz loop",
                 "plant realtime 1 kHz", "lockstep LP1", "lockstep RTF: Zenoh, plant + controllers at", "frame round trip", "frame round trip vcan",
                 "telemetry", "bus load"]
 
@@ -78,6 +79,8 @@ def test_phase_keys(smoke, phase):
         return
     for k in EXPECTED[phase]:
         assert k in res, f"{phase}: missing {k}"
+    if phase == "day_fast":        # the macro step takes fewer plant steps than the 10 ms reference
+        assert 0 < res["fast"]["plant_steps"] < res["ref"]["plant_steps"], (res["fast"], res["ref"])
     if phase == "step_cost":
         for dt in ("dt_1ms", "dt_10ms"):
             for s in SUBSYSTEMS:
