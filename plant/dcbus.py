@@ -154,8 +154,7 @@ class DCBus:
 # ------------------------------------------------------------------------------------------------------
 @dataclass(slots=True)
 class DCGridIn:
-    enable1: bool = True          # converter enables (controllers/load_sharing.py)
-    enable2: bool = False
+    enable: tuple = (True, False)  # converter enables, converter 1 first (controllers/load_sharing.py)
     v_set: float = 750.0          # bus setpoint [V]
     p_drive1: float = 0.0         # drive DC-side power [W], + = motoring, - = regenerating
     p_drive2: float = 0.0
@@ -163,15 +162,16 @@ class DCGridIn:
     v_batt: float = 552.0         # battery terminal voltage [V]
     i_lim_discharge: float = 3000.0  # battery current limits for all converters together [A] (>= 0)
     i_lim_charge: float = 7000.0
-    fault1: bool = False          # injected converter faults
-    fault2: bool = False
+    fault: tuple = (False, False)  # injected converter faults, converter 1 first
+
+
+_IDLE = ConverterOut()
 
 
 @dataclass(slots=True)
 class DCGridOut:
     v_bus: float = 750.0
-    conv1: ConverterOut = field(default_factory=ConverterOut)
-    conv2: ConverterOut = field(default_factory=ConverterOut)
+    convs: tuple = (_IDLE, _IDLE)  # per converter, converter 1 first
     p_conv: float = 0.0           # total converter bus-side power [W]
     p_batt_side: float = 0.0      # total converter battery-side power [W] (+ = from battery)
     i_batt_side: float = 0.0      # battery-side current demand p_batt_side / v_batt [A] (+ = discharge)
@@ -188,68 +188,98 @@ class DCGridOut:
     overvoltage: bool = False
     undervoltage: bool = False
 
+    @property
+    def conv1(self) -> ConverterOut:
+        return self.convs[0]
+
+    @property
+    def conv2(self) -> ConverterOut:
+        """Converter 2 (the ship's second unit, Conv2_Status on CAN); idle in a one-converter design."""
+        return self.convs[1] if len(self.convs) > 1 else _IDLE
+
 
 class DCGrid:
-    """Two DC/DC converters + the DC bus, stepped together given the loads and the battery limits.
+    """The parallel DC/DC converters + the DC bus, stepped together given the loads and the battery limits.
 
-    The common PI demand is split between the enabled, healthy converters in proportion to their
-    available power in the flow direction (equal halves for identical converters, Table 24); the
-    battery current limits are split equally between them.
+    The ship has two (thesis Table 24); a design study may set another count (parameter
+    converter.n_converters). The common PI demand is split between the enabled, healthy converters in
+    proportion to their available power in the flow direction (equal shares for identical converters,
+    Table 24: halves of the demand); the battery current limits are split equally between them.
     """
 
-    def __init__(self, p_converter, p_dcbus):
-        self.conv1 = DCDCConverter(p_converter, 1)
-        self.conv2 = DCDCConverter(p_converter, 2)
+    def __init__(self, p_converter, p_dcbus, n_converters: int | None = None):
+        n = int(getattr(p_converter, "n_converters", 2) if n_converters is None else n_converters)
+        if n < 1:
+            raise ValueError(f"n_converters = {n}: at least one converter")
+        self.n = n
+        self.convs = tuple(DCDCConverter(p_converter, i + 1) for i in range(n))
         self.bus = DCBus(p_dcbus)
         self._bin = DCBusIn()
-        self._c1 = ConverterIn()
-        self._c2 = ConverterIn()
-        self.out = DCGridOut()
+        self._cins = tuple(ConverterIn() for _ in range(n))
+        self.out = DCGridOut(convs=(_IDLE,) * n)
+
+    @property
+    def conv1(self) -> DCDCConverter:
+        return self.convs[0]
+
+    @property
+    def conv2(self) -> DCDCConverter | None:
+        return self.convs[1] if self.n > 1 else None
 
     @property
     def v_bus(self) -> float:
         return self.bus.v
 
     def step(self, dt: float, inp: DCGridIn) -> DCGridOut:
-        a1 = inp.enable1 and not inp.fault1 and inp.v_batt > 0.0
-        a2 = inp.enable2 and not inp.fault2 and inp.v_batt > 0.0
-        n = int(a1) + int(a2)
         vb = inp.v_batt
+        en, fl = inp.enable, inp.fault
+        convs = self.convs
+        n_conv = self.n
+        act = [i < len(en) and bool(en[i]) and not (i < len(fl) and fl[i]) and vb > 0.0 for i in range(n_conv)]
+        n = sum(act)
         idis = inp.i_lim_discharge / n if n else 0.0
         ich = inp.i_lim_charge / n if n else 0.0
-        lo1 = hi1 = lo2 = hi2 = 0.0
-        if a1:
-            lo1, hi1 = self.conv1.limits(vb, idis, ich)
-        if a2:
-            lo2, hi2 = self.conv2.limits(vb, idis, ich)
+        lo = [0.0] * n_conv
+        hi = [0.0] * n_conv
+        for i in range(n_conv):
+            if act[i]:
+                lo[i], hi[i] = convs[i].limits(vb, idis, ich)
         p_load = inp.p_drive1 + inp.p_drive2 + inp.p_hotel_dc
         b = self._bin
         b.v_set = inp.v_set
         b.p_load = p_load
-        b.p_min = lo1 + lo2
-        b.p_max = hi1 + hi2
+        b.p_min = sum(lo)
+        b.p_max = sum(hi)
         bo = self.bus.step(dt, b)
         p = bo.p_conv
-        if p >= 0.0:
-            s = hi1 + hi2
-            s1 = hi1 / s if s > 0.0 else 0.0
-        else:
-            s = lo1 + lo2
-            s1 = lo1 / s if s < 0.0 else 0.0
+        share = hi if p >= 0.0 else lo      # split in proportion to the power available in the flow direction
+        s = sum(share)
+        ok = s > 0.0 if p >= 0.0 else s < 0.0
         v = bo.v_bus
-        c1 = self._c1
-        c1.enable, c1.fault, c1.p_ref, c1.v_bus, c1.v_batt = inp.enable1, inp.fault1, p * s1, v, vb
-        c1.i_batt_max_discharge, c1.i_batt_max_charge = idis, ich
-        c2 = self._c2
-        c2.enable, c2.fault, c2.p_ref, c2.v_bus, c2.v_batt = inp.enable2, inp.fault2, p - p * s1, v, vb
-        c2.i_batt_max_discharge, c2.i_batt_max_charge = idis, ich
-        o1 = self.conv1.step(dt, c1)
-        o2 = self.conv2.step(dt, c2)
-        p_in = o1.p_in + o2.p_in
+        outs = []
+        given = 0.0
+        for i in range(n_conv):
+            ci = self._cins[i]
+            if i < n_conv - 1:
+                pr = p * (share[i] / s) if ok else 0.0
+                given += pr
+            else:
+                pr = p - given              # the last one takes the rest: the shares sum to p exactly
+            ci.enable = i < len(en) and bool(en[i])
+            ci.fault = i < len(fl) and bool(fl[i])
+            ci.p_ref, ci.v_bus, ci.v_batt = pr, v, vb
+            ci.i_batt_max_discharge, ci.i_batt_max_charge = idis, ich
+            outs.append(convs[i].step(dt, ci))
+        o0 = outs[0]
+        p_in, p_out, p_loss = o0.p_in, o0.p_out, o0.p_loss
+        for o in outs[1:]:
+            p_in += o.p_in
+            p_out += o.p_out
+            p_loss += o.p_loss
         inv_v = 1.0 / v
         out = self.out = DCGridOut(
-            v, o1, o2, o1.p_out + o2.p_out, p_in, p_in / vb if vb > 0.0 else 0.0,
-            o1.p_loss + o2.p_loss, p_load, inp.p_drive1 * inv_v, inp.p_drive2 * inv_v,
+            v, tuple(outs), p_out, p_in, p_in / vb if vb > 0.0 else 0.0,
+            p_loss, p_load, inp.p_drive1 * inv_v, inp.p_drive2 * inv_v,
             inp.p_hotel_dc * inv_v, bo.dW, bo.p_unserved, bo.p_chopper, n, bo.saturated,
             bo.overvoltage, bo.undervoltage)
         return out

@@ -43,7 +43,7 @@ class PlantIn:
     iq_ref: tuple = (0.0, 0.0)            # A
     drive_enable: tuple = (False, False)
     # converter command (Conv_Cmd)
-    conv_enable: tuple = (True, False)
+    conv_enable: tuple = (True, False)    # converter 1 first (as many as converter.n_converters)
     v_set: float = 750.0                  # V
     i_lim_discharge: float = 3000.0       # A, battery-side limit for both converters together
     i_lim_charge: float = 7000.0          # A
@@ -61,7 +61,7 @@ class PlantIn:
     berth: bool = False
     # faults / protections
     battery_contactor: bool = True
-    conv_fault: tuple = (False, False)
+    conv_fault: tuple = (False, False)    # converter 1 first
     drive_phase_fault: tuple = (False, False)   # injected inverter phase fault: the drive trips (rt/nodes/faults/)
     azimuth_stuck: tuple = (False, False)       # injected azimuth servo fault: the thruster holds its angle
 
@@ -187,9 +187,10 @@ class KlitsaPlant:
         e.islanding_loss += io.p_loss * dt
         # 3. DC grid
         gi = self._gin
-        gi.enable1, gi.enable2 = bool(inp.conv_enable[0]), bool(inp.conv_enable[1])
-        gi.fault1 = bool(inp.conv_fault[0]) or pr.conv_trip
-        gi.fault2 = bool(inp.conv_fault[1]) or pr.conv_trip
+        gi.enable = inp.conv_enable
+        trip = pr.conv_trip
+        cf = inp.conv_fault                   # converter i+1's injected fault (missing entries: healthy)
+        gi.fault = tuple((i < len(cf) and bool(cf[i])) or trip for i in range(self.grid.n))
         gi.v_set = inp.v_set
         gi.p_drive1, gi.p_drive2 = douts[0].p_dc, douts[1].p_dc
         gi.p_hotel_dc = io.p_dc

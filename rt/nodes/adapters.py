@@ -54,7 +54,7 @@ class ConverterAdapter(Adapter):
     LoadSharingIn.v_batt          = Batt_Status.Vbatt
     LoadSharingIn.i_batt_max_charge / _discharge = Batt_Limits.IChgMax / IDisMax
     LoadSharingIn.i_charger       = Chg_Status.IOut
-    LoadSharingIn.fault1 / fault2 = Conv1_Status.Mode / Conv2_Status.Mode == 'FAULT'
+    LoadSharingIn.faults          = Conv1_Status.Mode, Conv2_Status.Mode == 'FAULT'
     Conv_Cmd: VdcRef = v_set, IBattChgLim = i_lim_charge, IBattDisLim = i_lim_discharge,
               Conv1Enable = enable1, Conv2Enable = enable2
     Safe output: the last valid command (hold the bus); before any valid step both converters disabled,
@@ -81,8 +81,7 @@ class ConverterAdapter(Adapter):
             i_batt_max_discharge=bl["IDisMax"],
             i_batt_max_charge=bl["IChgMax"],
             i_charger=cs["IOut"],
-            fault1=int(v["Conv1_Status"]["Mode"]) == self._fault1,
-            fault2=int(v["Conv2_Status"]["Mode"]) == self._fault2,
+            faults=(int(v["Conv1_Status"]["Mode"]) == self._fault1, int(v["Conv2_Status"]["Mode"]) == self._fault2),
             run=True,
         )
 

@@ -129,15 +129,31 @@ def check_profile(profile, option: str = "--profile") -> None:
         raise ConfigError(f"{option}: {exc}") from None
 
 
-def check_params(spec, option: str = "--params") -> None:
-    """ConfigError unless `spec` (None: the Klitsa set) names a parameter set or overlay that loads."""
+def check_params(spec, option: str = "--params", *, on_can: bool = False) -> None:
+    """ConfigError unless `spec` (None: the Klitsa set) names a parameter set or overlay that loads; with
+    `on_can` (a bench behind the CAN database) also unless its design fits the database's frames."""
     if spec is None:
         return
     from plant.params import ParameterError, resolve
     try:
-        resolve(spec)
+        p = resolve(spec)
     except ParameterError as exc:
         raise ConfigError(f"{option}: {exc}") from None
+    if on_can:
+        try:
+            check_can_design(p)
+        except ValueError as exc:
+            raise ConfigError(f"{option}: {exc}") from None
+
+
+def check_can_design(p) -> None:
+    """ValueError unless the parameter set's design fits the CAN database: it carries two DC/DC converters
+    (Conv_Cmd Conv1Enable/Conv2Enable, Conv1_Status, Conv2_Status)."""
+    n = int(p.converter.n_converters)
+    if n != 2:
+        raise ValueError(f"converter.n_converters = {n}: the CAN database carries two converters (Conv_Cmd "
+                         "Conv1Enable/Conv2Enable, Conv1_Status/Conv2_Status); other counts run offline "
+                         "(beips sim, beips sweep)")
 
 
 def without_option(cfg, fields: Iterable[str]) -> list[str]:

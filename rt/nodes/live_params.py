@@ -71,7 +71,7 @@ def _set(*paths: str) -> Callable:
 def _converter_rating(plant, v: float, values: dict) -> None:
     # plant/dcdc.py: P_loss = P0 + k1 |P| + k2 P^2 with P0 = l0 p_rated, k2 = l2 / p_rated (the per-unit
     # loss curve l0, l1, l2 stays; its SI coefficients follow the rating)
-    for c in (plant.grid.conv1, plant.grid.conv2):
+    for c in plant.grid.convs:
         for name in ("p_rated", "P0", "k2", "l0", "l2"):
             _attr(c, name)
         c.p_rated = float(v)

@@ -44,6 +44,7 @@ from rt.frames.codec import Codec
 from rt.nodes import plant_report
 from rt.nodes.accounting import PhaseAccumulator, accumulate
 from rt.nodes.commands import CHARGE_MODE_NAMES, CommandSupervisor
+from rt.nodes.config import check_can_design
 from rt.nodes.identity import SenderCheck
 from rt.nodes.live_params import LiveParams
 from rt.nodes.monitors import FAULT_LOG_MAX, PlantMonitors
@@ -69,6 +70,7 @@ class PlantNode:
         self.cfg = cfg
         self.echo = echo
         self.params = resolve(cfg.params)
+        check_can_design(self.params)          # ValueError: the design does not fit the CAN database
         self.profile = load_profile(cfg.profile)
         self.plant = KlitsaPlant(self.params, dynamics=cfg.dynamics, damping=cfg.damping, soc0=cfg.soc0)
         s0 = self.profile.sample(0.0)
@@ -308,7 +310,7 @@ class PlantNode:
         o = self.plant.step(self.dt, self.inp)
         accumulate(self.acc, self.sample.phase, self.dt, o, ocv0, self.sample.crossing)
         n = o.grid.n_active
-        if (n, self._n_active) in ((1, 2), (2, 1)):      # a cut-in or cut-out of the second converter
+        if n and self._n_active and n != self._n_active:    # a cut-in or cut-out of a converter
             self.acc.switches += 1
         self._n_active = n
         if self.k % 10 == 0:

@@ -192,7 +192,7 @@ class PlantNodeConfig:
         check_number(self.join_timeout_s, "--join-timeout", 0.0, lo_open=True, unit="s")
         check_number(self.wait_log_s, "--wait-log-reader", 0.0, unit="s")
         check_profile(self.profile)
-        check_params(self.params)
+        check_params(self.params, on_can=True)
         if self.faults:
             from rt.nodes.faults.spec import FaultSpecError, load_scenario
             try:

@@ -305,10 +305,11 @@ def load_sharing(p) -> Section:
              "berth low (2 x 25 kW + 10 kW)": (25e3, 10e3, (0.20, 0.0)),
              "berth high (2 x 37.5 kW + 35 kW)": (37.5e3, 35e3, (0.367, 0.0))}
     for name, (p_eng, hotel, ref) in cases.items():
-        g, ctl = DCGrid(p.converter, p.dcbus), LoadSharingController(p.ctrl_converter)
+        g = DCGrid(p.converter, p.dcbus, n_converters=2)
+        ctl = LoadSharingController(p.ctrl_converter, n_converters=2)
         for _ in range(300):
             cc = ctl.step(1e-3, LoadSharingIn(p_meas=2 * p_eng + hotel, v_batt=552.0))
-            o = g.step(1e-3, DCGridIn(cc.enable1, cc.enable2, cc.v_set, p_eng, p_eng, hotel, 552.0,
+            o = g.step(1e-3, DCGridIn(cc.enables, cc.v_set, p_eng, p_eng, hotel, 552.0,
                                       cc.i_lim_discharge, cc.i_lim_charge))
         cf = (o.conv1.capacity_factor, o.conv2.capacity_factor)
         sec.add(f"{name}: capacity factor conv 1 / conv 2", f"{cf[0]:.3f} / {cf[1]:.3f}", f"{ref[0]} / {ref[1]}",

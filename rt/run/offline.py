@@ -107,7 +107,7 @@ class OfflineSim:
         self.dynamics = dynamics
         self.damping = damping
         self.plant = KlitsaPlant(p, dynamics=dynamics, damping=damping, soc0=soc0)
-        self.conv_ctrl = LoadSharingController(p.ctrl_converter)
+        self.conv_ctrl = LoadSharingController(p.ctrl_converter, n_converters=self.plant.grid.n)
         self.chg_ctrl = ChargeController(p.ctrl_charge)
         self.drv_ctrl = (DriveController(p.ctrl_drive), DriveController(p.ctrl_drive))
         per = controller_periods()
@@ -224,9 +224,9 @@ class OfflineSim:
             lo = self.conv_ctrl.step(cdt, LoadSharingIn(
                 p_meas=p_meas, v_batt=b.v_term, i_batt_max_discharge=b.i_max_discharge,
                 i_batt_max_charge=b.i_max_charge, i_charger=c.i_out,
-                fault1=g.conv1.mode == 3, fault2=g.conv2.mode == 3, run=True))
+                faults=tuple(cv.mode == 3 for cv in g.convs), run=True))
             self.acc.switches = lo.switch_count
-            inp.conv_enable = (lo.enable1, lo.enable2)
+            inp.conv_enable = lo.enables
             inp.v_set, inp.i_lim_discharge, inp.i_lim_charge = lo.v_set, lo.i_lim_discharge, lo.i_lim_charge
 
     def _charge_end(self, out, co, req) -> None:

@@ -15,7 +15,9 @@ Metrics (from the run summary and the series recorded every `record_s`):
   installed); C-rates (|I| / pack Ah, thesis Table 18/19); cycle life (cycle_life.py).
 Constraints (ok_* columns, feasible = all): SOC window [soc_min, soc_max]; charger power <= charger.p_max
 and current <= charger.i_max (Table 29); discharge / charge C-rate <= battery.c_rate_max_discharge /
-c_rate_max_charge; converter power <= 2 x converter.p_rated (Table 24); no protection trip; optional
+c_rate_max_charge; converter power <= n_converters x converter.p_rated (Table 24) and no bus load left
+unserved (e_unserved_kwh <= 1 Wh: the DC bus at its floor because the converters were at their limits);
+no protection trip; optional
 life_years >= life_years_min. Peaks are of the recorded samples (record_s), not of every step.
 """
 from __future__ import annotations
@@ -24,6 +26,7 @@ import math
 import traceback
 
 TOL = 1e-3      # relative tolerance of the rating checks (recorded samples of a regulated quantity)
+UNSERVED_KWH = 1e-3   # bus load the converters could not carry (plant/dcbus.py p_unserved) a feasible design leaves
 
 
 def scenario(base: dict, point: dict, params=None):
@@ -56,9 +59,17 @@ def scenario(base: dict, point: dict, params=None):
 
 
 def params_of(base: dict, point: dict):
+    """The point's parameter set: the base set with the point's dotted keys. A point that changes
+    converter.p_rated and leaves the load-sharing thresholds alone gets them scaled with the rating: the
+    thesis' rule is "above 270 kW, or 90 % output" of a 300 kW unit (ch. 5.2.2), so a 150 kW unit cuts in
+    the next at 135 kW with a 10 kW band instead of running overloaded up to 270 kW."""
     from plant.params import resolve
     p = resolve(base.get("params"))
     changes = {k: v for k, v in point.items() if "." in k}
+    if "converter.p_rated" in changes and not {"ctrl_converter.p_cut_in", "ctrl_converter.p_hysteresis"} & set(changes):
+        r = float(changes["converter.p_rated"]) / float(p.converter.p_rated)
+        changes["ctrl_converter.p_cut_in"] = float(p.ctrl_converter.p_cut_in) * r
+        changes["ctrl_converter.p_hysteresis"] = float(p.ctrl_converter.p_hysteresis) * r
     return p.replace(**changes) if changes else p
 
 
@@ -81,6 +92,7 @@ def _run(base: dict, point: dict, constraints: dict, days_per_year: float) -> di
                         if base.get("fast") else {}))
     until = base.get("until")
     res = sim.run(min(until, prof.duration) if until else None, progress=False)
+    res.summary["bus_unserved_kwh"] = sim.plant.energy.bus_unserved / 3.6e6   # load the converters could not carry
     return reduce(res.summary, res.series, p, prof, base["record_s"], runs_per_day, days_per_year, constraints)
 
 
@@ -97,7 +109,7 @@ def reduce(summary: dict, series: dict, p, prof, record_s: float, runs_per_day: 
     p_batt = [v[k] * i[k] / 1e3 for k in range(n)]                # kW, + discharge
     p_chg = [v[k] * ich[k] / 1e3 for k in range(n)]
     cap_ah = float(p.battery.module_capacity_Ah) * int(p.battery.n_parallel)
-    n_conv = 2                                                     # plant/dcbus.py: conv1, conv2
+    n_conv = int(p.converter.n_converters)                         # plant/dcbus.py DCGrid
     installed_kw = n_conv * float(p.converter.p_rated) / 1e3
     e_out = sum(x for x in p_batt if x > 0) * h
     cross = [prof.sample(x).crossing for x in t]
@@ -112,6 +124,7 @@ def reduce(summary: dict, series: dict, p, prof, record_s: float, runs_per_day: 
         "min_soc": min(soc) if soc else math.nan,
         "soc_end": soc[-1] if soc else math.nan,
         "e_prop_kwh": round(sum(summary.get("energy_kwh", {}).values()), 6),
+        "e_unserved_kwh": summary.get("bus_unserved_kwh", 0.0),
         "e_batt_out_kwh": e_out,
         "e_crossing_kwh": e_out / n_cross,
         "e_crossing_max_kwh": max(per.values(), default=0.0),
@@ -149,7 +162,7 @@ def reduce(summary: dict, series: dict, p, prof, record_s: float, runs_per_day: 
         "ok_charger_current": m["i_charger_max_a"] <= float(p.charger.i_max) * (1 + TOL),
         "ok_c_rate_discharge": m["c_rate_dis_max"] <= float(p.battery.c_rate_max_discharge) * (1 + TOL),
         "ok_c_rate_charge": m["c_rate_chg_max"] <= float(p.battery.c_rate_max_charge) * (1 + TOL),
-        "ok_converter": m["p_conv_max_kw"] <= installed_kw * (1 + TOL),
+        "ok_converter": m["p_conv_max_kw"] <= installed_kw * (1 + TOL) and m["e_unserved_kwh"] <= UNSERVED_KWH,
         "ok_no_trip": m["trips"] == 0,
     }
     if constraints.get("life_years_min") is not None:

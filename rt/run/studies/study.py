@@ -33,8 +33,6 @@ SPECIAL_AXES = {"damping": "gearbox/PTO damping model (OfflineSim argument): 're
                 "crossings": "crossings per day of the day schedule",
                 "soc0": "initial state of charge (0..1]",
                 "charge": "berth charges: 'profile', 'rapid' or 'full' (OfflineSim argument)"}
-REFUSED = {"converter.n_converters": "the plant models exactly two DC/DC converters (plant/dcbus.py conv1, "
-                                     "conv2); converter.n_converters is not honoured, vary converter.p_rated"}
 BASE_KEYS = ("profile", "log", "gps", "start", "until", "dt", "fast", "fast_dt", "dynamics", "damping", "soc0",
              "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "schedule")
 SCHEDULE_KEYS = ("crossings", "berth_s")
@@ -240,8 +238,6 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
             items.append((axis, spec))
     for axis, spec in items:
         where = f"{fn}: [axes] {axis}"
-        if axis in REFUSED:
-            raise StudyError(f"{where}: {REFUSED[axis]}")
         if axis not in known:
             raise StudyError(f"{where}: unknown axis{_near(axis, known)} (parameter axes are dotted keys of "
                              f"plant/params/klitsa.toml; special axes: {', '.join(SPECIAL_AXES)})")

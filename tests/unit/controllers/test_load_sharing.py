@@ -68,13 +68,13 @@ def test_faults_limp_home_and_lead_handover():
     ctrl = LoadSharingController(P.ctrl_converter)
     o = ctrl.step(1e-3, LoadSharingIn(p_meas=100e3))
     assert (o.enable1, o.enable2, o.lead, o.state) == (True, False, 1, ONE)
-    o = ctrl.step(1e-3, LoadSharingIn(p_meas=100e3, fault1=True))
+    o = ctrl.step(1e-3, LoadSharingIn(p_meas=100e3, faults=(True, False)))
     assert (o.enable1, o.enable2, o.lead) == (False, True, 2)
-    o = ctrl.step(1e-3, LoadSharingIn(p_meas=290e3, fault1=True))
+    o = ctrl.step(1e-3, LoadSharingIn(p_meas=290e3, faults=(True, False)))
     assert (o.enable1, o.enable2, o.n_active, o.state) == (False, True, 1, TWO)   # limp-home
     o = ctrl.step(1e-3, LoadSharingIn(p_meas=290e3))
     assert (o.enable1, o.enable2, o.n_active) == (True, True, 2)
-    o = ctrl.step(1e-3, LoadSharingIn(p_meas=290e3, fault1=True, fault2=True))
+    o = ctrl.step(1e-3, LoadSharingIn(p_meas=290e3, faults=(True, True)))
     assert o.n_active == 0
     o = ctrl.step(1e-3, LoadSharingIn(p_meas=290e3, run=False))
     assert o.n_active == 0
@@ -147,7 +147,7 @@ def test_closed_loop_with_grid_ramp_through_threshold():
             t = k * dt
             p = 200e3 + 120e3 * (1 - abs(t - 10.0) / 10.0)
             c = ctrl.step(dt, LoadSharingIn(p_meas=p_meas, v_batt=552.0))
-            o = g.step(dt, DCGridIn(c.enable1, c.enable2, c.v_set, p / 2, p / 2, 0.0, 552.0,
+            o = g.step(dt, DCGridIn(c.enables, c.v_set, p / 2, p / 2, 0.0, 552.0,
                                     c.i_lim_discharge, c.i_lim_charge))
             p_meas = o.p_conv
             vmax_dev = max(vmax_dev, abs(o.v_bus - 750.0))
@@ -155,3 +155,48 @@ def test_closed_loop_with_grid_ramp_through_threshold():
                 assert o.conv1.p_out == pytest.approx(o.conv2.p_out)   # equal split, Table 24
         assert c.switch_count == 2
         assert vmax_dev < 0.02 * 750.0
+
+
+# ---- a design with another converter count (design studies; the ship has two, Table 24) ----------------
+def _ramp_transitions(ctrl, top):
+    """(power, n_active) at every change of n_active over a 1 kW ramp 0 -> top -> 0."""
+    up = np.arange(0.0, top + 1, 1e3)
+    seen, last = [], None
+    for p in np.concatenate([up, up[::-1]]):
+        o = ctrl.step(1e-3, LoadSharingIn(p_meas=p))
+        if o.n_active != last:
+            seen.append((p, o.n_active))
+            last = o.n_active
+    return seen
+
+
+def test_three_converters_cut_in_whenever_the_active_ones_reach_90_percent():
+    # the thesis' rule per unit (ch. 5.2.2: "above 270 kW, or 90 % output" of a 300 kW converter):
+    # the third cuts in above 2 x 270 kW and out below 2 x 270 - 20 kW
+    seen = _ramp_transitions(LoadSharingController(P.ctrl_converter, n_converters=3), 700e3)
+    assert seen == [(0.0, 1), (271e3, 2), (541e3, 3), (519e3, 2), (249e3, 1)]
+
+
+def test_two_converters_keep_the_thesis_thresholds_in_the_general_rule():
+    seen = _ramp_transitions(LoadSharingController(P.ctrl_converter, n_converters=2), 700e3)
+    assert seen == [(0.0, 1), (271e3, 2), (249e3, 1)]
+
+
+def test_a_spare_converter_stands_in_for_a_faulted_one():
+    ctrl = LoadSharingController(P.ctrl_converter, n_converters=3)
+    o = ctrl.step(1e-3, LoadSharingIn(p_meas=400e3))
+    assert (o.enables, o.state) == ((True, True, False), TWO)
+    o = ctrl.step(1e-3, LoadSharingIn(p_meas=400e3, faults=(True,)))          # converter 1 trips
+    assert (o.enables, o.lead, o.n_active) == ((False, True, True), 2, 2)
+    o = ctrl.step(1e-3, LoadSharingIn(p_meas=400e3, faults=(True, True)))     # and converter 2
+    assert (o.enables, o.lead, o.n_active) == ((False, False, True), 3, 1)   # limp-home on the third
+
+
+def test_a_single_converter_carries_every_load_alone():
+    ctrl = LoadSharingController(P.ctrl_converter, n_converters=1)
+    for p in (10e3, 500e3, -400e3, 10e3):
+        o = ctrl.step(1e-3, LoadSharingIn(p_meas=p))
+        assert (o.enables, o.n_active) == ((True,), 1)
+    assert ctrl.switch_count == 0
+    with pytest.raises(ValueError, match="at least one"):
+        LoadSharingController(P.ctrl_converter, n_converters=0)

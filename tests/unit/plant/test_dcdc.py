@@ -109,7 +109,7 @@ def test_grid_1ms_and_10ms_agree_on_a_load_sequence():
         for k in range(n):
             t = k * dt
             pd = [p for ts, p in seq if ts <= t + 1e-12][-1]
-            o = g.step(dt, DCGridIn(enable1=True, enable2=True, p_drive1=pd, p_drive2=0.0,
+            o = g.step(dt, DCGridIn(enable=(True, True), p_drive1=pd, p_drive2=0.0,
                                     p_hotel_dc=12e3, v_batt=VB))
             out[round((k + 1) * dt, 6)] = o.v_bus
         return out
@@ -135,7 +135,7 @@ def test_bus_power_balance_every_step():
             h = hotel.step(dt, HotelLoadIn())
             ho = isl.step(dt, IslandingIn(h.p_ac, g.v_bus))
             c = ctrl.step(dt, LoadSharingIn(p_meas=p1 + p2 + ho.p_dc, v_batt=VB))
-            o = g.step(dt, DCGridIn(c.enable1, c.enable2, c.v_set, p1, p2, ho.p_dc, VB,
+            o = g.step(dt, DCGridIn(c.enables, c.v_set, p1, p2, ho.p_dc, VB,
                                     c.i_lim_discharge, c.i_lim_charge))
             # bus: energy in = energy out + capacitor energy change (+ clamps, zero here)
             lhs = o.p_conv * dt
@@ -168,7 +168,7 @@ P_DRIVE_RATED = 250e3  # Table 25/27
 def settle(g, ctrl, p_eng, p_hotel, t=0.3, dt=1e-3):
     for _ in range(int(t / dt)):
         c = ctrl.step(dt, LoadSharingIn(p_meas=2 * p_eng + p_hotel, v_batt=VB))
-        o = g.step(dt, DCGridIn(c.enable1, c.enable2, c.v_set, p_eng, p_eng, p_hotel, VB,
+        o = g.step(dt, DCGridIn(c.enables, c.v_set, p_eng, p_eng, p_hotel, VB,
                                 c.i_lim_discharge, c.i_lim_charge))
     return c, o
 
@@ -191,7 +191,7 @@ def test_tables_23_24_capacity_factors(case):
     p600 = P.replace(**{"converter.p_rated": 600e3})
     g1 = DCGrid(p600.converter, P.dcbus)
     for _ in range(300):
-        o1 = g1.step(1e-3, DCGridIn(True, False, 750.0, p_eng, p_eng, hotel, VB, 3000.0, 7000.0))
+        o1 = g1.step(1e-3, DCGridIn((True, False), 750.0, p_eng, p_eng, hotel, VB, 3000.0, 7000.0))
     assert o1.conv1.capacity_factor == pytest.approx(load_w / 600e3, rel=1e-6)
     assert o1.conv1.capacity_factor == pytest.approx(cf_one_thesis, abs=0.006)
     # thesis' conclusion: at berth loads the two-converter scheme loses less than one 600 kW unit
@@ -206,22 +206,22 @@ def test_limp_home_one_converter_faulted_carries_up_to_rating():
     ctrl = LoadSharingController(P.ctrl_converter)
     for p_tot in (150e3, 290e3):
         for _ in range(300):
-            c = ctrl.step(dt, LoadSharingIn(p_meas=p_tot, v_batt=VB, fault1=True))
-            o = g.step(dt, DCGridIn(c.enable1, c.enable2, c.v_set, p_tot / 2, p_tot / 2, 0.0, VB,
-                                    c.i_lim_discharge, c.i_lim_charge, fault1=True))
+            c = ctrl.step(dt, LoadSharingIn(p_meas=p_tot, v_batt=VB, faults=(True, False)))
+            o = g.step(dt, DCGridIn(c.enables, c.v_set, p_tot / 2, p_tot / 2, 0.0, VB,
+                                    c.i_lim_discharge, c.i_lim_charge, fault=(True, False)))
             assert abs(o.v_bus - 750.0) < 15.0
         assert c.enable1 is False and c.enable2 is True and c.lead == 2
         assert o.conv1.mode == FAULT and o.conv2.mode == BOOST
         assert o.conv2.p_out == pytest.approx(p_tot, rel=1e-6)
     # overload beyond one converter's rating: it delivers exactly its rating, the bus sags and flags
     for _ in range(300):
-        o = g.step(dt, DCGridIn(False, True, 750.0, 175e3, 175e3, 0.0, VB, 3000.0, 7000.0, fault1=True))
+        o = g.step(dt, DCGridIn((False, True), 750.0, 175e3, 175e3, 0.0, VB, 3000.0, 7000.0, fault=(True, False)))
     assert o.conv2.p_out == pytest.approx(RATED)
     assert o.saturated and o.undervoltage and o.p_unserved > 0.0
     assert o.p_conv + o.p_unserved == pytest.approx(o.p_load + o.dW / dt, rel=1e-9)
     # load removed: the bus recovers to the setpoint without wind-up
     for _ in range(300):
-        o = g.step(dt, DCGridIn(False, True, 750.0, 100e3, 100e3, 0.0, VB, 3000.0, 7000.0, fault1=True))
+        o = g.step(dt, DCGridIn((False, True), 750.0, 100e3, 100e3, 0.0, VB, 3000.0, 7000.0, fault=(True, False)))
     assert o.v_bus == pytest.approx(750.0, abs=0.5) and not o.saturated
 
 
@@ -229,7 +229,7 @@ def test_regen_with_charge_limit_raises_bus_and_clamps_at_ceiling():
     dt = 10e-3
     g = DCGrid(P.converter, P.dcbus)
     for _ in range(200):
-        o = g.step(dt, DCGridIn(True, True, 750.0, -100e3, -100e3, 0.0, VB, 3000.0, 50.0))
+        o = g.step(dt, DCGridIn((True, True), 750.0, -100e3, -100e3, 0.0, VB, 3000.0, 50.0))
     assert o.i_batt_side == pytest.approx(-50.0, rel=1e-9)   # charge limit respected
     assert o.overvoltage and o.p_chopper > 0.0
     assert o.p_conv == pytest.approx(o.p_load + o.p_chopper + o.dW / dt, rel=1e-9)
@@ -251,3 +251,35 @@ def test_islanding_converter_93_percent_and_hotel_profiles():
     # step energy equals the integral of the piecewise-linear profile
     e = sum(h.step(0.1, HotelLoadIn()).p_ac * 0.1 for _ in range(200))
     assert e == pytest.approx(0.5 * 20.0 * 10e3, rel=1e-9)
+
+
+def _loss(p_out: float) -> float:
+    """P_loss of one converter at bus-side power p_out, from the per-unit curve fitted here to the
+    parameter file's anchor points (plant/dcdc.py docstring), independent of the converter's own fit."""
+    x = np.asarray(P.converter.eff_cf, dtype=float)
+    l_pu = x * (1.0 / np.asarray(P.converter.eff_eta, dtype=float) - 1.0)
+    l0, l1, l2 = np.linalg.solve(np.vstack([np.ones_like(x), x, x * x]).T, l_pu)
+    c = abs(p_out) / RATED
+    return float((l0 + l1 * c + l2 * c * c) * RATED)
+
+
+def test_three_converters_share_in_thirds_with_each_ones_losses():
+    g = DCGrid(P.converter, P.dcbus, n_converters=3)
+    for _ in range(300):
+        o = g.step(1e-3, DCGridIn((True, True, True), 750.0, 200e3, 200e3, 50e3, VB, 3000.0, 7000.0,
+                                  (False, False, False)))
+    assert len(o.convs) == 3 and o.n_active == 3
+    for c in o.convs:                                       # equal converters: equal thirds of 450 kW
+        assert c.p_out == pytest.approx(450e3 / 3, rel=1e-4)
+        assert c.p_in - c.p_out == pytest.approx(_loss(c.p_out), rel=1e-6)
+        assert c.capacity_factor == pytest.approx(0.5, rel=1e-4)
+    assert o.p_loss == pytest.approx(sum(_loss(c.p_out) for c in o.convs), rel=1e-6)
+
+
+def test_one_converter_cannot_serve_more_than_its_rating():
+    g = DCGrid(P.converter, P.dcbus, n_converters=1)
+    for _ in range(300):
+        o = g.step(1e-3, DCGridIn((True,), 750.0, 200e3, 200e3, 0.0, VB, 3000.0, 7000.0, (False,)))
+    assert o.conv2.p_out == 0.0 and len(o.convs) == 1
+    assert o.conv1.p_out == pytest.approx(RATED, rel=1e-9) and o.saturated
+    assert o.p_unserved == pytest.approx(400e3 - RATED, rel=1e-3)        # the bus sits at its floor

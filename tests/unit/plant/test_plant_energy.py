@@ -88,7 +88,7 @@ class Loop:
         p_meas = out.drives[0].p_dc + out.drives[1].p_dc + out.islanding.p_dc
         lo = self.ls.step(dt, LoadSharingIn(p_meas=p_meas, v_batt=b.v_term, i_batt_max_discharge=b.i_max_discharge,
                                             i_batt_max_charge=b.i_max_charge, i_charger=c.i_out))
-        inp.conv_enable = (lo.enable1, lo.enable2)
+        inp.conv_enable = lo.enables
         inp.v_set, inp.i_lim_discharge, inp.i_lim_charge = lo.v_set, lo.i_lim_discharge, lo.i_lim_charge
         c_in = sc.get("clutch", True)
         inp.clutch = (c_in, c_in)

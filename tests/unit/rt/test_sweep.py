@@ -21,6 +21,11 @@ def _study(tmp_path, axes: str, base: str = 'profile = "LP1"\nuntil = 60', extra
 
 
 # -- study file -----------------------------------------------------------------------------------
+def test_converter_rating_and_count_are_axes(tmp_path):
+    s = load_study(_study(tmp_path, '"converter.n_converters" = [1, 2, 3]\n"converter.p_rated" = [200e3, 300e3]'))
+    assert len(s.points) == 6 and {p["converter.n_converters"] for p in s.points} == {1, 2, 3}
+
+
 def test_grid_and_ranges(tmp_path):
     s = load_study(_study(tmp_path, 'battery.n_parallel = { start = 16, stop = 24, step = 4 }\n'
                                     '"charger.p_max" = { start = 1.0e6, stop = 2.0e6, num = 3 }\n'
@@ -38,7 +43,7 @@ def test_grid_and_ranges(tmp_path):
 @pytest.mark.parametrize("axes, msg", [
     ('"battery.n_paralel" = [16]', "did you mean 'battery.n_parallel'"),
     ('dampng = ["linear"]', "did you mean 'damping'"),
-    ('"converter.n_converters" = [1, 2]', "not honoured"),
+    ('"converter.n_converters" = [0, 2]', "> 0"),
     ('battery.n_parallel = [16.5]', "whole number"),
     ('"charger.p_max" = [-1.0]', "> 0"),
     ('damping = ["quadratic"]', "choose one of revised, linear"),
