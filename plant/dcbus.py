@@ -166,6 +166,7 @@ class DCGridIn:
 
 
 _IDLE = ConverterOut()
+_NO_POWER = (0.0, 0.0)              # the (p_min, p_max) window of a converter that is not active
 
 
 @dataclass(slots=True)
@@ -232,44 +233,48 @@ class DCGrid:
 
     def step(self, dt: float, inp: DCGridIn) -> DCGridOut:
         vb = inp.v_batt
+        nc = self.n
         en, fl = inp.enable, inp.fault
-        convs = self.convs
-        n_conv = self.n
-        act = [i < len(en) and bool(en[i]) and not (i < len(fl) and fl[i]) and vb > 0.0 for i in range(n_conv)]
-        n = sum(act)
+        if len(en) != nc:                   # missing entries: disabled; extra ones: no such converter
+            en = (tuple(en) + (False,) * nc)[:nc]
+        if len(fl) != nc:                   # missing entries: healthy
+            fl = (tuple(fl) + (False,) * nc)[:nc]
+        live = vb > 0.0
+        act = [bool(e) and not f and live for e, f in zip(en, fl)]
+        n = act.count(True)
         idis = inp.i_lim_discharge / n if n else 0.0
         ich = inp.i_lim_charge / n if n else 0.0
-        lo = [0.0] * n_conv
-        hi = [0.0] * n_conv
-        for i in range(n_conv):
-            if act[i]:
-                lo[i], hi[i] = convs[i].limits(vb, idis, ich)
+        lims = [c.limits(vb, idis, ich) if a else _NO_POWER for c, a in zip(self.convs, act)]
+        p_min = p_max = 0.0
+        for lo, hi in lims:
+            p_min += lo
+            p_max += hi
         p_load = inp.p_drive1 + inp.p_drive2 + inp.p_hotel_dc
         b = self._bin
         b.v_set = inp.v_set
         b.p_load = p_load
-        b.p_min = sum(lo)
-        b.p_max = sum(hi)
+        b.p_min = p_min
+        b.p_max = p_max
         bo = self.bus.step(dt, b)
         p = bo.p_conv
-        share = hi if p >= 0.0 else lo      # split in proportion to the power available in the flow direction
-        s = sum(share)
-        ok = s > 0.0 if p >= 0.0 else s < 0.0
+        # split in proportion to the power available in the flow direction; the last converter takes the
+        # rest, so the shares sum to p exactly
+        j, s = (1, p_max) if p >= 0.0 else (0, p_min)
+        f = p / s if (s > 0.0 if p >= 0.0 else s < 0.0) else 0.0
         v = bo.v_bus
         outs = []
         given = 0.0
-        for i in range(n_conv):
+        last = nc - 1
+        for i, c in enumerate(self.convs):
             ci = self._cins[i]
-            if i < n_conv - 1:
-                pr = p * (share[i] / s) if ok else 0.0
+            if i < last:
+                pr = p * (lims[i][j] / s) if f else 0.0
                 given += pr
             else:
-                pr = p - given              # the last one takes the rest: the shares sum to p exactly
-            ci.enable = i < len(en) and bool(en[i])
-            ci.fault = i < len(fl) and bool(fl[i])
-            ci.p_ref, ci.v_bus, ci.v_batt = pr, v, vb
+                pr = p - given
+            ci.enable, ci.fault, ci.p_ref, ci.v_bus, ci.v_batt = bool(en[i]), bool(fl[i]), pr, v, vb
             ci.i_batt_max_discharge, ci.i_batt_max_charge = idis, ich
-            outs.append(convs[i].step(dt, ci))
+            outs.append(c.step(dt, ci))
         o0 = outs[0]
         p_in, p_out, p_loss = o0.p_in, o0.p_out, o0.p_loss
         for o in outs[1:]:

@@ -189,8 +189,8 @@ class KlitsaPlant:
         gi = self._gin
         gi.enable = inp.conv_enable
         trip = pr.conv_trip
-        cf = inp.conv_fault                   # converter i+1's injected fault (missing entries: healthy)
-        gi.fault = tuple((i < len(cf) and bool(cf[i])) or trip for i in range(self.grid.n))
+        # converter i+1's injected fault (DCGrid: missing entries healthy); a protection trip stops them all
+        gi.fault = (True,) * self.grid.n if trip else inp.conv_fault
         gi.v_set = inp.v_set
         gi.p_drive1, gi.p_drive2 = douts[0].p_dc, douts[1].p_dc
         gi.p_hotel_dc = io.p_dc
