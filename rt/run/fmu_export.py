@@ -20,7 +20,7 @@ def export_plant(out: str | Path, *, profile: str = "LP1", soc0: float = 1.0, pa
     except ImportError:
         raise ConfigError("the plant FMU needs pythonfmu: pip install -e '.[fmi]' (make test installs it)") from None
     check_profile(profile)
-    check_params(params)
+    check_params(params, on_can=True)        # its inputs and outputs are the DBC's signals
     if not 0.0 < soc0 <= 1.0:
         raise ConfigError(f"--soc0 {soc0} outside (0, 1]")
     out = Path(out)

@@ -88,3 +88,11 @@ def test_a_study_point_with_too_little_converter_power_is_infeasible():
     assert mb["p_conv_max_kw"] <= 200.0 * 1.001                   # at its rating, never above
     assert mb["e_unserved_kwh"] > 1.0 and not mb["ok_converter"] and not mb["feasible"]
     assert mg["e_unserved_kwh"] == 0.0 and mg["ok_converter"]
+
+
+def test_the_plant_fmu_refuses_another_count(tmp_path):
+    pytest.importorskip("pythonfmu", reason="the fmi extra (pip install -e '.[fmi]')")
+    r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "export", "--out", str(tmp_path / "p.fmu"),
+                        "--params", str(_overlay(tmp_path))], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "carries two converters" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "p.fmu").exists()
