@@ -38,7 +38,7 @@ Balance (every step): sum p_out(converters) + p_unserved = p_load + p_chopper + 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from plant.dcdc import ConverterIn, ConverterOut, DCDCConverter
 
