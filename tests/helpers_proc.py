@@ -97,3 +97,24 @@ class Child:
 
     def __exit__(self, *exc) -> None:
         self.kill()
+
+
+def control_endpoint(proc: subprocess.Popen, lines: list[str]) -> str | None:
+    """The endpoint of the `--bus-control` line a `beips run` prints once its control key is reachable,
+    read from `proc`'s stdout (each line read is appended to `lines`); None if the process ends first.
+    No wall-clock limit: on a loaded machine the line only comes later."""
+    for line in proc.stdout:
+        lines.append(line)
+        if "--bus-control" in line:
+            return line.split("--bus-control", 1)[1].split()[0]
+    return None
+
+
+def wait_for_log(path: Path, proc: subprocess.Popen, min_bytes: int = 20000) -> bool:
+    """True once the log `path` holds more than `min_bytes` (the bench is stepping); False if `proc` ended
+    first. No wall-clock limit, for the same reason."""
+    while proc.poll() is None:
+        if path.exists() and path.stat().st_size > min_bytes:
+            return True
+        time.sleep(0.2)
+    return path.exists() and path.stat().st_size > min_bytes

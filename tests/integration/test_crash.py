@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
+from helpers_proc import control_endpoint, wait_for_log
 from rt.nodes import faults
 from rt.timing.lockstep import LockstepTimeout
 
@@ -93,15 +94,6 @@ def _launch(tmp_path, profile, *extra):
     return p, rec
 
 
-def _wait_frames(path: Path, timeout=90.0, min_bytes=20000):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and path.stat().st_size > min_bytes:
-            return True
-        time.sleep(0.2)
-    return False
-
-
 def test_launcher_restart_kill_via_fault_cli(tmp_path, short_profile):
     """`beips run --restart`: a controller killed with `beips fault inject kill` (the plant's process hook,
     pids.json) is reported with its exit status, restarted, and the run completes."""
@@ -109,16 +101,10 @@ def test_launcher_restart_kill_via_fault_cli(tmp_path, short_profile):
     p, rec = _launch(tmp_path, short_profile, "--restart", "--until", "60", "--no-telemetry", "--ack-timeout", "20",
                      "--no-progress")
     try:
-        ep = None
-        deadline = time.monotonic() + 60
         lines = []
-        while time.monotonic() < deadline and ep is None:
-            line = p.stdout.readline()
-            lines.append(line)
-            if "--bus-control" in line:
-                ep = line.split("--bus-control", 1)[1].split()[0]
+        ep = control_endpoint(p, lines)
         assert ep, "".join(lines)
-        assert _wait_frames(rec / "can.log")
+        assert wait_for_log(rec / "can.log", p)
         r = subprocess.run([sys.executable, "-m", "rt.cli", "fault", "--bus-control", ep, "inject", "kill",
                             "--node", "DRV1_CTRL"], capture_output=True, text=True, timeout=60, cwd=REPO)
         assert r.returncode == 0, r.stderr
@@ -143,7 +129,9 @@ def test_sigkill_leaves_readable_logs(tmp_path, short_profile, victim):
     (<= 0.5 s of frames lost), and the Rerun recording verifies."""
     p, rec = _launch(tmp_path, short_profile, "--no-progress")
     try:
-        assert _wait_frames(rec / "can.log", min_bytes=200000)
+        # a log long enough that the frames of one flush interval (0.5 s wall, the BLF's loss at a kill)
+        # stay a small part of it however fast the lockstep bench runs
+        assert wait_for_log(rec / "can.log", p, min_bytes=1000000)
         time.sleep(1.0)
         if victim == "launcher":
             p.send_signal(signal.SIGKILL)
@@ -179,7 +167,7 @@ def test_launcher_stops_the_run_when_a_controller_dies(tmp_path, short_profile):
     p, rec = _launch(tmp_path, short_profile, "--until", "300", "--no-telemetry", "--ack-timeout", "600",
                      "--no-progress")
     try:
-        assert _wait_frames(rec / "can.log")
+        assert wait_for_log(rec / "can.log", p)
         pids = json.loads((rec / "pids.json").read_text())
         t0 = time.monotonic()
         os.kill(pids["DRV2_CTRL"], signal.SIGKILL)

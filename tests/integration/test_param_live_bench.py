@@ -8,11 +8,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import can
 import pytest
+
+from helpers_proc import control_endpoint, wait_for_log
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -30,18 +31,9 @@ def test_param_set_on_a_running_bench(tmp_path, short_profile):
                          env={**os.environ, "CI": "true"})
     lines = []
     try:
-        ep = None
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and ep is None:
-            line = p.stdout.readline()
-            lines.append(line)
-            if "--bus-control" in line:
-                ep = line.split("--bus-control", 1)[1].split()[0]
+        ep = control_endpoint(p, lines)
         assert ep, "".join(lines)
-        deadline = time.monotonic() + 60                # the bench is stepping: its CAN log grows
-        while time.monotonic() < deadline and not ((rec / "can.log").exists()
-                                                   and (rec / "can.log").stat().st_size > 20000):
-            time.sleep(0.2)
+        assert wait_for_log(rec / "can.log", p), "".join(lines)      # the bench is stepping: its CAN log grows
         r = _param(ep, "set", "charger.p_max=1.5e6", "hotel.load_scale=2")      # waits for the plant to answer
         assert r.returncode == 0 and "charger.p_max" in r.stdout, r.stdout + r.stderr
         r = _param(ep, "set", "drive.I_cont=1000")            # in its range, but above I_peak: the plant refuses
