@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-long test-vcan venv clean
+.PHONY: run test test-fast test-long test-vcan venv clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ test: $(STAMP)
 	CI=true $(PY) -m pytest -q || host=$$?; \
 	echo "make test: SocketCAN tests in the VM $$([ $$vm = 0 ] && echo passed || echo FAILED), host suite $$([ $$host = 0 ] && echo passed || echo FAILED)"; \
 	[ $$vm = 0 ] && [ $$host = 0 ]
+
+# The unit lane for work in progress (under 5 minutes on 2 cores): the tests that run in one process and take
+# seconds - no subprocesses, no whole-crossing runs. `make test` still runs everything.
+test-fast: $(STAMP)
+	CI=true $(PY) -m pytest -q -m "unit and not subprocess and not slow and not long" tests/unit
 
 clean:
 	rm -rf $(VENV) .pytest_cache

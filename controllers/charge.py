@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass
 
 __all__ = ["ChargeController", "ChargeIn", "ChargeOut",
-           "MODE_OFF", "MODE_CC", "MODE_CV", "MODE_COMPLETE", "MODE_FAULT",
+           "MODE_OFF", "MODE_CC", "MODE_CV", "MODE_COMPLETE", "MODE_FAULT", "MODE_NAMES",
            "CHARGE_NONE", "CHARGE_RAPID", "CHARGE_FULL",
            "ST_IDLE", "ST_CLOSING", "ST_CC", "ST_CV", "ST_OPENING", "ST_DONE", "ST_FAULT",
            "STATE_NAMES"]
@@ -41,6 +41,7 @@ MODE_CC = 1
 MODE_CV = 2
 MODE_COMPLETE = 3
 MODE_FAULT = 4
+MODE_NAMES = {MODE_OFF: "OFF", MODE_CC: "CC", MODE_CV: "CV", MODE_COMPLETE: "COMPLETE", MODE_FAULT: "FAULT"}
 
 # Requested charge type (ChargeIn.charge_mode); values as Helm_ShoreCmd.ChargeModeReq in dbc/beips_hil.dbc
 # (0 NONE, 1 RAPID, 2 FULL): on the bus, request = ChargeModeReq != NONE, charge_mode = ChargeModeReq.

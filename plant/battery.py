@@ -164,7 +164,7 @@ class Battery:
         self._ocv_now = self.ocv(self.soc)
 
     def set_parallel_strings(self, n: int) -> None:
-        """Fault hook (rt/nodes/faults/ 'string_lost'): `n` of the parallel strings remain. Capacity, the
+        """Fault hook (rt/faults/ 'string_lost'): `n` of the parallel strings remain. Capacity, the
         C-rate current limits and the RC capacitances scale with n, the resistances with 1/n (same scaling
         as __init__); the SOC (fraction of the remaining capacity) and the RC voltages are kept."""
         n = int(n)

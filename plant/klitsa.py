@@ -62,7 +62,7 @@ class PlantIn:
     # faults / protections
     battery_contactor: bool = True
     conv_fault: tuple = (False, False)    # converter 1 first
-    drive_phase_fault: tuple = (False, False)   # injected inverter phase fault: the drive trips (rt/nodes/faults/)
+    drive_phase_fault: tuple = (False, False)   # injected inverter phase fault: the drive trips (rt/faults/)
     azimuth_stuck: tuple = (False, False)       # injected azimuth servo fault: the thruster holds its angle
 
 

@@ -66,6 +66,13 @@ import math
 from dataclasses import dataclass
 
 # fault / status bit field of DriveOut.fault
+# Command modes of the inverter (Drv1_Cmd/Drv2_Cmd.Mode, dbc/beips_hil.dbc VAL_): the current loops run on
+# Enable with CURRENT; STANDBY and OFF leave it disabled (FAULT_RESET: reserved, acts as STANDBY)
+CMD_OFF = 0
+CMD_STANDBY = 1
+CMD_CURRENT = 2
+CMD_FAULT_RESET = 3
+
 FAULT_OVERSPEED = 1        # |speed| above n_overspeed_rpm (flag only; also outside the Phi grid it is clamped)
 FAULT_PEAK_DERATE = 2      # peak-current time budget used up: current limited to I_cont
 WARN_CURRENT_LIMIT = 4     # the current reference was clipped this step

@@ -109,11 +109,8 @@ class ThrusterMap:
         kq5 = self._fill(j5, pt.table5_KQ)
         self.pitch_ratio = pd
         src = str(pt.get("low_j_source", "polynomial"))
-        if src not in LOW_J_SOURCES:
-            import difflib
-            near = difflib.get_close_matches(src, LOW_J_SOURCES, n=1)
-            hint = f" (did you mean '{near[0]}'?)" if near else ""
-            raise ValueError(f"[thruster] low_j_source '{src}' unknown{hint}; choose one of {', '.join(LOW_J_SOURCES)}")
+        if src not in LOW_J_SOURCES:      # a user's file is checked before (rt/base/params.py)
+            raise ValueError(f"[thruster] low_j_source '{src}' unknown; choose one of {', '.join(LOW_J_SOURCES)}")
         self.low_j_source = src
         jb = float(pt.get("low_j_blend_J", 0.58))
         low = {"kt": kt5[0][0], "kq": kq5[0][0]}          # Table 5, J = 0.163, 30 deg

@@ -1,5 +1,5 @@
 """Shared fixtures: a short stitched load profile. The `bench` fixture is the installed pytest plugin
-`beips` (rt/run/pytest_plugin.py)."""
+`beips` (rt/bench/pytest_plugin.py)."""
 from __future__ import annotations
 
 import os
@@ -22,13 +22,42 @@ def pytest_addoption(parser):
                      help="also run the tests marked long (whole-crossing scenarios, minutes each; make test-long)")
 
 
+LANES = ("unit", "integration")           # a test's directory under tests/ is its lane (its marker)
+
+
 def pytest_collection_modifyitems(config, items):
+    """Markers from where a test lives: tests/unit -> unit, tests/integration -> integration; a SocketCAN
+    test (marker socketcan, or the VM's own test) -> vm. The long scenarios are skipped unless --run-long."""
+    root = Path(__file__).resolve().parent
+    for item in items:
+        try:
+            lane = Path(str(item.fspath)).resolve().relative_to(root).parts[0]
+        except ValueError:
+            lane = None
+        if lane in LANES:
+            item.add_marker(getattr(pytest.mark, lane))
+        if "socketcan" in item.keywords or Path(str(item.fspath)).name == "test_vcan_vm.py":
+            item.add_marker(pytest.mark.vm)
     if config.getoption("--run-long"):
         return
     skip = pytest.mark.skip(reason="a long scenario: run with --run-long (make test-long)")
     for item in items:
         if "long" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _unit_processes_are_marked(request, monkeypatch):
+    """The unit lane runs in this process: a test under tests/unit that starts a process (a `beips` command
+    line, a node, a router) is marked `subprocess` so that `make test-fast` can leave it out; an unmarked
+    one that tries fails here."""
+    if "unit" not in request.keywords or request.node.get_closest_marker("subprocess") is not None:
+        return
+    import subprocess
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError(f"{request.node.nodeid} starts a process: mark it @pytest.mark.subprocess")
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
 
 
 def write_short_profile(path: Path, segments=((0.0, 160.0), (1560.0, 1760.0))) -> Path:

@@ -14,10 +14,10 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    with the built-in controllers, as the offline runner drives it; each subsystem's step()
                    is timed by a wrapper). Baseline: the 150 us median budget for the electrical plant plus
                    two drives (PREAMBLE), and for the whole step the 1 ms real-time period.
-  offline          offline LP1 (rt.run.offline.OfflineSim, dt 10 ms) wall time and real-time factor; the full day
+  offline          offline LP1 (rt.offline.runner.OfflineSim, dt 10 ms) wall time and real-time factor; the full day
                    (run for at most --budget s of wall time and extrapolated if it would take longer - the
                    row says so). Baseline: real time (the profile duration). CPU time is reported too.
-  day_fast         the 18-crossing day with the fast step policy (rt.run.offline.OfflineSim(fast=True), macro
+  day_fast         the 18-crossing day with the fast step policy (rt.offline.runner.OfflineSim(fast=True), macro
                    step 0.15 s, 10 ms around events) beside the 10 ms reference, both in this phase
                    (tools/bench_offline.py day_compare): wall and CPU time of each, and the accuracy - the
                    largest relative difference of the per-crossing phase energies, of the per-crossing
@@ -27,7 +27,7 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    ``work(); time.sleep(dt)`` loop (tools/bench_loop.py run_fixed / run_naive), both doing
                    the same busy work: the plant step's measured 1 ms median. Execution and wake-up
                    lateness p50/p99/max, overruns, drift.
-  plant_rt         the plant node (rt.nodes.plant.PlantNode, this process) in real-time mode at 1 kHz on a
+  plant_rt         the plant node (rt.nodes.plant.node.PlantNode, this process) in real-time mode at 1 kHz on a
                    Zenoh loopback bus: alone; with the four controller processes (`beips ctrl ... --mode
                    realtime`); with the controllers and the telemetry node (`beips telemetry`). Baseline:
                    the issue's targets (p99 lateness 200 us, overruns 0.1 %).
@@ -172,7 +172,7 @@ def proc_cpu_s(pid: int) -> float | None:
 
 
 def free_port() -> int:
-    from rt.run.launcher import free_port as fp
+    from rt.bench.launcher import free_port as fp
     return fp()
 
 
@@ -212,7 +212,7 @@ def _timed(fn, bucket: list, clock=time.perf_counter_ns):
 
 
 def step_cost(dt: float, n: int) -> dict:
-    from rt.run.offline import OfflineSim
+    from rt.offline.runner import OfflineSim
     sim = OfflineSim("LP1", dt=dt)
     p = sim.plant
     parts = {"battery": p.battery, "charger": p.charger, "grid": p.grid, "islanding": p.islanding,
@@ -258,7 +258,7 @@ def ph_step_cost(cfg) -> dict:
 # phase: offline LP1 and the day
 def _offline(profile: str, t_end: float | None, budget_s: float | None) -> dict:
     from plant.profiles import load_profile
-    from rt.run.offline import OfflineSim
+    from rt.offline.runner import OfflineSim
     prof = load_profile(profile)
     dur = prof.duration if t_end is None else min(prof.duration, t_end)
     sim = OfflineSim(profile)
@@ -341,21 +341,22 @@ def ph_rt_loop(cfg, work_us: float | None = None) -> dict:
 # ---------------------------------------------------------------------------------------------------
 # phase: plant node in real-time mode at 1 kHz
 def _ctrl_argvs(url_of, mode: str, **options) -> dict[str, list[str]]:
-    """node -> the argv of its `beips ctrl` process, on the bus `url_of(node)` (rt/nodes/registry.py)."""
-    from rt.nodes import registry
-    from rt.run.supervisor import beips_argv
-    return {s.node: beips_argv(*s.ctrl_config(bus=url_of(s.node), mode=mode, quiet=True, **options).to_argv())
+    """node -> the argv of its `beips ctrl` process, on the bus `url_of(node)` (rt/contract/registry.py)."""
+    from rt.config.processes import CtrlConfig
+    from rt.contract import registry
+    from rt.bench.supervisor import beips_argv
+    return {s.node: beips_argv(*CtrlConfig.for_spec(s, bus=url_of(s.node), mode=mode, quiet=True, **options).to_argv())
             for s in registry.builtin()}
 
 
 def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, prio: int = 0) -> dict:
     from rt.bus.urls import open_bus
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
-    from rt.run.supervisor import Supervisor, beips_argv
-    from rt.run.launcher import PLANT_TAG, controller_url
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
+    from rt.bench.supervisor import Supervisor, beips_argv
+    from rt.bench.launcher import PLANT_TAG, controller_url
     purl, nurl = zenoh_urls("benchrt")
-    purl += f"&tag={PLANT_TAG}"          # the topology of `beips run` (rt/run/launcher.py)
+    purl += f"&tag={PLANT_TAG}"          # the topology of `beips run` (rt/bench/launcher.py)
     bus = open_bus(purl)
     sup = Supervisor(echo=lambda *a: None)
     peers = 0
@@ -404,7 +405,7 @@ def _plant_rt_once(seconds: float, with_ctrl: bool, with_tel: bool, tmp: Path, p
 
 
 def ph_plant_rt(cfg) -> dict:
-    from rt.run.launcher import NODE_RT_PRIORITY
+    from rt.config.processes import NODE_RT_PRIORITY
     from rt.timing.realtime import process_priority
     with process_priority(NODE_RT_PRIORITY) as rep:     # the plant as `beips run` starts it (where permitted)
         res = _plant_rt(cfg, NODE_RT_PRIORITY)
@@ -489,8 +490,8 @@ def _lockstep_run(node, t_end: float, budget: float) -> dict:
 def _plant_lockstep(bus, t_end: float, w_start: float, **cfg_kw):
     """The plant of a lockstep phase, in this process, run to its first acknowledged step: (node, acc,
     startup_s); startup = from `w_start` (process start) until all four controllers acknowledged."""
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
     node = PlantNode(bus, PlantNodeConfig(profile="LP1", dt=0.01, mode="lockstep", until=t_end, progress=False,
                                           ack_timeout_s=30.0, **cfg_kw), echo=lambda *a: None)
     acc = _Acc(node)
@@ -541,7 +542,7 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
                     rt_priority: int | None = None) -> dict:
     """`rt_priority`: SCHED_FIFO priority of the plant (this process) and the controllers (their
     `--rt-priority`, the telemetry node's too); None: `beips run`'s default."""
-    from rt.run.launcher import NODE_RT_PRIORITY
+    from rt.config.processes import NODE_RT_PRIORITY
     from rt.timing.realtime import process_priority
     prio = NODE_RT_PRIORITY if rt_priority is None else rt_priority
     with process_priority(prio) as rep:     # before the bus opens, as `beips plant` does
@@ -553,14 +554,14 @@ def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = Tr
 def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode: str | None, prio: int) -> dict:
     from plant.profiles import load_profile
     from rt.bus.urls import open_bus
-    from rt.run.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
-    from rt.run.supervisor import Supervisor
+    from rt.bench.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
+    from rt.bench.supervisor import Supervisor
     dur = load_profile("LP1").duration
     t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     purl, nurl = zenoh_urls("benchls")
     if rx_mode:
         purl, nurl = purl + f"&rx_mode={rx_mode}", nurl + f"&rx_mode={rx_mode}"
-    if tagged:      # the topology of `beips run`: source tags on the private bus (rt/run/launcher.py)
+    if tagged:      # the topology of `beips run`: source tags on the private bus (rt/bench/launcher.py)
         purl += f"&tag={PLANT_TAG}"
     w_start = time.perf_counter()
     bus = open_bus(purl)
@@ -568,7 +569,7 @@ def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode
     with tempfile.TemporaryDirectory(prefix="bench_ls_") as td:
         try:
             if telemetry:      # as `beips run`: the telemetry node reads the plant's log stream
-                from rt.run.supervisor import beips_argv
+                from rt.bench.supervisor import beips_argv
                 sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
                                                   str(Path(td) / "tel.rrd"), "--rt-priority", str(prio)),
                           essential=False, log_path=str(Path(td) / "telemetry.log"), nice=TELEMETRY_NICE)
@@ -628,8 +629,8 @@ def _lockstep_multihost_run(cfg) -> dict:
 
     from plant.profiles import load_profile
     from rt.bus.urls import open_bus
-    from rt.run.multihost import node_url
-    from rt.run.supervisor import Supervisor, beips_argv
+    from rt.bench.multihost import node_url
+    from rt.bench.supervisor import Supervisor, beips_argv
     spec = importlib.util.spec_from_file_location("multihost_lab", TOOLS / "multihost_lab.py")
     lab = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(lab)
@@ -673,8 +674,8 @@ def _lockstep_multihost_run(cfg) -> dict:
 def ph_lockstep_virtual(cfg) -> dict:
     from plant.profiles import load_profile
     from rt.bus.urls import open_bus
-    from rt.nodes import registry
-    from rt.nodes.controller import ControllerNode
+    from rt.contract import registry
+    from rt.nodes.ctrl.node import ControllerNode
     dur = load_profile("LP1").duration
     t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     chan = f"benchls{os.getpid()}"

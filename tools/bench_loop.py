@@ -232,7 +232,7 @@ def main(argv=None) -> int:
             pr = results[name]
             print(f"{name}: {pr['gaps_over_0p5ms']} clock gaps > 0.5 ms in {pr['seconds']:g} s of pure "
                   f"spinning ({pr['gaps_over_1ms']} > 1 ms, max {pr['gap_max_ms']:.1f} ms)")
-    print(f"targets: p99 wake-up lateness < 200 us, overruns < 0.1 % at 1 kHz")
+    print("targets: p99 wake-up lateness < 200 us, overruns < 0.1 % at 1 kHz")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

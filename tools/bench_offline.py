@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Offline-runner performance (issue 4): how fast `beips sim` (rt/run/offline.py OfflineSim, prescribed speed,
+"""Offline-runner performance (issue 4): how fast `beips sim` (rt/offline/runner.py OfflineSim, prescribed speed,
 revised damping) runs on this machine.
 
 Figures (wall time and process CPU time; on a shared box the CPU time is the fairer figure):
@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rt.run.offline import OfflineSim  # noqa: E402
+from rt.offline.runner import OfflineSim  # noqa: E402
 
 
 def timed_run(profile: str, dt: float, t_end: float | None = None) -> dict:
@@ -99,7 +99,7 @@ def day_compare(t_end: float | None = None, fast_dt: float | None = None, dt: fl
     """The fast day beside the dt reference (same run, same machine): speed and the accuracy criterion -
     per crossing and phase the propulsive motor energy, the minimum SOC and the shore energy, with the
     relative differences fast vs reference (phases under 0.01 kWh in the reference are not compared)."""
-    from rt.run.offline import FAST_DT
+    from rt.offline.runner import FAST_DT
     fast_dt = FAST_DT if fast_dt is None else fast_dt
     s_ref, t_ref = _timed_sim(profile, t_end, dt=dt)
     s_fast, t_fast = _timed_sim(profile, t_end, dt=dt, fast=True, fast_dt=fast_dt)

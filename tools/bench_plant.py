@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Cost of one plant step of the M.V. Klitsa BEIPS (issue 3 performance) and of each controller step.
 
-The plant and the controllers are driven by the offline runner (rt/run/offline.py) through LP1 so the state is a
+The plant and the controllers are driven by the offline runner (rt/offline/runner.py) through LP1 so the state is a
 realistic closed-loop one: the runner first warms up at 10 ms to a chosen point of the profile, is then
 re-timed to the step under test, and every component's `step()` is wrapped with `time.perf_counter_ns()`
 for the measured stretch. Measured states:
@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rt.run.offline import OfflineSim  # noqa: E402
+from rt.offline.runner import OfflineSim  # noqa: E402
 
 BEIPS = ("battery", "charger", "dc_grid", "islanding", "drive1", "drive2")
 SHIP = ("thruster1", "thruster2", "drivetrain1", "drivetrain2", "hull", "ship")
@@ -48,7 +48,7 @@ def retime(sim: OfflineSim, dt: float) -> None:
     t = sim.k * sim.dt
     sim.dt = float(dt)
     sim.k = int(round(t / dt))
-    from rt.run.offline import controller_periods
+    from rt.offline.runner import controller_periods
     per = controller_periods()
     sim._every = {k: max(1, int(round(v / dt))) for k, v in per.items()}
     sim._cdt = {k: sim._every[k] * dt for k in per}

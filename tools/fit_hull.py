@@ -22,10 +22,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from plant import reference  # noqa: E402
 from plant.params import load  # noqa: E402
 
-U_CFD = np.array([3.69, 3.77, 4.15, 4.31, 4.44, 4.70, 4.80])
-R_CFD = np.array([10.03, 10.81, 14.59, 16.96, 18.92, 23.01, 25.04]) * 1e3
+U_CFD = np.array(reference.table13()[0])                  # Table 13 (plant/reference/thesis.toml)
+R_CFD = np.array(reference.table13()[1]) * 1e3
 U_T = np.array([3.77, 4.70, 4.15, 4.31, 3.69, 4.80, 4.44])
 T_DED = np.array([0.41, 0.18, 0.52, 0.34, 0.44, 0.24, 0.25])
 

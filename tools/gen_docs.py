@@ -8,6 +8,10 @@
 docs/cli.md is the `beips` reference: every command's description, usage and options, read from the
 argparse parsers (`rt.cli.build_parser()`), nested subcommands (`beips fault inject`) included.
 
+docs/architecture.md holds the controller <-> plant contract between the markers `<!-- contract -->` and
+`<!-- /contract -->`: one table per controller of rt/contract/wiring.py (controller field, the DBC signal,
+the plant output or input, the note), the plant side shown as the expression the table gives.
+
 docs/benchmarks.md is one table from a `tools/bench.py --json FILE` run: the rows that run printed
 (figure | ours | baseline | ratio), with the machine, the date and the load averages of that run. The
 JSON is copied to docs/benchmarks.json, so that --check can rebuild the page from it.
@@ -30,6 +34,7 @@ DOCS = ROOT / "docs"
 CLI_PAGE = DOCS / "cli.md"
 BENCH_PAGE = DOCS / "benchmarks.md"
 BENCH_JSON = DOCS / "benchmarks.json"
+ARCH_PAGE = DOCS / "architecture.md"
 WIDTH = "100"
 REGENERATE = ".venv/bin/python tools/gen_docs.py"
 
@@ -223,8 +228,78 @@ def render_benchmarks(doc: dict) -> str:
 
 
 # --------------------------------------------------------------------------------------------------
+# the controller <-> plant contract (rt/contract/wiring.py)
+def _expression(fn) -> str:
+    """The source of a lambda's body (`o.grid.p_load`), or a named function's name."""
+    import inspect
+    if fn is None:
+        return "-"
+    code = fn.__code__
+    if fn.__name__ != "<lambda>":
+        return f"`{fn.__name__}(...)`"
+    pos = [p for p in code.co_positions() if p[0] is not None and p[2] is not None and (p[2], p[3]) != (0, 0)]
+    lines, first = inspect.getsourcelines(code)
+    l0, l1 = min(p[0] for p in pos), max(p[1] for p in pos)
+    if l0 != l1:
+        return f"`{fn.__name__}`"
+    line = lines[l0 - first]
+    text = line.encode()[min(p[2] for p in pos if p[0] == l0):max(p[3] for p in pos if p[1] == l1)].decode()
+    import re
+    for name, cell in zip(code.co_freevars, fn.__closure__ or ()):     # the drive's index, a converter's
+        if isinstance(cell.cell_contents, int) and not isinstance(cell.cell_contents, bool):
+            text = re.sub(rf"\b{name}\b", str(cell.cell_contents), text)
+    return f"`{text.strip()}`"
+
+
+def render_contract() -> str:
+    from rt.contract.wiring import CONTRACTS
+    out = []
+    for node, c in CONTRACTS.items():
+        out += [f"**{node}** ({c.make_input.__module__}.{c.make_input.__name__} -> {', '.join(c.commands)})", "",
+                "| controller | DBC signal | plant (offline: `o` = PlantOut, `s` = profile sample) | note |",
+                "|---|---|---|---|"]
+        out += [f"| `{r.field}` | {', '.join(f'`{s}`' for s in r.signals)} | {_expression(r.plant)} | {_cell(r.note)} |"
+                for r in c.inputs]
+        fixed = ", ".join(f"`{k} = {v!r}`" for k, v in c.fixed.items())
+        if fixed:
+            out.append(f"| {fixed} | - | - | on every valid step |")
+        out += [f"| {_expression(r.ctrl)} | `{r.signal}` | "
+                f"{'sets ' + (_setter(r.plant)) if r.plant else 'a report only'} | {_cell(r.note)} |" for r in c.outputs]
+        safe = "; ".join(f"{m}: " + ", ".join(f"{k} = {v:g}" for k, v in s.items()) for m, s in _safe(c).items())
+        out += ["", f"Safe output: {'the last valid command, once there is one; before that ' if c.hold_last else ''}"
+                f"{safe}" + (f"; the controller is stepped with {c.safe_input}" if c.safe_input else "") + ".", ""]
+    return "\n".join(out)
+
+
+def _setter(fn) -> str:
+    """What a plant-input setter of the contract sets (the field it names, or its docstring)."""
+    if fn.__doc__:
+        return fn.__doc__.strip()
+    cells = [getattr(c, "cell_contents", None) for c in (fn.__closure__ or ())]
+    names = [c for c in cells if isinstance(c, str)]
+    idx = [c for c in cells if isinstance(c, int) and not isinstance(c, bool)]
+    if names:
+        return f"`PlantIn.{names[0]}`" + (f"[{idx[0]}]" if idx else "")
+    return f"`{fn.__name__}`"
+
+
+def _safe(c):
+    from rt.base.params import resolve
+    return c.safe(resolve(None))
+
+
+def _spliced(page: Path, marker: str, body: str) -> str:
+    """The text of `page` with the region between `<!-- marker -->` and `<!-- /marker -->` replaced."""
+    text = page.read_text()
+    a, b = f"<!-- {marker} -->", f"<!-- /{marker} -->"
+    if a not in text or b not in text:
+        raise SystemExit(f"gen_docs: {_rel(page)} has no {a} ... {b} region")
+    head, rest = text.split(a, 1)
+    return head + a + "\n" + body.rstrip() + "\n" + b + rest.split(b, 1)[1]
+
+
 def _expected(bench_json: Path | None) -> dict[Path, str]:
-    pages = {CLI_PAGE: render_cli()}
+    pages = {CLI_PAGE: render_cli(), ARCH_PAGE: _spliced(ARCH_PAGE, "contract", render_contract())}
     src = bench_json or (BENCH_JSON if BENCH_JSON.exists() else None)
     if src is not None:
         pages[BENCH_PAGE] = render_benchmarks(json.loads(src.read_text()))

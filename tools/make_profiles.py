@@ -43,6 +43,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from plant import reference                                     # noqa: E402
 from plant.params import load                                  # noqa: E402
 from plant.profiles import COLUMNS, PROFILE_DIR, load_profile  # noqa: E402
 from plant.ship import Ship, ShipIn                            # noqa: E402
@@ -86,12 +87,10 @@ RECIPES = {
 HOTEL = dict(mean_kw=11.6, base_jitter_kw=0.8, t_level=300.0, peak_every=(150.0, 420.0),
              peak_kw=(5.0, 13.0), peak_len=(15.0, 60.0), peak_ramp=2.0, max_kw=25.0)
 DAY = dict(n_crossings=18, t_berth=600.0, layover_after=8, t_layover=1.15 * 3600.0, t_final_berth=600.0)
-TABLE34 = {  # thesis Table 34, kWh, transit / manoeuvring / berth
-    "experiment": {"LP1": (72.5, 7.1, 20.6), "LP2": (108.4, 4.6, 15.6), "LP3": (100.8, 10.1, 5.1)},
-    "model_linear": {"LP1": (71.8, 4.8, 8.3), "LP2": (100.5, 2.6, 6.2), "LP3": (93.5, 8.1, 2.4)},
-    "model_revised": {"LP1": (78.1, 6.6, 19.4), "LP2": (100.8, 3.9, 14.5), "LP3": (93.9, 10.6, 5.5)},
-}
-TABLE31_BERTH_S = {"LP1": 894.0, "LP2": 647.0, "LP3": 246.0}
+# thesis Table 34 (kWh, transit / manoeuvring / berth) and Table 31 (berth times): plant/reference/thesis.toml
+TABLE34 = {col: {lp: c[col] for lp, c in reference.table34().items()}
+           for col in ("experiment", "model_linear", "model_revised")}
+TABLE31_BERTH_S = reference.table31_berth_s()
 
 
 class IdealSpeedDrive:
@@ -450,7 +449,8 @@ def main(argv=None) -> int:
             print(f"day: {len(rows)} s = {len(rows) / 3600:.2f} h")
         (args.out / "recipe.json").write_text(json.dumps(
             {"common": COMMON, "recipes": RECIPES, "hotel": HOTEL, "day": DAY,
-             "route_length_m": float(p.hull.route_length), "table34": TABLE34, "table31_berth_s": TABLE31_BERTH_S},
+             "route_length_m": float(p.hull.route_length),
+             "targets": "thesis Tables 34 and 31: plant/reference/thesis.toml"},
             indent=1))
     table, res = calibration_table(p)
     print(table)

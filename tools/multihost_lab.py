@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A throw-away setup of the bench spread over machines, for a lab or a test: a private CA and every
 machine's certificate (openssl), random passwords, the user files and each machine's router configuration
-(`beips router --example-config`, rt/run/multihost.py), one directory per machine.
+(`beips router --example-config`, rt/bench/multihost.py), one directory per machine.
 
     .venv/bin/python tools/multihost_lab.py DIR --machine hil-a=192.168.10.1:PLANT \\
         --machine hil-b=192.168.10.2:CONV_CTRL,CHG_CTRL,DRV1_CTRL,DRV2_CTRL
@@ -53,7 +53,7 @@ def make_lab(root: Path, machines: dict[str, tuple[str, list[str]]], *, port: in
     """`machines`: name -> (address, its nodes' source tags), the first one listening on tls/ADDRESS:tls_port;
     `port`: the routers' loopback port (or name -> port, for machines sharing one loopback). Returns name ->
     its directory (ca.pem, NAME.pem/.key, NAME.pw, TAG.pw, users.txt, router.json5)."""
-    from rt.run.multihost import render, router_config
+    from rt.bench.multihost import render, router_config
     root.mkdir(parents=True, exist_ok=True)
     make_ca(root)
     names = list(machines)

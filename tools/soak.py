@@ -3,7 +3,7 @@ injection and report memory growth, overruns, faults detected vs injected (all m
 that every safe state recovered.
 
     python tools/soak.py --sim-hours 10                 # lockstep, in-process (plant + 4 controllers on a
-                                                        # virtual bus, rt/run/inprocess.py), 'day' profile
+                                                        # virtual bus, rt/bench/inprocess.py), 'day' profile
     python tools/soak.py --minutes 5                    # the same, stopped after 5 wall minutes
     python tools/soak.py --realtime --minutes 60        # real time at 100 Hz, controllers as processes (Bench)
 
@@ -75,7 +75,7 @@ def catalogue(realtime: bool):
         cat.append(({"kind": "frozen_counter", "message": "Helm_Cmd"},
                     lambda n, a, b: b["ctrl_repeated"] > a["ctrl_repeated"]))
         # signal faults on supervised status signals: the controllers' plausibility counters
-        # (rt/nodes/plausibility.py; the in-process rig's nodes are built with plausibility=True below)
+        # (rt/nodes/ctrl/plausibility.py; the in-process rig's nodes are built with plausibility=True below)
         def implaus(msg, rule):
             return lambda n, a, b: b["implausible"].get((msg, rule), 0) > a["implausible"].get((msg, rule), 0)
         for i in (1, 2):
@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     sim_end = a.sim_hours * 3600.0 if a.sim_hours else float("inf")
 
     if a.realtime:
-        from rt.run.testbench import Bench
+        from rt.bench.testbench import Bench
         bench = Bench(profile=a.profile, mode="realtime", soc0=0.8).start()
         node, ctrls = bench.plant, {}
         _ = bench.injector                  # wires the plant injector's kill hook to bench.kill
@@ -182,7 +182,7 @@ def main(argv=None) -> int:
             # one loop run per interval (re-creating the loop every step would itself cause timeouts)
             node.run(until=node.t + dt, condition=(lambda: per_step() and False) if per_step else None)
     else:
-        from rt.run.inprocess import InProcessBench as Rig
+        from rt.bench.inprocess import InProcessBench as Rig
         rig = Rig(profile=a.profile, soc0=0.8)
         node, ctrls = rig.node, rig.ctrls
 

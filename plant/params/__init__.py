@@ -11,8 +11,9 @@ file and the key, so no number enters the model without a source.
     >>> p = load("klitsa")
     >>> p.drive.Ld                  # the value
     >>> p.source("drive.Ld")        # where it comes from
-    >>> q = resolve("mine.toml")    # an overlay on klitsa: only the values it changes (see `overlay`)
-    >>> q.changes                   # {"battery.np": {"value": 24, "base": 19, "source": "..."}}
+
+A run's `--params` (a vessel name, a vessel file, or an overlay file changing some values of klitsa) is
+resolved by the runtime (rt/base/params.py `resolve`), which checks the user's file against this set.
 """
 from __future__ import annotations
 
@@ -131,96 +132,3 @@ def load(vessel: str | Path = "klitsa") -> ParameterSet:
             raise ParameterError(f"{path.name}: top-level key '{name}' must be a [section]")
         sections[name] = _parse_section(path, name, table)
     return ParameterSet(str(meta.get("name", path.stem)), path, sections, meta)
-
-
-def _is_number(v) -> bool:
-    import math
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check_overlay_value(where: str, base, value) -> None:
-    if isinstance(base, bool) or isinstance(value, bool):
-        if type(base) is not type(value):
-            raise ParameterError(f"{where}: {value!r} must be true or false like the base value")
-        return
-    if isinstance(base, (int, float)):
-        if not _is_number(value):
-            raise ParameterError(f"{where}: {value!r} is not a finite number")
-        if base > 0 and not value > 0:
-            raise ParameterError(f"{where}: {value!r} outside the allowed range > 0 (the base value "
-                                 f"{base!r} is a physical magnitude)")
-        if isinstance(base, int) and not float(value).is_integer():
-            raise ParameterError(f"{where}: {value!r} must be a whole number like the base value {base!r}")
-        return
-    if isinstance(base, list):
-        if not isinstance(value, list) or len(value) != len(base) or not all(_is_number(x) for x in value):
-            raise ParameterError(f"{where}: give {len(base)} finite numbers like the base value")
-        return
-    if type(base) is not type(value):
-        raise ParameterError(f"{where}: {value!r} must be a {type(base).__name__} like the base value")
-
-
-def overlay(base: ParameterSet, path: str | Path) -> ParameterSet:
-    """`base` with the values of the overlay file `path` replaced. The overlay has the base file's sections
-    and keys, each either an inline table `{ value = ..., source = "..." }` or a bare value (its source is
-    then the overlay file). Unknown sections and keys are refused with the nearest known one; a value of
-    another kind than the base value, not finite, or not > 0 where the base is a positive magnitude, is
-    refused naming the file, the key and the allowed range."""
-    import difflib
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot read the parameter overlay ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: {exc}") from None
-    data.pop("meta", None)
-    changes, sources = {}, {}
-    for sec, table in data.items():
-        if sec not in base._sections:
-            near = difflib.get_close_matches(sec, base.sections(), n=1)
-            raise ParameterError(f"{path.name}: no section [{sec}] in {base.path.name}"
-                                 + (f" - did you mean [{near[0]}]?" if near else ""))
-        if not isinstance(table, dict):
-            raise ParameterError(f"{path.name}: '{sec}' must be a [section]")
-        known = base._sections[sec]._values
-        for key, leaf in table.items():
-            where = f"{path.name}: [{sec}] {key}"
-            if key not in known:
-                near = difflib.get_close_matches(key, list(known), n=1)
-                raise ParameterError(f"{where}: no such parameter in [{sec}]"
-                                     + (f" - did you mean '{near[0]}'?" if near else ""))
-            if isinstance(leaf, dict):
-                if "value" not in leaf:
-                    raise ParameterError(f"{where}: an inline table needs 'value' (and 'source')")
-                value, src = leaf["value"], str(leaf.get("source") or f"overlay {path.name}")
-            else:
-                value, src = leaf, f"overlay {path.name}"
-            _check_overlay_value(where, known[key], value)
-            changes[f"{sec}.{key}"] = value
-            sources[f"{sec}.{key}"] = src
-    out = base.replace(**changes)
-    for dotted, src in sources.items():
-        sec, _, key = dotted.partition(".")
-        out._sections[sec].sources[key] = src
-    out.overlay_path = path
-    out.changes = {d: {"value": v, "base": base._sections[d.partition(".")[0]]._values[d.partition(".")[2]],
-                       "source": sources[d]} for d, v in changes.items()}
-    return out
-
-
-def resolve(spec: str | Path | None = None) -> ParameterSet:
-    """The parameter set a command's `--params` names: None or a vessel name -> that set; a .toml file
-    with a [meta] name -> that full set; any other .toml file -> an overlay on klitsa (`overlay`)."""
-    if spec is None or (isinstance(spec, str) and not spec.endswith(".toml")):
-        return load(spec or "klitsa")
-    path = Path(spec)
-    try:
-        meta = tomllib.loads(path.read_text()).get("meta", {})
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot read the parameter file ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: {exc}") from None
-    if isinstance(meta, dict) and meta.get("name") and not meta.get("overlay"):
-        return load(path)
-    return overlay(load("klitsa"), path)

@@ -245,10 +245,8 @@ def _parse_zenoh(url: str, channel: str, bitrate: int | None, pairs: list[tuple[
         elif k in ("interface", "channel"):
             raise BusURLError(f"option {k!r} in bus URL {url!r} conflicts with the URL itself")
         elif k not in ZENOH_OPTIONS:
-            import difflib
-            near = difflib.get_close_matches(k, ZENOH_OPTIONS, n=1)
-            raise BusURLError(f"unknown zenoh option {k!r} in {url!r}" + (f" - did you mean {near[0]!r}?" if near
-                              else f"; options: {', '.join(ZENOH_OPTIONS)}"))
+            from rt.base.check import unknown
+            raise BusURLError(f"{unknown('zenoh option', k, ZENOH_OPTIONS)} in {url!r}")
         else:
             options[k] = _coerce(v)
     _check_reach(url, [*options.get("connect", []), *options.get("listen", [])], allow_remote)

@@ -5,7 +5,7 @@ Each subcommand lives in its own module of this package exposing:
     add_arguments(parser) -> None  declares its options
     run(args) -> int               does the work, returns the exit status
 Heavy imports belong inside `run`, so `beips --help` stays fast. A process' options live next to its
-configuration object (rt/nodes/plant_config.py, rt/nodes/ctrl_config.py, rt/run/launcher.py RunConfig);
+configuration object (rt/config/processes.py: PlantNodeConfig, CtrlConfig, RunConfig);
 the ConfigError its validation raises is printed here as `beips COMMAND: message`, exit status 2.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ import importlib
 import math
 import sys
 
-from rt.nodes.config import ConfigError
+from rt.base.check import ConfigError
 
 # name -> module; order is the order shown in --help
 COMMANDS = {
@@ -76,7 +76,7 @@ def _numeric_actions(parser: argparse.ArgumentParser, args) -> list[argparse.Act
 
 def check_numbers(parser: argparse.ArgumentParser, args) -> None:
     """Every command: a number option is finite and, but for NEGATIVE_OK, not negative (ConfigError). The
-    commands check their own ranges beyond that (rt/nodes/config.py check_number)."""
+    commands check their own ranges beyond that (rt/base/check.py check_number)."""
     for a in _numeric_actions(parser, args):
         v = getattr(args, a.dest, None)
         if v is None or v == a.default:

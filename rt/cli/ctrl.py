@@ -10,7 +10,7 @@ Drv1_Cmd/Drv2_Cmd 10 ms), send the command with alive counter and CRC.
   converter      CONV_CTRL  load sharing of the two DC/DC converters (thesis ch. 5.2.2)   -> Conv_Cmd
   charger        CHG_CTRL   shore charger CC/CV (ch. 5.2.4)                               -> Chg_Cmd
   drive --drive N DRVN_CTRL  speed PI + MTPA (ch. 5.2.3)                                  -> DrvN_Cmd
-  fmu --fmu F --node N       a co-simulation FMU as node N (a virtual ECU; rt/nodes/fmu.py)  -> N's command
+  fmu --fmu F --node N       a co-simulation FMU as node N (a virtual ECU; rt/fmi/importer.py)  -> N's command
 
 --mode realtime  steps on its own clock (FixedStepLoop at --speed x real time) until SIGTERM/Ctrl-C or
                  --duration; sends its *_Ack every step too (StepIndex = own step count, Overrun flag).
@@ -23,14 +23,14 @@ At exit the node prints its statistics as one JSON line on stdout.
 
 
 def add_arguments(parser) -> None:
-    from rt.nodes.ctrl_config import CtrlConfig
+    from rt.config.processes import CtrlConfig
     CtrlConfig.add_arguments(parser)
 
 
 def run(args) -> int:
     import sys
 
-    from rt.nodes.ctrl_config import CtrlConfig
+    from rt.config.processes import CtrlConfig
     from rt.timing.realtime import run_at_priority
 
     cfg = CtrlConfig.from_args(args)          # ConfigError: `beips ctrl: ...`, exit status 2 (rt/cli/__init__.py)
@@ -41,7 +41,7 @@ def run(args) -> int:
 
     try:
         if cfg.kind == "fmu":
-            from rt.nodes.fmu import FmuAdapter
+            from rt.fmi.importer import FmuAdapter
             adapter = FmuAdapter(cfg.fmu, cfg.node, mapping=cfg.map)
         else:
             adapter = cfg.spec.make_adapter(cfg.params)
@@ -80,7 +80,7 @@ def _run(cfg, adapter, say, rt) -> int:
 
     from rt.timing import lockstep
     from rt.bus.urls import BusOpenError, BusURLError, open_bus
-    from rt.nodes.controller import ControllerNode
+    from rt.nodes.ctrl.node import ControllerNode
     try:
         bus = open_bus(cfg.bus)
     except (BusURLError, BusOpenError, OSError) as exc:

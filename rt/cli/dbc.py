@@ -118,17 +118,15 @@ def _export(db, path: str) -> int:
 
 
 def _signals(db, msgs, only: str, as_json: bool) -> int:
-    import difflib
     import json
     import sys
 
+    from rt.base.check import shown, suggest
     from rt.frames import database
     if only:
         names = [m.name for m in msgs]
         if only not in names:
-            near = difflib.get_close_matches(only, names, n=1)
-            print(f"beips dbc: no message {only!r}" + (f" - did you mean {near[0]!r}?" if near else ""),
-                  file=sys.stderr)
+            print(f"beips dbc: no message {shown(only)}{suggest(only, names)}", file=sys.stderr)
             return 2
         msgs = [m for m in msgs if m.name == only]
     rows = [{"message": m.name, "id": f"0x{m.frame_id:03X}", "signal": s.name, "unit": s.unit or "",

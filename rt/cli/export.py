@@ -21,7 +21,7 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     import sys
 
-    from rt.run.export import ExportError, export_mdf
+    from rt.offline.export import ExportError, export_mdf
     try:
         n = export_mdf(args.run_dir, args.mdf)
     except (ExportError, OSError) as exc:

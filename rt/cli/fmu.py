@@ -37,11 +37,11 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     if args.op == "export":
-        from rt.run.fmu_export import export_plant
+        from rt.fmi.export import export_plant
         path = export_plant(args.out, profile=args.profile, soc0=args.soc0, params=args.params)  # ConfigError: exit 2
         print(f"wrote {path}")
         return 0
-    from rt.nodes.fmu import FmuError, info
+    from rt.fmi.importer import FmuError, info
     try:
         d = info(args.file)
     except FmuError as exc:

@@ -20,8 +20,8 @@ examples:
 
 
 def add_arguments(p) -> None:
-    from rt.cli.fault import add_control_arguments
-    add_control_arguments(p)
+    from rt.control.client import add_arguments
+    add_arguments(p)
     sub = p.add_subparsers(dest="op", metavar="OP", required=True)
     s = sub.add_parser("set", help="override set-points: SIGNAL=VALUE ...")
     s.add_argument("values", nargs="+", metavar="SIGNAL=VALUE")
@@ -30,8 +30,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from rt.cli.fault import assignments, endpoint_error
-    from rt.nodes.faults import send_control
+    from rt.base.check import assignments
+    from rt.control.client import endpoint_error, request
     why = endpoint_error(args)
     cmd: dict = {"op": "helm"}
     if args.op == "set":
@@ -45,7 +45,7 @@ def run(args) -> int:
     if why:
         print(f"beips helm: {why}", file=sys.stderr)
         return 2
-    res = send_control(args.bus_control, args.channel, cmd, timeout_s=args.timeout, wait_s=args.wait)
+    res = request(args, cmd)
     if not res.get("ok"):
         print(f"beips helm: {res.get('error', res)}", file=sys.stderr)
         return 1

@@ -24,8 +24,8 @@ examples:
 
 
 def add_arguments(p) -> None:
-    from rt.cli.fault import add_control_arguments
-    add_control_arguments(p)
+    from rt.control.client import add_arguments
+    add_arguments(p)
     p.add_argument("--json", action="store_true", help="print the plant's answer as JSON (full sources)")
     sub = p.add_subparsers(dest="op", metavar="OP")
     g = sub.add_parser("get", help="the live parameters (all, or KEY ...) with value, unit, range, source (default)")
@@ -36,8 +36,8 @@ def add_arguments(p) -> None:
 
 def _values(items: list[str]) -> dict | str:
     """{key: number} from KEY=VALUE items, each checked against the live registry; or why not (one line)."""
-    from rt.cli.fault import assignments
-    from rt.nodes.live_params import LIVE, LiveParamError, _klitsa, base_value, check, unknown_key
+    from rt.base.check import assignments
+    from rt.nodes.plant.live_params import LIVE, LiveParamError, _klitsa, base_value, check, unknown_key
     vals = assignments(items, "KEY=NUMBER, e.g. charger.p_max=1.5e6")
     if isinstance(vals, str):
         return vals
@@ -65,9 +65,8 @@ def _table(rows: list[dict]) -> str:
 
 
 def run(args) -> int:
-    from rt.cli.fault import endpoint_error
-    from rt.nodes.faults import send_control
-    from rt.nodes.live_params import LIVE, unknown_key
+    from rt.control.client import endpoint_error, request
+    from rt.nodes.plant.live_params import LIVE, unknown_key
     why = endpoint_error(args)
     cmd: dict = {"op": "param"}
     if args.op == "set":
@@ -85,7 +84,7 @@ def run(args) -> int:
     if why:
         print(f"beips param: {why}", file=sys.stderr)
         return 2
-    res = send_control(args.bus_control, args.channel, cmd, timeout_s=args.timeout, wait_s=args.wait)
+    res = request(args, cmd)
     if not res.get("ok"):
         print(f"beips param: {res.get('error', res)}", file=sys.stderr)
         return 2 if res.get("refused") else 1

@@ -24,12 +24,12 @@ examples:
 
 
 def add_arguments(p) -> None:
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.config.processes import PlantNodeConfig
     PlantNodeConfig.add_arguments(p)
 
 
 def run(args) -> int:
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.config.processes import PlantNodeConfig
     from rt.timing.realtime import run_at_priority
 
     cfg = PlantNodeConfig.from_args(args)     # ConfigError: `beips plant: ...`, exit status 2 (rt/cli/__init__.py)
@@ -39,8 +39,8 @@ def run(args) -> int:
 def _run(cfg, rt) -> int:
     from rt.bus.urls import BusURLError, open_bus
     from rt.timing.lockstep import LockstepTimeout
-    from rt.nodes.plant import PlantNode, write_json
-    from rt.run.summary import format_summary
+    from rt.nodes.plant.node import PlantNode, write_json
+    from rt.summary.render import format_summary
     try:
         bus = open_bus(cfg.bus)
     except (BusURLError, OSError, ValueError) as exc:

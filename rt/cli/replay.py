@@ -1,6 +1,7 @@
 """`beips replay`: a logged day (thesis DAQ layout) through the model, compared with what was logged."""
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -22,7 +23,7 @@ describes the layout a real ship's log must have.
 
 examples:
   beips replay day.blf --gps day.nmea
-  beips replay runs/bench/can.log --gps track.csv --out runs/replay --damping linear
+  beips replay runs/bench/can.log --gps track.csv --record runs/replay --damping linear
   beips replay crossing.asc --params bigger_battery.toml --soc0 0.9
 """
 
@@ -32,7 +33,8 @@ def add_arguments(p) -> None:
     p.add_argument("--gps", metavar="TRACK", default=None,
                    help="GPS track: NMEA 0183 (.nmea/.nme/.gps/.txt, RMC sentences) or CSV (t_s or unix_time_s, "
                         "speed_m_s or sog_knots[, surge_u_m_s])")
-    p.add_argument("--out", default=None, help="output directory (default runs/replay-<log name>)")
+    p.add_argument("--record", "--out", dest="record", default=None, metavar="DIR",
+                   help="the run\'s output directory (default runs/replay-<log name>; --out is the same)")
     p.add_argument("--dt", type=float, default=0.05, help="plant step [s] (default 0.05; 0.01 as the validation)")
     p.add_argument("--damping", choices=("revised", "linear"), default="revised",
                    help="gearbox/PTO damping model (thesis ch. 7.2.1; default revised)")
@@ -48,20 +50,22 @@ def add_arguments(p) -> None:
     p.add_argument("--min-power", type=float, default=5.0, metavar="KW",
                    help="leave samples with logged power under KW out of the eq. 7-1 error (default 5)")
     p.add_argument("--no-plot", action="store_true", help="no figures")
-    p.add_argument("--progress", action="store_true", help="progress bar of the model run")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar of the model run")
+    p.add_argument("--progress", action="store_true", help=argparse.SUPPRESS)   # the default; once opt-in
 
 
 def run(args) -> int:
     from plant.params import ParameterError
     from plant.profiles import ProfileError
-    from rt.nodes.config import ConfigError, check_number, check_params, check_record_dir
-    from rt.run.replay import DaqLogError, GpsError, run_replay
+    from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.base.params import check_params
+    from rt.offline.replay import DaqLogError, GpsError, run_replay
     try:
         check_number(args.dt, "--dt", 1e-3, 0.1, unit="s")
         check_number(args.soc0, "--soc0", 0.0, 1.0, lo_open=True)
         check_number(args.skip_start, "--skip-start", 0.0, unit="s")
         check_number(args.min_power, "--min-power", 0.0, lo_open=True, unit="kW")
-        check_record_dir(args.out, "--out")
+        check_record_dir(args.record)
         check_params(args.params)
         if not Path(args.log).is_file():
             raise ConfigError(f"LOG {args.log}: no such file")
@@ -70,13 +74,13 @@ def run(args) -> int:
     except ConfigError as exc:
         print(f"beips replay: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out or f"runs/replay-{Path(args.log).stem}")
+    out = Path(args.record or f"runs/replay-{Path(args.log).stem}")
     print(f"beips replay: reading {args.log}" + (f" and {args.gps}" if args.gps else ""), file=sys.stderr)
     try:
         res = run_replay(args.log, args.gps, out_dir=out, dt=args.dt, damping=args.damping, params=args.params,
                          soc0=args.soc0, charge=args.charge, skip_start_s=args.skip_start,
                          min_power_kw=args.min_power, dynamics="1dof" if args.vessel_dynamics else None,
-                         progress=args.progress, figures=not args.no_plot)
+                         progress=not args.no_progress, figures=not args.no_plot)
     except (DaqLogError, GpsError, ParameterError, ProfileError, ValueError) as exc:
         print(f"beips replay: {exc}", file=sys.stderr)
         return 2
@@ -86,7 +90,7 @@ def run(args) -> int:
 
 
 def _terminal(s: dict) -> str:
-    from rt.run.replay.analysis import PHASES
+    from rt.offline.replay.analysis import PHASES
     log = s["log"]
     bad = {k: sum(h[k] for h in log["messages"].values()) for k in ("wrong_dlc", "out_of_order", "gaps")}
     inv = sum(sum(h["invalid_values"].values()) for h in log["messages"].values())

@@ -56,7 +56,7 @@ def add_arguments(p) -> None:
 def _example(args) -> int:
     import sys
 
-    from rt.run.multihost import render, router_config
+    from rt.bench.multihost import render, router_config
     if not args.host or not args.nodes:
         print("beips router: --example-config needs --host NAME and --nodes TAGS", file=sys.stderr)
         return 2

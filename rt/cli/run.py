@@ -22,7 +22,7 @@ examples:
 
 
 def add_arguments(p) -> None:
-    from rt.run.launcher import RunConfig
+    from rt.config.processes import RunConfig
     p.add_argument("--config", default=None, metavar="FILE.toml",
                    help="take the options from this TOML file (keys = option names, e.g. profile = \"LP2\", "
                         "external = [\"DRV1_CTRL\"]; paths relative to the file); options given here win. A "
@@ -32,5 +32,6 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from rt.run.launcher import RunConfig, run as launch
+    from rt.bench.launcher import run as launch
+    from rt.config.processes import RunConfig
     return launch(RunConfig.from_args(args))  # ConfigError: `beips run: ...`, exit status 2 (rt/cli/__init__.py)

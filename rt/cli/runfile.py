@@ -17,10 +17,11 @@ the file and the key (exit status 2, rt/cli/__init__.py).
 from __future__ import annotations
 
 import argparse
-import difflib
 from pathlib import Path
 
-from rt.nodes.config import ConfigError, load_toml
+from rt.base.check import ConfigError, unknown
+
+from rt.base.files import load_toml
 
 PATH_KEYS = frozenset({"params", "faults", "record"})
 NODE_PATH_KEYS = frozenset({"fmu", "fmu-map"})
@@ -49,9 +50,7 @@ def _tokens(key: str, value, opts: dict[str, argparse.Action], base: Path, where
         name, value = f"no-{name}", True
     a = opts.get(name)
     if a is None:
-        near = difflib.get_close_matches(name, list(opts), n=1)
-        raise ConfigError(f"{where}: unknown key {key!r}" + (f" - did you mean {near[0]!r}?" if near else "")
-                          + f"; known: {', '.join(sorted(opts))}")
+        raise ConfigError(f"{where}: {unknown('key', key, sorted(opts))}")
     flag = f"--{name}"
     if a.nargs == 0:                                           # store_true / store_false / store_const
         if not isinstance(value, bool):

@@ -21,10 +21,10 @@ minimum SOC within 0.1 % of the 10 ms run (docs/fast-day.md).
 
 examples:
   beips sim --profile LP1
-  beips sim --profile LP2 --damping linear --out runs/lp2-linear
+  beips sim --profile LP2 --damping linear --record runs/lp2-linear
   beips sim --profile LP1 --charge rapid
-  beips sim --profile day --dt 0.01 --out runs/day --plot
-  beips sim --profile day --fast --out runs/day-fast
+  beips sim --profile day --dt 0.01 --record runs/day --plot
+  beips sim --profile day --fast --record runs/day-fast
 """
 
 
@@ -33,7 +33,7 @@ def add_arguments(p) -> None:
                    help="LP1, LP2, LP3, day, or a path to a profile CSV (default LP1)")
     p.add_argument("--vessel-dynamics", action="store_true",
                    help="integrate the hull (1-DOF surge; see --dof) instead of prescribing the speed")
-    p.add_argument("--dof", type=int, choices=(1, 3), default=1,
+    p.add_argument("--dof", type=int, choices=(1, 3), default=None,
                    help="hull model with --vessel-dynamics: 1 = surge (default, as validated), 3 = surge-sway-yaw")
     p.add_argument("--damping", choices=("revised", "linear"), default="revised",
                    help="gearbox/PTO damping: 'revised' (linear, saturated below at 28 kW; default) or "
@@ -41,7 +41,7 @@ def add_arguments(p) -> None:
     p.add_argument("--dt", type=float, default=0.01, help="plant step [s] (default 0.01; 0.001 available)")
     p.add_argument("--fast", action="store_true",
                    help="multirate step policy: --fast-dt macro steps in steady stretches, --dt around events")
-    p.add_argument("--fast-dt", type=float, default=0.15,
+    p.add_argument("--fast-dt", type=float, default=None,
                    help="macro step of --fast [s] (default 0.15; rounded to a multiple of --dt, at most 0.2)")
     p.add_argument("--until", type=float, default=None, help="stop at this sim time [s] (default: profile end)")
     p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge, 0..1 (default 1.0)")
@@ -51,24 +51,32 @@ def add_arguments(p) -> None:
                    help="berth charges: as the profile's charge_request column says (default; LP1-LP3: full "
                         "CC/CV as the thesis ran them), 'rapid' (CC at 5C until 630 V, then open) or 'full' "
                         "(CC, then CV at 630 V until 0.5 A or the end of the berth)")
-    p.add_argument("--out", default=None, help="output directory (default runs/sim-<profile>)")
+    p.add_argument("--record", "--out", dest="record", default=None, metavar="DIR",
+                   help="the run\'s output directory (default runs/sim-<profile>; --out is the same)")
     p.add_argument("--plot", action="store_true", help="also write PNG figures (needs matplotlib)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
-    from rt.run.offline import OfflineSim, write_series
-    from rt.run.summary import format_summary, write_summary
+    from rt.offline.runner import OfflineSim, write_series
+    from rt.summary.render import format_summary, write_summary
     from plant.params import ParameterError
     from plant.profiles import ProfileError
 
-    from rt.nodes.config import ConfigError, check_number, check_params, check_record_dir
+    from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.base.params import check_params
+    from rt.offline.runner import FAST_DT
     try:
+        if args.dof is not None and not args.vessel_dynamics:
+            raise ConfigError(f"--dof {args.dof} is the hull model of --vessel-dynamics: give both, or neither")
+        if args.fast_dt is not None and not args.fast:
+            raise ConfigError(f"--fast-dt {args.fast_dt:g} is the macro step of --fast: give both, or neither")
+        fast_dt = FAST_DT if args.fast_dt is None else args.fast_dt
         check_number(args.dt, "--dt", 1e-4, 0.1, unit="s")
         check_number(args.soc0, "--soc0", 0.0, 1.0, lo_open=True)
-        check_number(args.fast_dt, "--fast-dt", args.dt, 0.2, unit="s")
+        check_number(fast_dt, "--fast-dt", args.dt, 0.2, unit="s")
         check_number(args.until, "--until", 0.0, lo_open=True, unit="s")
-        check_record_dir(args.out, "--out")
+        check_record_dir(args.record)
         check_params(args.params)
     except ConfigError as exc:
         print(f"beips sim: {exc}", file=sys.stderr)
@@ -76,12 +84,12 @@ def run(args) -> int:
     dynamics = ("3dof" if args.dof == 3 else "1dof") if args.vessel_dynamics else "prescribed"
     try:
         sim = OfflineSim(args.profile, dt=args.dt, dynamics=dynamics, damping=args.damping, soc0=args.soc0,
-                         params=args.params, charge=args.charge, fast=args.fast, fast_dt=args.fast_dt)
+                         params=args.params, charge=args.charge, fast=args.fast, fast_dt=fast_dt)
     except (ProfileError, ParameterError, FileNotFoundError, ValueError) as exc:
         print(f"beips sim: {exc}", file=sys.stderr)
         return 2
     res = sim.run(args.until, progress=not args.no_progress)
-    out = Path(args.out or f"runs/sim-{sim.profile_name}")
+    out = Path(args.record or f"runs/sim-{sim.profile_name}")
     out.mkdir(parents=True, exist_ok=True)
     write_series(res.series, out / "series.csv")
     write_summary(res.summary, out)
@@ -90,7 +98,7 @@ def run(args) -> int:
           f"({res.summary['real_time_factor']}x real time); written to {out}/summary.json and series.csv")
     if args.plot:
         try:
-            from rt.run.plots import plot_run
+            from rt.offline.plots import plot_run
         except ImportError as exc:
             print(f"beips sim: --plot needs matplotlib ({exc})", file=sys.stderr)
             return 2

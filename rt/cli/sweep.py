@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 HELP = "design sweep: a grid of parameter overlays run offline on a Dask cluster, with a report"
 DESCRIPTION = """\
@@ -18,7 +17,7 @@ docs/studies.md.
 
 examples:
   beips sweep examples/study.toml
-  beips sweep examples/study.toml --workers 2 --out runs/study
+  beips sweep examples/study.toml --workers 2 --record runs/study
   beips sweep examples/study.toml --scheduler tcp://10.0.0.5:8786
   beips sweep examples/study.toml --dry-run
   beips sweep examples/study.toml --optimize
@@ -27,8 +26,8 @@ examples:
 
 def add_arguments(p) -> None:
     p.add_argument("study", metavar="STUDY.toml", help="the study file (docs/studies.md)")
-    p.add_argument("--out", default=None,
-                   help="results directory (default: the study's [study] out, else STUDY-results next to it)")
+    p.add_argument("--record", "--out", dest="record", default=None, metavar="DIR",
+                   help="results directory (default: the study's [study] out, else STUDY-results next to it; --out is the same)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="address of a running Dask scheduler (default: start a local cluster on 127.0.0.1)")
     p.add_argument("--workers", type=int, default=None,
@@ -43,7 +42,7 @@ def add_arguments(p) -> None:
 
 
 def _check_scheduler(addr: str) -> str:
-    from rt.nodes.config import ConfigError
+    from rt.base.check import ConfigError
     if "://" not in addr:
         addr = "tcp://" + addr
     scheme, _, rest = addr.partition("://")
@@ -55,8 +54,8 @@ def _check_scheduler(addr: str) -> str:
 
 
 def run(args) -> int:
-    from rt.nodes.config import ConfigError, check_number, check_record_dir
-    from rt.run.studies.study import StudyError, load_study
+    from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.offline.studies.study import StudyError, load_study
     try:
         if args.workers is not None:
             check_number(args.workers, "--workers", 1, 256)
@@ -64,19 +63,19 @@ def run(args) -> int:
             args.scheduler = _check_scheduler(args.scheduler)
         if args.scheduler and args.workers:
             raise ConfigError("--workers applies to the local cluster; the --scheduler cluster has its own")
-        check_record_dir(args.out, "--out")
-        study = load_study(args.study, out=args.out)
+        check_record_dir(args.record)
+        study = load_study(args.study, out=args.record)
     except (ConfigError, StudyError) as exc:
         print(f"beips sweep: {exc}", file=sys.stderr)
         return 2
-    from rt.run.studies import cluster, report
+    from rt.offline.studies import cluster, report
     todo_all = [(i, study.key(pt), pt) for i, pt in enumerate(study.points)]
     done = cluster.load_done(study.out, retry_failed=args.retry_failed)
     todo = [t for t in todo_all if t[1] not in done]
     print(f"beips sweep: {study.name}: {len(study.points)} points, {len(study.points) - len(todo)} already "
           f"done, {len(todo)} to run -> {study.out}", file=sys.stderr)
     if args.optimize:
-        from rt.run.studies.optimize import SIZE_AXIS, search_range
+        from rt.offline.studies.optimize import SIZE_AXIS, search_range
         lo, hi = search_range(study)
         print(f"beips sweep: --optimize: bisection over {SIZE_AXIS} in [{lo}, {hi}] for each combination "
               "of the other axes", file=sys.stderr)
@@ -96,7 +95,7 @@ def run(args) -> int:
             return 2
         try:
             if args.optimize:
-                from rt.run.studies.optimize import optimize
+                from rt.offline.studies.optimize import optimize
                 optimum = optimize(study, client, cluster.run_points,
                                    lambda out: cluster.load_done(out, retry_failed=args.retry_failed),
                                    progress=not args.no_progress)

@@ -50,7 +50,7 @@ def add_arguments(parser) -> None:
                         help="also log the lines of a plant's side file (can.events.jsonl in a record directory: "
                              "live parameter and helm changes) under /log/events; `beips run` passes its own")
     parser.add_argument("--stats", action="store_true", help="print the node counters as JSON at exit")
-    from rt.timing.realtime import add_priority_argument
+    from rt.config.options import add_priority_argument
     add_priority_argument(parser, "`beips run` gives it the plant's and the controllers' priority, so that it "
                                   "keeps up with a lockstep run (at normal priority it would only get what they "
                                   "leave). Default 0: normal priority")
@@ -59,7 +59,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import sys
 
-    from rt.nodes.config import ConfigError, check_number
+    from rt.base.check import ConfigError, check_number
     from rt.timing.realtime import run_at_priority
     try:
         check_number(args.duration, "--duration", 0.0, lo_open=True, unit="s")

@@ -18,22 +18,23 @@ Exit status 0 when every row with a tolerance is inside it, 1 otherwise, 2 for b
 
 examples:
   beips validate                      # full report in runs/validate (a few CPU minutes)
-  beips validate --quick --out /tmp/val
+  beips validate --quick --record /tmp/val
 """
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--out", default="runs/validate", help="output directory (default runs/validate)")
+    p.add_argument("--record", "--out", dest="record", default="runs/validate", metavar="DIR",
+                   help="output directory (default runs/validate; --out is the same)")
     p.add_argument("--quick", action="store_true",
                    help="the fast variant for CI: load profiles at a 50 ms plant step, shorter step-size check, "
                         "no low-J / rapid-charge variants")
 
 
 def run(args) -> int:
-    from rt.run.validate import run_validation
-    out = Path(args.out)
+    from rt.offline.validate import run_validation
+    out = Path(args.record)
     if out.exists() and not out.is_dir():
-        print(f"beips validate: --out {out} is not a directory", file=sys.stderr)
+        print(f"beips validate: --record {out} is not a directory", file=sys.stderr)
         return 2
     rep = run_validation(out, quick=args.quick)
     rows = rep.rows

@@ -1,7 +1,8 @@
-"""The bus nodes: the plant node (the Klitsa plant behind the bus), the controller nodes (a pure
-controller of `controllers/` behind the bus, as an ECU), their adapters and registry, the process
-configurations of `beips plant` and `beips ctrl`, command supervision, input plausibility and fault
-injection.
+"""The bus nodes, one subpackage each: the plant node (`plant/`: the Klitsa plant behind the bus, its
+command supervision, status frames, monitors, live parameters) and the controller nodes (`ctrl/`: a
+controller behind the bus by its contract, as an ECU, with input plausibility). What both use: the check
+of who may send what (`identity`).
 
-May import: rt.timing, rt.frames, rt.bus, plant, controllers, dbc. Not rt.telemetry (a sibling).
+May import: rt.config, rt.contract, rt.faults, rt.control, rt.summary, rt.timing, rt.frames, rt.bus,
+rt.base, plant, controllers, dbc. Not rt.telemetry (a sibling).
 """

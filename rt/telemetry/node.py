@@ -150,7 +150,7 @@ class TelemetryNode:
 
 
 class EventTail:
-    """New lines of a JSON-lines side file (rt/nodes/live_params.py EVENTS_FILE) into /log/events at their
+    """New lines of a JSON-lines side file (rt/nodes/plant/live_params.py EVENTS_FILE) into /log/events at their
     sim time. A file that does not exist yet is looked for again at the next flush; an unparsable line is
     counted in `bad`."""
 

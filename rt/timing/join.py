@@ -11,7 +11,7 @@ while it waits at step 0, once a second; it refuses a node whose `DbcHash` or `P
 own (`Refused`), and in every step it has to repeat it names the acknowledges it still waits for
 (`AckMissing`). Bit n of a mask is `CONTROLLER_NODES[n]` (acknowledge-identifier order). The DBC hash is
 CRC-32 (zlib.crc32) of beips_hil.dbc with line endings normalised to LF, so any ECU can compute it.
-Pure helpers: the sockets and timers are the nodes' (rt/nodes/controller.py, rt/nodes/plant_lockstep.py).
+Pure helpers: the sockets and timers are the nodes' (rt/nodes/ctrl/node.py, rt/nodes/plant/lockstep.py).
 """
 from __future__ import annotations
 

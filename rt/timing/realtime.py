@@ -321,8 +321,3 @@ def realtime_context(priority: int | None = None, cpus: Iterable[int] | None = N
                 rep.restored[name] = f"restore failed: {_oserr(e)}"
 
 
-def add_priority_argument(parser, note: str, default: int | None = 0) -> None:
-    """The `--rt-priority N` option every process command shares; `note` says who else gets that priority."""
-    parser.add_argument("--rt-priority", type=int, default=default, metavar="N",
-                        help="run every thread of the process (Zenoh's too) at SCHED_FIFO priority N, 1..99, "
-                             "when permitted - root or CAP_SYS_NICE; otherwise reported and ignored. " + note)

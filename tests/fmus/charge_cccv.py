@@ -1,5 +1,5 @@
 """The CC/CV charge controller as a co-simulation FMU (built with pythonfmu by tests/unit/rt/test_fmu.py):
-the bench's own controllers.charge.ChargeController and its bus mapping behind FMI 2.0 variables named
+the bench's own controllers.charge.ChargeController behind its contract (rt/contract/wiring.py) and FMI 2.0 variables named
 like the DBC signals, so `beips ctrl fmu --node CHG_CTRL` maps them by name, without a map file."""
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 
@@ -13,13 +13,8 @@ class ChargeCCCV(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from controllers.charge import ChargeController
-        from plant.params import resolve
-        from rt.frames import database
-        from rt.nodes.adapters import ChargerAdapter
-        db = database.default_database()
-        self._db = db
-        self._adapter = ChargerAdapter(ChargeController(resolve(None).ctrl_charge), db)
+        from rt.contract import registry
+        self._adapter = registry.by_node("CHG_CTRL").make_adapter()
         for sigs in INPUTS.values():
             for name in sigs:
                 setattr(self, name, 0.0)
@@ -31,15 +26,9 @@ class ChargeCCCV(Fmi2Slave):
         for name in ("ContactorReq", "ChargeComplete", "Mode"):
             self.register_variable(Integer(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete))
 
-    def _value(self, sig: str, v) -> int | float:
-        if not isinstance(v, str):
-            return v
-        choices = self._db.get_message_by_name("Chg_Cmd").get_signal_by_name(sig).choices
-        return next(int(n) for n, label in choices.items() if str(label) == v)
-
     def do_step(self, current_time, step_size):
         v = {msg: {s: getattr(self, s) for s in sigs} for msg, sigs in INPUTS.items()}
         out = self._adapter.compute(step_size, v)["Chg_Cmd"]
         for sig, value in out.items():
-            setattr(self, sig, self._value(sig, value))
+            setattr(self, sig, value)
         return True

@@ -1,4 +1,4 @@
-"""Bench convenience methods for faults and process control (rt/run/testbench.py: inject/clear/faults,
+"""Bench convenience methods for faults and process control (rt/bench/testbench.py: inject/clear/faults,
 kill/restart/alive), against real controller processes on the Bench's private Zenoh bus."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rt.timing import lockstep
-from rt.run.testbench import Bench
-from rt.nodes.faults import FaultSpecError
+from rt.bench.testbench import Bench
+from rt.faults import FaultSpecError
 from rt.timing.lockstep import LockstepTimeout
 
 

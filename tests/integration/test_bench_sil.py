@@ -19,7 +19,7 @@ import pytest
 
 import dbc
 from rt.timing.realtime import fifo_permitted
-from rt.run.offline import OfflineSim
+from rt.offline.runner import OfflineSim
 
 REPO = Path(__file__).resolve().parents[2]
 SOC0 = 0.8     # so the berth rapid charge runs a few minutes in CC before the 630 V cut-off
@@ -27,7 +27,7 @@ SOC0 = 0.8     # so the berth rapid charge runs a few minutes in CC before the 6
 
 @pytest.fixture(scope="module")
 def sil_run(tmp_path_factory, short_profile):
-    from rt.run.testbench import Bench
+    from rt.bench.testbench import Bench
     rec = tmp_path_factory.mktemp("sil")
     b = Bench(profile=str(short_profile), soc0=SOC0, record_dir=rec).start()
     try:
@@ -115,7 +115,7 @@ def test_energies_match_offline_runner(sil_run, offline_run):
 def test_berth_charge_matches_offline_runner(sil_run, offline_run):
     """The charge runs CC to 630 V and then CV to the end of the excerpt on both paths: the same shore
     energy within 3 % (Chg_Cmd every 100 ms on the bus vs in-process), and no charger FAULT - a CV-held
-    terminal voltage is not a stuck sensor (rt/nodes/plausibility.toml)."""
+    terminal voltage is not a stuck sensor (rt/nodes/ctrl/plausibility.toml)."""
     s, _, _, _ = sil_run
     off = offline_run
     modes = [m for _, m in s["charge_mode_transitions"]]
@@ -155,7 +155,7 @@ def test_lockstep_runs_are_identical(short_profile, tmp_path):
 def test_external_ecu_plays_drive1(short_profile, tmp_path, mode):
     """The example ECU of docs/ecu.md (python-can, cantools, the DBC; no beips import) as DRV1_CTRL: in
     lockstep it joins and answers every step; in real time it steps on the plant's SimClock frames."""
-    from rt.run.launcher import free_port
+    from rt.bench.launcher import free_port
     port = free_port()
     plant = subprocess.Popen([sys.executable, "-m", "rt.cli", "plant", "--bus",
                               f"zenoh:ext?listen=tcp/127.0.0.1:{port}", "--profile", str(short_profile),
@@ -245,8 +245,8 @@ def test_replay_of_the_bench_log_reproduces_its_energies(sil_run, tmp_path):
     replay must find again - from the logged engine speeds, thruster positions and the track alone. The
     logged energy (DAQ engine torque x speed, 20 ft-lb and 0.25 rpm steps) is an independent integration of
     the same quantity."""
-    from rt.run.replay import run_replay
-    from rt.run.replay.gps import bench_track
+    from rt.offline.replay import run_replay
+    from rt.offline.replay.gps import bench_track
     s, _, rec, _ = sil_run
     track = bench_track(rec / "can.log", tmp_path / "track.nmea")
     res = run_replay(rec / "can.blf", track, out_dir=tmp_path / "replay", soc0=SOC0, dt=0.05)

@@ -16,7 +16,7 @@ import can
 import pytest
 
 from helpers_proc import control_endpoint, wait_for_log
-from rt.nodes import faults
+from rt import faults
 from rt.timing.lockstep import LockstepTimeout
 
 REPO = Path(__file__).resolve().parents[2]
@@ -150,7 +150,7 @@ def test_sigkill_leaves_readable_logs(tmp_path, short_profile, victim):
     if victim == "plant":               # the launcher survived: its record says what happened
         s = json.loads((rec / "summary.json").read_text())
         assert s["exit"] == "plant died: killed by SIGKILL" and s["launcher_exit_status"] == 1, s
-        f = s["from_can_log"]             # how far it got, from the CAN log (rt/run/crashlog.py)
+        f = s["from_can_log"]             # how far it got, from the CAN log (rt/bench/crashlog.py)
         assert f["sim_time_s"] > 1.0 and f["frames"] == len(log) and f["battery_energy_kwh"] > 0, f
     assert abs(len(log) - len(blf)) < 0.2 * len(log)
     rrd = rec / "telemetry.rrd"

@@ -2,7 +2,7 @@
 hosts; in each a `beips router` with the documented configuration (tools/multihost_lab.py: a CA and
 certificates made with openssl, mutual TLS + user/password between the routers, access control); the
 plant connects to its host's router as a client, the four controllers to theirs (`beips plant/ctrl
---mode lockstep` with the URLs of rt/run/multihost.py node_url, built on the launcher's controller_url).
+--mode lockstep` with the URLs of rt/bench/multihost.py node_url, built on the launcher's controller_url).
 
 A lockstep LP1 segment gives a CAN log byte-identical to the same segment on one host (`beips run`,
 the launcher's default bench). A node with a wrong password, one without a client certificate and one
@@ -142,8 +142,9 @@ def _routers(procs, lab, log=None):
 
 
 def _ctrl(procs, tag: str, url: str):
-    from rt.nodes import registry
-    argv = registry.BY_NODE[tag].ctrl_config(bus=url, mode="lockstep", quiet=True).to_argv()
+    from rt.config.processes import CtrlConfig
+    from rt.contract import registry
+    argv = CtrlConfig.for_spec(registry.BY_NODE[tag], bus=url, mode="lockstep", quiet=True).to_argv()
     return procs.start(tag, "hil-b", *argv)
 
 
@@ -153,7 +154,7 @@ def _plant(procs, url: str, *args: str):
 
 
 def test_spread_bench_gives_the_can_log_of_one_host(hosts, lab, procs, tmp_path):
-    from rt.run.multihost import node_url
+    from rt.bench.multihost import node_url
     one_host = procs.start("one-host", None, "run", "--until", UNTIL, "--no-telemetry", "--no-progress",
                            "--record", str(tmp_path / "one"), "--log-epoch", LOG_EPOCH)
     _routers(procs, lab)
@@ -175,7 +176,7 @@ def test_spread_bench_gives_the_can_log_of_one_host(hosts, lab, procs, tmp_path)
 
 
 def test_spread_bench_keeps_out_and_names_impostors(hosts, lab, procs, tmp_path):
-    from rt.run.multihost import node_url
+    from rt.bench.multihost import node_url
     a, b = lab["hil-a"], lab["hil-b"]
     (tmp_path / "wrong.pw").write_text("guess\n")
     _routers(procs, lab, log=LOG_REFUSALS)
@@ -216,7 +217,7 @@ def test_spread_bench_keeps_out_and_names_impostors(hosts, lab, procs, tmp_path)
 def _loopback_router(tmp_path, users: list[str]) -> tuple[Path, int]:
     from helpers_proc import free_port
     from rt.bus.zenoh.router import access_control
-    from rt.run.multihost import json5, sender_keys
+    from rt.bench.multihost import json5, sender_keys
     port = free_port()
     (tmp_path / "users.txt").write_text("".join(f"{u}:{u.lower()}-secret\n" for u in users))
     for u in users:

@@ -1,11 +1,11 @@
-"""rt.run.supervisor.Supervisor: per-process stop timeouts (the telemetry node compacts its recording at exit)."""
+"""rt.bench.supervisor.Supervisor: per-process stop timeouts (the telemetry node compacts its recording at exit)."""
 from __future__ import annotations
 
 import signal
 import sys
 import time
 
-from rt.run.supervisor import Supervisor
+from rt.bench.supervisor import Supervisor
 
 # exits 0 one second after SIGTERM (as a node that finishes a file at exit), prints when it got it
 SLOW_EXIT = ("import signal, sys, time\n"
@@ -64,7 +64,8 @@ def test_a_signal_while_the_launcher_stops_its_nodes_is_forwarded(tmp_path):
     """`beips run`: the first Ctrl-C/SIGTERM only asks the launcher to stop; one arriving while it waits
     for the nodes to finish (the telemetry node compacting its recording) is passed on as SIGTERM, so
     they stop at once."""
-    from rt.run.launcher import Launcher, RunConfig
+    from rt.bench.launcher import Launcher
+    from rt.config.processes import RunConfig
     la = Launcher(RunConfig(record=str(tmp_path / "rec")), echo=lambda *a: None)
     node = _start(la.sup, "SLOW", tmp_path)
     log = tmp_path / "SLOW.log"

@@ -1,4 +1,4 @@
-"""The installed pytest plugin `beips` (rt/run/pytest_plugin.py): a test directory of the user's own,
+"""The installed pytest plugin `beips` (rt/bench/pytest_plugin.py): a test directory of the user's own,
 outside this repository and without a conftest.py, gets the `bench` fixture; importing the plugin pulls
 in neither Zenoh nor Rerun."""
 from __future__ import annotations
@@ -33,8 +33,8 @@ def test_a_users_own_test_directory_gets_the_bench_fixture(tmp_path):
 
 
 def test_importing_the_plugin_is_cheap(tmp_path):
-    code = ("import sys, rt.run.pytest_plugin\n"
-            "print(sorted(m for m in ('zenoh', 'rerun', 'can', 'cantools', 'rt.run.testbench') if m in sys.modules))")
+    code = ("import sys, rt.bench.pytest_plugin\n"
+            "print(sorted(m for m in ('zenoh', 'rerun', 'can', 'cantools', 'rt.bench.testbench') if m in sys.modules))")
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=_env(), capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr

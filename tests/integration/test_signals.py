@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from rt.run.launcher import free_port
+from rt.bench.launcher import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 

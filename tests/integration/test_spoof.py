@@ -10,10 +10,10 @@ import cantools
 
 import dbc
 from rt.bus.urls import open_bus
-from rt.nodes.controller import ControllerNode
-from rt.nodes import registry
-from rt.nodes.plant import PlantNode
-from rt.nodes.plant_config import PlantNodeConfig
+from rt.nodes.ctrl.node import ControllerNode
+from rt.contract import registry
+from rt.nodes.plant.node import PlantNode
+from rt.config.processes import PlantNodeConfig
 
 from helpers_frames import e2e_frame
 from helpers_proc import free_port

@@ -5,7 +5,6 @@ taken from the node's own code.
 """
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import signal

@@ -5,7 +5,7 @@ import time
 import can
 
 from rt.bus.urls import open_bus
-from rt.run.launcher import free_port
+from rt.bench.launcher import free_port
 
 
 def test_connect_before_listener_exists():

@@ -5,7 +5,6 @@ created (not root). A positive control (a session listening on the veth address)
 see an exposed bench."""
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -91,7 +90,7 @@ def test_default_bench_refuses_other_hosts(netns):
     import json
 
     from rt.bus.urls import open_bus
-    from rt.run.launcher import bus_urls, free_port
+    from rt.bench.launcher import bus_urls, free_port
     ns, host_ip = netns
     plant_url, _ = bus_urls(None)
     assert "listen=tcp/127.0.0.1:" in plant_url

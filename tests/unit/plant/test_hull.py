@@ -3,13 +3,13 @@ import math
 
 import pytest
 
+from plant import reference
 from plant.hull import Hull, HullIn
 from plant.params import load
 from plant.ship import Ship, ShipIn
 
 P = load("klitsa")
-U_CFD = [3.69, 3.77, 4.15, 4.31, 4.44, 4.70, 4.80]
-R_CFD_KN = [10.03, 10.81, 14.59, 16.96, 18.92, 23.01, 25.04]          # ch. 4.1.5 table "Hull Res."
+U_CFD, R_CFD_KN = reference.table13()          # ch. 4.1.5 table "Hull Res." (plant/reference/thesis.toml)
 RPM = 60 / (2 * math.pi)
 
 

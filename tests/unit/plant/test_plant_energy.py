@@ -10,7 +10,6 @@ agree with it.
 """
 from __future__ import annotations
 
-import math
 
 import pytest
 

@@ -4,6 +4,7 @@ import math
 
 import pytest
 
+from plant import reference
 from plant.params import load
 from plant.profiles import ProfileError, load_profile, read_csv
 from plant.ship import Ship, ShipIn
@@ -11,8 +12,8 @@ from plant.ship import Ship, ShipIn
 P = load("klitsa")
 RPM = 60 / (2 * math.pi)
 KN = 0.5144
-TABLE31 = {"LP1": 894.0, "LP2": 647.0, "LP3": 246.0}
-TABLE34_REVISED = {"LP1": (78.1, 6.6, 19.4), "LP2": (100.8, 3.9, 14.5), "LP3": (93.9, 10.6, 5.5)}
+TABLE31 = reference.table31_berth_s()                      # plant/reference/thesis.toml
+TABLE34_REVISED = {lp: c["model_revised"] for lp, c in reference.table34().items()}
 
 
 @pytest.mark.parametrize("name", ["LP1", "LP2", "LP3"])

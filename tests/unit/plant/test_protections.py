@@ -151,8 +151,8 @@ def test_protection_flags_in_status_messages():
     """The plant node publishes the trips: Batt_Limits.ContactorState FAULT, Drv1_Status.Fault,
     Chg_Status.Fault, Conv1Mode/Conv2Mode FAULT, and counts them in the summary's faults."""
     from rt.frames.codec import Codec
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
     bus = can.Bus(interface="virtual", channel="prot-flags", receive_own_messages=False)
     try:
         node = PlantNode(bus, PlantNodeConfig(profile="LP1", mode="realtime", progress=False, control=False))

@@ -128,5 +128,7 @@ def test_bollard_torque_consistent_with_cfd_and_berth_power():
     n = 167.4 / 60.0
     o = th.step(0.01, ThrusterIn(prop_speed_rad_s=2 * math.pi * n))
     p_prop = o.torque * 2 * math.pi * n
-    p_berth_per_drive = 19.4e3 * 3600 / 894 / 2
+    from plant import reference
+    lp1 = reference.table34()["LP1"]["model_revised"][2]
+    p_berth_per_drive = lp1 * 1e3 * 3600 / reference.table31_berth_s()["LP1"] / 2
     assert p_prop + 28e3 == pytest.approx(p_berth_per_drive, rel=0.05)

@@ -1,5 +1,5 @@
 """A fuzzer node on a bus without sender identity (the SocketCAN case: a python-can `virtual:` bus, every
-node reads every frame) against the in-process lockstep bench (rt/run/inprocess.py): spoofed clocks,
+node reads every frame) against the in-process lockstep bench (rt/bench/inprocess.py): spoofed clocks,
 replayed frames, impostor commands with a valid CRC and floods. Nothing it sends may reach the physics,
 and every attempt is counted (docs/security.md "Who may send what", docs/lockstep.md "Clock guard").
 
@@ -13,7 +13,7 @@ import can
 import pytest
 
 from helpers_frames import HIL, e2e_frame
-from rt.run.inprocess import InProcessBench as Rig
+from rt.bench.inprocess import InProcessBench as Rig
 
 SECONDS = 5.0
 CLOCK = HIL.get_message_by_name("SimClock")

@@ -149,7 +149,7 @@ def test_accepted_text_mentions_every_form():
 
 
 def test_launcher_tags_only_its_private_bus():
-    from rt.run.launcher import bus_urls, controller_url
+    from rt.bench.launcher import bus_urls, controller_url
     plant, node = bus_urls(None)
     assert parse_bus_url(plant).options["tag"] == "PLANT"
     c = parse_bus_url(controller_url(node, "DRV1_CTRL", private_bus=True))

@@ -1,4 +1,4 @@
-"""The process configurations (rt/nodes/plant_config.py, rt/nodes/ctrl_config.py, rt/run/launcher.py): a
+"""The process configurations (rt/config/processes.py, rt/config/processes.py, rt/bench/launcher.py): a
 configuration's `to_argv()` parsed by the real `beips` parser gives the configuration back; bad values
 are one-line `beips CMD: ...` errors with exit status 2; the launcher's node command lines are the
 `to_argv()` of their configurations."""
@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from rt.cli import build_parser, main
-from rt.nodes import registry
-from rt.nodes.config import ConfigError
-from rt.nodes.ctrl_config import CtrlConfig
-from rt.nodes.plant_config import PlantNodeConfig
+from rt.contract import registry
+from rt.base.check import ConfigError
+from rt.config.processes import CtrlConfig
+from rt.config.processes import PlantNodeConfig
 
 PARSER = build_parser()
 
@@ -109,10 +109,11 @@ class _Recorder:
 
 
 def test_the_launcher_starts_its_nodes_with_their_configurations_argv(tmp_path, monkeypatch):
-    from rt.run import launcher
-    from rt.run.supervisor import beips_argv
+    from rt.bench import launcher
+    from rt.config import processes
+    from rt.bench.supervisor import beips_argv
     monkeypatch.setattr(launcher.time, "sleep", lambda s: None)
-    cfg = launcher.RunConfig(profile="LP2", until=10.0, rate=200.0, external=("DRV2_CTRL",), telemetry=False,
+    cfg = processes.RunConfig(profile="LP2", until=10.0, rate=200.0, external=("DRV2_CTRL",), telemetry=False,
                              record=str(tmp_path / "rec"), rt_priority=3, progress=False)
     la = launcher.Launcher(cfg, echo=lambda *a: None)
     la.sup = _Recorder()

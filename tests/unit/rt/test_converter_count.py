@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from plant.params import load
-from rt.run.offline import OfflineSim
-from rt.run.studies.metrics import params_of
+from rt.offline.runner import OfflineSim
+from rt.offline.studies.metrics import params_of
 
 REPO = Path(__file__).resolve().parents[3]
 P = load("klitsa")
@@ -77,7 +77,7 @@ def test_a_bench_on_can_refuses_another_count(tmp_path, command):
 def test_a_study_point_with_too_little_converter_power_is_infeasible():
     """One 200 kW converter for LP1's ~300 kW transit: the bus sits at its floor and the load it cannot
     carry is counted, so the point fails the converter constraint (its peak power alone would pass)."""
-    from rt.run.studies.metrics import run_point
+    from rt.offline.studies.metrics import run_point
     base = {"profile": "LP1", "until": 200.0, "dt": 0.01, "dynamics": "prescribed", "damping": "revised",
             "soc0": 1.0, "record_s": 1.0, "charge": "profile", "crossings_per_day": 18}
     cons = {"soc_min": 0.2, "soc_max": 1.0}

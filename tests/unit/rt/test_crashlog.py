@@ -1,13 +1,13 @@
-"""The killed-plant figures of rt/run/crashlog.py, read from a recorded CAN log, against the plant's own
+"""The killed-plant figures of rt/bench/crashlog.py, read from a recorded CAN log, against the plant's own
 accounting of the same run (integrated from the physics at every step, not from the 8-bit/16-bit status
 frames): they must agree to the frames' resolution."""
 from __future__ import annotations
 
 import pytest
 
-from rt.nodes.accounting import J_PER_KWH
-from rt.run.crashlog import crash_figures
-from rt.run.inprocess import InProcessBench
+from rt.summary.accounting import J_PER_KWH
+from rt.bench.crashlog import crash_figures
+from rt.bench.inprocess import InProcessBench
 
 
 def test_figures_from_the_can_log_match_the_plants_accounting(tmp_path):

@@ -1,4 +1,4 @@
-"""Controller nodes (rt/nodes/controller.py) in lockstep against a fake plant written here from the Codec.
+"""Controller nodes (rt/nodes/ctrl/node.py) in lockstep against a fake plant written here from the Codec.
 
 The fake plant follows the protocol of rt/timing/lockstep.py: at step k it sends every PLANT/HELM frame due at
 k, then SimClock(k), then waits for the acknowledges of the controller nodes due at k and collects the
@@ -27,9 +27,9 @@ from rt.frames import database
 from rt.timing import lockstep
 from rt.bus.urls import open_bus
 from rt.frames.codec import Codec
-from rt.nodes import registry
-from rt.nodes.adapters import choice_value
-from rt.nodes.controller import ControllerNode
+from rt.contract import registry
+from rt.contract.adapters import choice_value
+from rt.nodes.ctrl.node import ControllerNode
 
 ROOT = Path(__file__).resolve().parents[3]
 DT_MS = 10.0

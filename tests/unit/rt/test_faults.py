@@ -1,9 +1,8 @@
-"""Fault injection (rt/nodes/faults/): each kind on the in-process bench of rt/run/inprocess.py (plant node +
+"""Fault injection (rt/faults/): each kind on the in-process bench of rt/bench/inprocess.py (plant node +
 the four built-in controllers on a virtual bus, stepped synchronously): detection (the counter or flag),
 the safe state, and recovery. Plus the three ways in: scenario files, the Zenoh control key / CLI."""
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -11,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rt.run.inprocess import InProcessBench as Rig
-from rt.nodes.faults import FaultInjector, FaultSpecError, load_scenario, make_fault
+from rt.bench.inprocess import InProcessBench as Rig
+from rt.faults import FaultInjector, FaultSpecError, load_scenario, make_fault
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -294,9 +293,9 @@ def test_malformed_scenarios_name_file_line_field(tmp_path, text, suffix, expect
 def test_control_key_and_cli(tmp_path):
     """`beips fault --bus-control tcp/127.0.0.1:PORT inject ...` reaches a plant node on a Zenoh bus."""
     from rt.bus.urls import open_bus
-    from rt.run.launcher import free_port
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.bench.launcher import free_port
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
     port = free_port()
     bus = open_bus(f"zenoh:ctl?listen=tcp/127.0.0.1:{port}")
     try:
@@ -327,9 +326,9 @@ def test_helm_set_points_over_the_control_key():
     """`beips helm set/clear/get` changes what the built-in HELM sends (Helm_Cmd as encoded for the bus),
     each value checked against its DBC range, each change in the fault log."""
     from rt.bus.urls import open_bus
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
-    from rt.run.launcher import free_port
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
+    from rt.bench.launcher import free_port
     from helpers_frames import HIL
     port = free_port()
     bus = open_bus(f"zenoh:helm?listen=tcp/127.0.0.1:{port}")

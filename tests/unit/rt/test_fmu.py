@@ -1,4 +1,4 @@
-"""FMUs as controller nodes (rt/nodes/fmu.py): a drive speed controller built as an FMI 2.0 co-simulation
+"""FMUs as controller nodes (rt/fmi/importer.py): a drive speed controller built as an FMI 2.0 co-simulation
 FMU with pythonfmu (tests/fmus/drive_speed.py: the bench's own controllers.drive behind FMI variables)
 plays DRV1_CTRL. Where the algorithm is the same the run must be the same: the in-process lockstep
 bench with the FMU as drive 1 gives the energies and commands of the bench with the built-in drive 1."""
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from rt.nodes.fmu import FmuAdapter, FmuError
-from rt.run.inprocess import InProcessBench
+from rt.fmi.importer import FmuAdapter, FmuError
+from rt.bench.inprocess import InProcessBench
 
 pytest.importorskip("fmpy", reason="the fmi extra (pip install -e '.[fmi]')")
 pytest.importorskip("pythonfmu", reason="the fmi extra (pip install -e '.[fmi]')")
@@ -34,7 +34,7 @@ def fmu(tmp_path_factory) -> Path:
 def _run(adapter=None) -> tuple[dict, list]:
     rig = InProcessBench(profile="LP1", soc0=0.8)
     if adapter is not None:                    # drive 1 from the FMU, on the node's own bus connection
-        from rt.nodes.controller import ControllerNode
+        from rt.nodes.ctrl.node import ControllerNode
         _, b = rig.ctrls["DRV1_CTRL"]
         rig.ctrls["DRV1_CTRL"] = (ControllerNode(adapter, b), b)
         b.set_filters(None)
@@ -81,7 +81,7 @@ def test_the_fmu_charge_controller_gives_the_built_in_charge(charge_fmu, tmp_pat
     def run(adapter=None):
         rig = InProcessBench(profile=prof, soc0=0.8)
         if adapter is not None:
-            from rt.nodes.controller import ControllerNode
+            from rt.nodes.ctrl.node import ControllerNode
             _, b = rig.ctrls["CHG_CTRL"]
             rig.ctrls["CHG_CTRL"] = (ControllerNode(adapter, b), b)
             b.set_filters(None)
@@ -126,7 +126,7 @@ def _edited(fmu: Path, tmp_path: Path, old: str, new: str) -> Path:
 
 
 def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
-    with pytest.raises(FmuError, match=r"input\(s\) speed_ref_rpm, speed_rpm, v_dc not fed"):
+    with pytest.raises(FmuError, match=r"input\(s\) speed_ref_rpm, speed_rpm, v_dc, torque_nm not fed"):
         FmuAdapter(fmu, "DRV1_CTRL")                              # no map: its input names are no signals
     with pytest.raises(FmuError, match="Drv1_Status.Sped"):
         FmuAdapter(fmu, "DRV1_CTRL", mapping={"inputs": {"speed_ref_rpm": "Helm_Cmd.Drv1SpeedRef",

@@ -5,7 +5,6 @@ counted somewhere (nothing silently lost). Bounded example counts keep this fast
 from __future__ import annotations
 
 import math
-import struct
 
 import can
 import pytest
@@ -54,8 +53,8 @@ def codec_accounts_for_every_frame(c: Codec) -> None:
 
 @pytest.fixture(scope="module")
 def plant_node():
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
     bus = can.Bus(interface="virtual", channel="fuzz-plant")
     node = PlantNode(bus, PlantNodeConfig(mode="realtime", progress=False, control=False))
     yield node
@@ -106,8 +105,8 @@ def test_plant_valid_crc_random_values(plant_node, data):
 
 @pytest.fixture(scope="module")
 def ctrl_nodes():
-    from rt.nodes import registry
-    from rt.nodes.controller import ControllerNode
+    from rt.contract import registry
+    from rt.nodes.ctrl.node import ControllerNode
     return [ControllerNode(registry.by_node(n).make_adapter()) for n in ("CONV_CTRL", "CHG_CTRL", "DRV1_CTRL")]
 
 

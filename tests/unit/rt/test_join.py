@@ -14,9 +14,9 @@ import pytest
 
 import dbc
 from rt.bus.urls import open_bus
-from rt.nodes.plant import PlantNode
-from rt.nodes.plant_config import PlantNodeConfig
-from rt.nodes.plant_lockstep import JoinRefused
+from rt.nodes.plant.node import PlantNode
+from rt.config.processes import PlantNodeConfig
+from rt.nodes.plant.lockstep import JoinRefused
 from rt.timing.lockstep import LockstepTimeout
 
 from test_ctrl_node import bench

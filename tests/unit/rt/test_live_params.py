@@ -1,4 +1,4 @@
-"""Live parameters (rt/nodes/live_params.py, `beips param`): every key reaches the running physics from the
+"""Live parameters (rt/nodes/plant/live_params.py, `beips param`): every key reaches the running physics from the
 next step, checked against the schema and its range, refused whole otherwise, and each change is logged
 (fault log, summary params, the CAN log's side file)."""
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 
 from plant.klitsa import KlitsaPlant, PlantIn
 from plant.params import load
-from rt.nodes.live_params import EVENTS_FILE, LIVE, LiveParamError, LiveParams, _attr, check
+from rt.nodes.plant.live_params import EVENTS_FILE, LIVE, LiveParamError, LiveParams, _attr, check
 
 DT = 0.01
 
@@ -61,8 +61,8 @@ def test_higher_hotel_load_raises_the_dc_hotel_power_by_delta_over_eta():
     """Through the plant node: hotel.load_scale 1 -> 2 adds the profile's hotel demand once more on the AC
     side, so the DC side rises by hotel_kw / eta_islanding (thesis ch. 5.2.5, 93 %) at the next step."""
     from rt.bus.urls import open_bus
-    from rt.nodes.plant import PlantNode
-    from rt.nodes.plant_config import PlantNodeConfig
+    from rt.nodes.plant.node import PlantNode
+    from rt.config.processes import PlantNodeConfig
     bus = open_bus("virtual:live-hotel")
     node = PlantNode(bus, PlantNodeConfig(mode="realtime", progress=False, control=False))
     try:

@@ -1,10 +1,10 @@
-"""Offline runner validation (issue 4): the plant + built-in controllers in-process (rt/run/offline.py OfflineSim)
+"""Offline runner validation (issue 4): the plant + built-in controllers in-process (rt/offline/runner.py OfflineSim)
 against the thesis' Table 34, the full operating day, energy conservation, step-size independence and the
 `beips sim` command line.
 
 The Table 34 figures are written here from the thesis text (ch. 7.2, "Table 34: Energy Consumption Results
 and Relative Error Against Experimental", total propulsive motor energy, both drives, kWh, "No Vessel Dyn."
-rows = prescribed speed), not read from rt/run/summary.py.
+rows = prescribed speed), not read from rt/summary/render.py.
 
 Note on calibration: the transit rpm and the ramp-down of LP1-LP3 were chosen (tools/make_profiles.py) so that
 the model's transit and manoeuvring energies land near the thesis' revised-damping model: those two checks are
@@ -30,17 +30,19 @@ from pathlib import Path
 
 import pytest
 
+from plant import reference
 from plant.params import load
-from rt.run.offline import OfflineSim
+from rt.offline.runner import OfflineSim
 
 ROOT = Path(__file__).resolve().parents[3]
 PHASES = ("transit", "manoeuvring", "berth")
-# thesis Table 34 (kWh): transit, manoeuvring, berth
-EXPERIMENT = {"LP1": (72.5, 7.1, 20.6), "LP2": (108.4, 4.6, 15.6), "LP3": (100.8, 10.1, 5.1)}
-MODEL_REVISED = {"LP1": (78.1, 6.6, 19.4), "LP2": (100.8, 3.9, 14.5), "LP3": (93.9, 10.6, 5.5)}
-MODEL_LINEAR = {"LP1": (71.8, 4.8, 8.3), "LP2": (100.5, 2.6, 6.2), "LP3": (93.5, 8.1, 2.4)}
+# thesis Table 34 (kWh): transit, manoeuvring, berth (plant/reference/thesis.toml)
+T34 = reference.table34()
+EXPERIMENT = {lp: c["experiment"] for lp, c in T34.items()}
+MODEL_REVISED = {lp: c["model_revised"] for lp, c in T34.items()}
+MODEL_LINEAR = {lp: c["model_linear"] for lp, c in T34.items()}
 # thesis Table 34 relative errors of the linear-damping model in berth vs the experiment
-LINEAR_BERTH_ERR = {"LP1": 0.597, "LP2": 0.605, "LP3": 0.531}
+LINEAR_BERTH_ERR = {lp: c["model_linear_rel_error"][2] for lp, c in T34.items()}
 DAY_DT = 0.05
 
 

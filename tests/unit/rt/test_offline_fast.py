@@ -1,4 +1,4 @@
-"""The fast step policy of the offline runner (rt/run/offline.py, OfflineSim(fast=True)) against the 10 ms
+"""The fast step policy of the offline runner (rt/offline/runner.py, OfflineSim(fast=True)) against the 10 ms
 reference on a short stretch of LP1 that has every kind of event of a day: the end of the transit, the
 manoeuvring into the berth, the berth restraint, the shore connection and the start of a CC/CV charge.
 The full-day comparison is the `day_fast` row of tools/bench.py (docs/benchmarks.md)."""
@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from plant.profiles import Profile, load_profile
-from rt.run.offline import OfflineSim
+from rt.offline.runner import OfflineSim
 
 T0, T1 = 1330.0, 1800.0          # s of LP1: transit end, manoeuvring 1359-1607, berth, charge from 1637
 TOL = 1e-3                       # the fast day's accuracy criterion: 0.1 % of the 10 ms reference

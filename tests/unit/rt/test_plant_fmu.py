@@ -1,4 +1,4 @@
-"""The plant exported as an FMU (`beips fmu export`, rt/run/fmu_export.py) simulated with fmpy as an outside
+"""The plant exported as an FMU (`beips fmu export`, rt/fmi/export.py) simulated with fmpy as an outside
 tool would: a co-simulation master here steps the FMU and the four built-in controllers (their adapters,
 fed from the FMU's outputs, as their nodes would be from the bus) and compares the run's energies with
 the offline runner (`beips sim`) on the same profile - the issue's bar is 0.5 %."""
@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from rt.frames import database
-from rt.nodes import registry
-from rt.run.offline import OfflineSim
+from rt.contract import registry
+from rt.offline.runner import OfflineSim
 from rt.timing import lockstep
 
 pytest.importorskip("fmpy", reason="the fmi extra (pip install -e '.[fmi]')")

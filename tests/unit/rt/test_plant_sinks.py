@@ -1,4 +1,4 @@
-"""rt.nodes.sinks: one fan-out hands every frame to each listener in order, with the frame's moment (sim
+"""rt.nodes.plant.fanout: one fan-out hands every frame to each listener in order, with the frame's moment (sim
 time from the node's clock; wall time = a received frame's timestamp, the send time of a burst); the log
 stream batches (frame, wall time) pairs and survives a failing publish."""
 from __future__ import annotations
@@ -7,7 +7,7 @@ import time
 
 import can
 
-from rt.nodes.sinks import FrameFanout, LogStream, Tap
+from rt.nodes.plant.fanout import FrameFanout, LogStream, Tap
 
 
 def _msg(aid: int, ts: float = 0.0) -> can.Message:

@@ -1,6 +1,6 @@
-"""Receive-side plausibility supervision (rt/nodes/plausibility.py, rules rt/nodes/plausibility.toml, wired into
-rt/nodes/controller.py): unit tests per rule kind with limits derived here from physics and the parameter file,
-then end-to-end on the in-process rig (rt/run/inprocess.py): stuck / offset / noise injected on a status
+"""Receive-side plausibility supervision (rt/nodes/ctrl/plausibility.py, rules rt/nodes/ctrl/plausibility.toml, wired into
+rt/nodes/ctrl/node.py): unit tests per rule kind with limits derived here from physics and the parameter file,
+then end-to-end on the in-process rig (rt/bench/inprocess.py): stuck / offset / noise injected on a status
 signal are detected (the right counter), the controller goes to its safe state (Fault in the ack), and
 recovers once the fault is cleared; clean runs give no detection."""
 from __future__ import annotations
@@ -12,11 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from rt.run.inprocess import InProcessBench as Rig
+from rt.bench.inprocess import InProcessBench as Rig
 from plant.params import load
-from rt.nodes.controller import ControllerNode
-from rt.nodes.plausibility import (DEFAULT_RULES, PairRule, PlausibilityMonitor, RateRule, RuleError, StuckRule,
-                             load_rules)
+from rt.nodes.ctrl.node import ControllerNode
+from rt.nodes.ctrl.plausibility import (DEFAULT_RULES, PlausibilityMonitor, RuleError, load_rules)
 
 P = load("klitsa")
 RPM = 30.0 / math.pi
@@ -200,7 +199,7 @@ def test_cost_per_apply():
 
 # ------------------------------------------------------------------------------------------ node
 def test_node_optional_partner_never_times_out():
-    from rt.nodes import registry
+    from rt.contract import registry
     node = ControllerNode(registry.by_node("DRV1_CTRL").make_adapter(), plausibility=True)
     assert "Eng1_Signals" not in node.inputs and node.codec.frame_id("Eng1_Signals") in node._id_input  # noqa: SLF001
     c = node.codec
@@ -274,7 +273,7 @@ def test_clean_berth_rapid_charge_start_then_vbatt_offset(tmp_path):
         assert r.status("Batt_Status")["Ibatt"] < -4000.0
         assert detections(r) == {n: 0 for n in r.ctrls}
         chg = r.ctrls["CHG_CTRL"][0]
-        assert not chg.last_fault and chg.last_commands["Chg_Cmd"]["ContactorReq"] == "CLOSE"
+        assert not chg.last_fault and chg.last_commands["Chg_Cmd"]["ContactorReq"] == 1
         # offset on the battery voltage the charger switches CC -> CV on
         r.inj.add("offset", message="Batt_Status", signal="Vbatt", value=8.0, duration=1.0)
         r.run(0.5)
@@ -282,7 +281,7 @@ def test_clean_berth_rapid_charge_start_then_vbatt_offset(tmp_path):
         assert c["rate:Vbatt+Ibatt"] >= 1                 # the onset step (the pair rule stops with the contactor)
         assert r.ctrls["CONV_CTRL"][0].stats.implausible["Batt_Status"]["rate:Vbatt+Ibatt"] >= 1
         assert chg.last_fault and "Batt_Status" in chg.last_invalid
-        assert chg.last_commands["Chg_Cmd"]["ContactorReq"] == "OPEN"          # charger safe state
+        assert chg.last_commands["Chg_Cmd"]["ContactorReq"] == 0          # charger safe state
         assert r.node.ctrl_fault_acks.get("CHG_CTRL", 0) >= 3                   # Fault bit in the ack
         r.run(1.5)                                                               # cleared at 13 s
         assert not chg.last_fault
@@ -300,7 +299,7 @@ def _drive_fault(rig, kind, value, t0):
     safe, plant_off = [], []
     for _ in range(150):
         rig.step()
-        safe.append(cn.last_commands["Drv1_Cmd"]["Enable"] == "DISABLE" and cn.last_fault)
+        safe.append(cn.last_commands["Drv1_Cmd"]["Enable"] == 0 and cn.last_fault)
         plant_off.append(not rig.node.inp.drive_enable[0])
     assert any(plant_off)                                     # the plant's inverter 1 was disabled
     return cn, safe
@@ -321,7 +320,7 @@ def test_drive_speed_fault_detected_safe_and_recovered(rig, kind, value, t0, rul
     other = rig.ctrls["DRV2_CTRL"][0]
     assert other.plausibility.detections == 0 and other.stats.fault_steps == 0
     rig.run(2.0)                                              # cleared at t0 + 1.5 s
-    assert not cn.last_fault and cn.last_commands["Drv1_Cmd"]["Enable"] == "ENABLE"
+    assert not cn.last_fault and cn.last_commands["Drv1_Cmd"]["Enable"] == 1
     assert rig.node.inp.drive_enable[0]
     assert "Drv1_Status" not in cn.plausibility.implausible(rig.node.t)
 
@@ -330,7 +329,7 @@ def test_rate_rule_uses_the_sender_cycle_for_bunched_frames():
     """Real time: frames of a 10 ms message can arrive bunched (same receive time after a scheduler
     stall); the change between them is still one sender cycle's worth, so a physically possible step must
     not be flagged - while a step beyond one cycle's physics still is."""
-    from rt.nodes.plausibility import load_rules
+    from rt.nodes.ctrl.plausibility import load_rules
     rules = load_rules()[0]
     r = next(x for x in rules if x.kind == "rate" and x.message == "Drv1_Status" and x.signal == "Speed")
     assert r.min_dt == pytest.approx(0.010)             # Drv1_Status GenMsgCycleTime 10 ms (DBC)

@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from rt.run import plots  # noqa: E402
-from rt.run.offline import OfflineSim  # noqa: E402
+from rt.offline import plots  # noqa: E402
+from rt.offline.runner import OfflineSim  # noqa: E402
 
 
 @pytest.fixture(scope="module")

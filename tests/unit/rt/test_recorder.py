@@ -96,7 +96,7 @@ def test_lockstep_logs_carry_the_runs_start_time_with_sim_time_spacing(tmp_path)
     import time as _time
 
     from rt.frames import database
-    from rt.run.inprocess import InProcessBench
+    from rt.bench.inprocess import InProcessBench
     clock = database.default_database().get_message_by_name("SimClock")
     t0 = _time.time()
     logs = {}

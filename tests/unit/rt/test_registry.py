@@ -1,4 +1,4 @@
-"""The controller registry (rt/nodes/registry.py) against the DBC: the nodes it lists are the nodes that
+"""The controller registry (rt/contract/registry.py) against the DBC: the nodes it lists are the nodes that
 send a lockstep acknowledge, each builds an adapter that sends its node's command messages, and the
 `beips ctrl` kind/drive of each finds it again."""
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from rt.frames import database
-from rt.nodes import registry
+from rt.contract import registry
 
 DB = database.default_database()
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import dbc
-from rt.run.replay.daqlog import DaqLogError, read_daq_log
-from rt.run.replay.gps import GpsError, read_track, write_nmea
+from rt.offline.replay.daqlog import DaqLogError, read_daq_log
+from rt.offline.replay.gps import GpsError, read_track, write_nmea
 
 REPO = Path(__file__).resolve().parents[3]
 DB = cantools.database.load_file(str(dbc.DAQ))
@@ -63,7 +63,7 @@ def write_log(path: Path, msgs) -> Path:
 
 
 def test_logged_power_is_engine_torque_times_speed(tmp_path):
-    from rt.run.replay.profile import build_profile
+    from rt.offline.replay.profile import build_profile
     from plant.params import load
     log = read_daq_log(write_log(tmp_path / "c.log", frames(30.0)))
     _, info = build_profile(log, None, params=load("klitsa"))
@@ -149,7 +149,7 @@ def test_unreadable_files_are_refused(tmp_path):
 def test_phases_from_speed_and_engine_plateau():
     """A crossing built by hand: 30 s at the berth, accelerate to a 1400 rpm plateau, ramp down at t = 200 s
     to 900 rpm, manoeuvre, berth again from t = 300 s."""
-    from rt.run.replay.profile import _runs, _transit_end, detect_berths
+    from rt.offline.replay.profile import _runs, _transit_end, detect_berths
     t = np.arange(0, 400, 0.1)
     rpm = np.where(t < 30, 650, np.where(t < 60, 650 + (t - 30) / 30 * 750, np.where(t < 200, 1400, 900)))
     rpm = np.where(t >= 300, 650, rpm)
@@ -169,7 +169,7 @@ def test_phases_from_speed_and_engine_plateau():
 def test_direction_of_travel_from_thrust(tmp_path):
     """The DAQ has no heading: with a GPS speed the sign of surge is the thrust direction (azimuth 180 deg
     pushes toward +x, 0 deg toward -x, plant/thruster.py)."""
-    from rt.run.replay.profile import build_profile
+    from rt.offline.replay.profile import build_profile
     from plant.params import load
     for az, sign in ((180.0, 1.0), (0.0, -1.0)):
         log = read_daq_log(write_log(tmp_path / f"az{az:g}.log", frames(40.0, az=az)))
@@ -259,7 +259,7 @@ def test_a_day_of_two_crossings(tmp_path):
     rows = ["t_s,speed_m_s"] + [f"{t:.1f},{3.0 if (62 <= t < 158) or (222 <= t < 318) else 0.0}"
                                 for t in np.arange(0, 380, 0.5)]
     trk.write_text("\n".join(rows) + "\n")
-    from rt.run.replay import run_replay
+    from rt.offline.replay import run_replay
     r = run_replay(log, trk, dt=0.05, figures=False).summary
     berths = [p for p in r["phases"] if p["phase"] == "berth"]
     assert len(berths) == 3 and max(p["crossing"] for p in r["phases"]) == 2   # a berth ends its crossing
@@ -267,8 +267,8 @@ def test_a_day_of_two_crossings(tmp_path):
     for ph in ("transit", "berth"):
         total = sum(c[ph]["logged_kwh"] for c in cr if ph in c)
         assert total == pytest.approx(r["comparison"]["energy"][ph]["logged_kwh"], abs=0.01)
-    from rt.run.replay.profile import build_profile
-    from rt.run.replay.gps import read_track
+    from rt.offline.replay.profile import build_profile
+    from rt.offline.replay.gps import read_track
     from plant.params import load
     prof, _ = build_profile(read_daq_log(log), read_track(trk), params=load("klitsa"))
     u = np.asarray(prof.columns["surge_u_m_s"])

@@ -1,5 +1,5 @@
 """`beips router`'s configuration checks (rt/bus/zenoh/router.py) and the spread bench's generated
-configuration (rt/run/multihost.py): what is refused, naming file and key, and what the generated
+configuration (rt/bench/multihost.py): what is refused, naming file and key, and what the generated
 access control allows."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import pytest
 
 from rt.bus.zenoh.router import RouterConfigError, access_control, key_at, load_config
-from rt.run.multihost import json5, node_url, render, router_config
+from rt.bench.multihost import json5, node_url, render, router_config
 
 GOOD = '{\n  mode: "router",\n  listen: { endpoints: ["tcp/127.0.0.1:7447"] },\n  scouting: { multicast: { enabled: false } },\n}\n'
 

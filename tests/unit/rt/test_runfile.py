@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from rt.cli import _with_config_file, build_parser
-from rt.nodes.config import ConfigError
-from rt.run.launcher import RunConfig
+from rt.base.check import ConfigError
+from rt.config.processes import RunConfig
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from rt.run.studies import cycle_life
-from rt.run.studies.study import StudyError, load_study
+from rt.offline.studies import cycle_life
+from rt.offline.studies.study import StudyError, load_study
 
-THESIS = Path("/work/shared/seed/000_98a07a0fee4ef281.txt")
+EXCERPTS = Path(__file__).resolve().parents[2] / "data" / "thesis_excerpts.txt"   # verbatim thesis sentences
 
 
 def _study(tmp_path, axes: str, base: str = 'profile = "LP1"\nuntil = 60', extra: str = "") -> Path:
@@ -92,7 +92,7 @@ def test_dry_run_lists_points(tmp_path, capsys):
 # -- day schedule ----------------------------------------------------------------------------------
 def test_day_schedule_from_one_crossing():
     from plant.profiles import load_profile
-    from rt.run.studies.schedule import berth_layout, build_day
+    from rt.offline.studies.schedule import berth_layout, build_day
     lp1 = load_profile("LP1")
     t_arr, t_on, t_off, t_end = berth_layout(lp1)
     sail = lp1.phase_durations()["transit"] + lp1.phase_durations()["manoeuvring"]
@@ -117,16 +117,15 @@ def test_day_schedule_from_one_crossing():
 
 def test_hotel_axis_replaces_the_column():
     from plant.profiles import load_profile
-    from rt.run.studies.schedule import with_hotel
+    from rt.offline.studies.schedule import with_hotel
     p = with_hotel(load_profile("LP2"), 35.0)
     assert set(p.columns["hotel_kw"]) == {35.0} and p.sample(100.0).hotel_kw == 35.0
 
 
 # -- cycle life ------------------------------------------------------------------------------------
 def test_curve_at_the_thesis_point():
-    text = THESIS.read_text(errors="replace") if THESIS.exists() else ""
-    if text:                                   # the sourced point is what the thesis says (ch. 8.1)
-        assert "deepest DoD of 20%" in text and "30,000 cycles" in text
+    text = EXCERPTS.read_text()                # the sourced point is what the thesis says (ch. 8.1)
+    assert "deepest DoD of 20%" in text and "30,000 cycles" in text
     assert cycle_life.cycles_to_failure(0.20) == pytest.approx(30000.0)
     pts = cycle_life.load_curve()
     assert all(src.strip() for _, _, src in pts)
@@ -156,7 +155,7 @@ def test_rainflow_against_a_known_count():
 # -- report ----------------------------------------------------------------------------------------
 def test_pareto_front():
     pd = pytest.importorskip("pandas")
-    from rt.run.studies.report import pareto
+    from rt.offline.studies.report import pareto
     df = pd.DataFrame({"index": [0, 1, 2, 3, 4],
                        "battery_modules": [48, 60, 60, 72, 48],
                        "life_years": [5.0, 8.0, 7.0, 8.0, 9.0],
@@ -167,7 +166,7 @@ def test_pareto_front():
 
 
 def test_failing_point_is_recorded():
-    from rt.run.studies.metrics import run_point
+    from rt.offline.studies.metrics import run_point
     base = {"profile": "LP1", "start": 0.0, "dt": 0.05, "dynamics": "prescribed", "damping": "revised",
             "charge": "profile", "soc0": 1.0, "record_s": 1.0, "crossings_per_day": 18,
             "schedule": {}, "until": 5.0}
@@ -178,7 +177,7 @@ def test_failing_point_is_recorded():
 def test_optimize_bisection_finds_the_smallest_feasible_pack(tmp_path):
     """Bisection against a stand-in feasibility (n_parallel >= threshold, per damping): the smallest
     feasible value, each found in about log2(range) evaluations, shared through the point store."""
-    from rt.run.studies.optimize import optimize
+    from rt.offline.studies.optimize import optimize
     s = load_study(_study(tmp_path, "battery.n_parallel = [4, 40]\ndamping = ['revised', 'linear']"))
     need = {"revised": 17, "linear": 13}
     store, calls = {}, []
@@ -217,13 +216,10 @@ def test_replayed_log_as_base(tmp_path):
     """A bench-made DAQ log (the replay tests' writer) as the base: a bigger pack, a higher min SOC."""
     import importlib.util
     spec = importlib.util.spec_from_file_location("_replay_helpers", Path(__file__).with_name("test_replay.py"))
-    try:
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        log = mod.write_log(tmp_path / "day.log", mod.frames(60.0))
-    except Exception as exc:                     # the replay package or its test helpers are not there
-        pytest.skip(f"no DAQ log writer: {exc}")
-    from rt.run.studies.metrics import run_point
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.write_log(tmp_path / "day.log", mod.frames(60.0))
+    from rt.offline.studies.metrics import run_point
     p = tmp_path / "s.toml"
     p.write_text('[base]\nlog = "day.log"\n[axes]\nbattery.n_parallel = [10, 20]\n')
     s = load_study(p)

@@ -1,4 +1,4 @@
-"""`beips validate --quick` (rt/run/validate.py, rt/run/checks.py): the report a reviewer reads has every
+"""`beips validate --quick` (rt/offline/validate.py, rt/offline/checks.py): the report a reviewer reads has every
 model check with its source and status, the LP1-LP3 energies against both Table 34 columns with the
 calibrated / validated marks, and its figures; the command line rejects bad options.
 

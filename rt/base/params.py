@@ -1,0 +1,120 @@
+"""The parameter set a command's `--params` names: a vessel of plant/params by name, a full vessel file, or
+an overlay file on the Klitsa set - only the values it changes, each checked against the set it changes.
+
+    p = resolve(None)                 # the Klitsa set (plant/params/klitsa.toml)
+    p = resolve("mine.toml")          # an overlay on it (or, with a [meta] name, a vessel of its own)
+    p.changes                         # {"battery.np": {"value": 24, "base": 19, "source": "..."}}
+
+An overlay has the base file's sections and keys, each either an inline table `{ value = ..., source =
+"..." }` or a bare value (its source is then the overlay file). Refused with one line naming the file,
+the line, the section and the key (plant.params.ParameterError): an unknown section or key (with the
+nearest known one), a value of another kind than the base value, not finite, not > 0 where the base is a
+positive magnitude, not a whole number where the base is one, a string parameter outside its choices.
+The parameter sets themselves - values, units, sources - are plant/params' business.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from plant.params import ParameterError, ParameterSet, load
+from rt.base.check import ConfigError, is_number, shown, suggest
+from rt.base.files import key_line, load_toml
+
+
+def _choices() -> dict[str, tuple[str, ...]]:
+    """The string parameters with a fixed set of values: dotted key -> its values."""
+    from plant.thruster import LOW_J_SOURCES
+    return {"thruster.low_j_source": LOW_J_SOURCES}
+
+
+def check_value(where: str, base, value, choices: tuple[str, ...] | None = None) -> None:
+    """ParameterError (one line starting with `where`) unless `value` can replace the base value `base`."""
+    if isinstance(base, bool) or isinstance(value, bool):
+        if type(base) is not type(value):
+            raise ParameterError(f"{where}: {shown(value)} must be true or false like the base value")
+        return
+    if isinstance(base, (int, float)):
+        if not is_number(value):
+            raise ParameterError(f"{where}: {shown(value)} is not a finite number")
+        if base > 0 and not value > 0:
+            raise ParameterError(f"{where}: {value!r} outside the allowed range > 0 (the base value "
+                                 f"{base!r} is a physical magnitude)")
+        if isinstance(base, int) and not float(value).is_integer():
+            raise ParameterError(f"{where}: {value!r} must be a whole number like the base value {base!r}")
+        return
+    if isinstance(base, list):
+        if not isinstance(value, list) or len(value) != len(base) or not all(is_number(x) for x in value):
+            raise ParameterError(f"{where}: give {len(base)} finite numbers like the base value")
+        return
+    if type(base) is not type(value):
+        raise ParameterError(f"{where}: {shown(value)} must be a {type(base).__name__} like the base value")
+    if choices is not None and value not in choices:
+        raise ParameterError(f"{where}: {shown(value)} unknown{suggest(value, choices)}; choose one of "
+                             f"{', '.join(choices)}")
+
+
+def _where(path: Path, sec: str, key: str | None = None) -> str:
+    line = key_line(path, sec, key) if key is not None else key_line(path, None, sec)
+    at = f"{path.name}:{line}" if line else path.name
+    return f"{at}: [{sec}]" + (f" {key}" if key is not None else "")
+
+
+def overlay(base: ParameterSet, path: str | Path) -> ParameterSet:
+    """`base` with the values of the overlay file `path` replaced (module docstring)."""
+    path = Path(path)
+    data = load_toml(path, str(path), ParameterError)
+    data.pop("meta", None)
+    changes, sources = {}, {}
+    choices = _choices()
+    for sec, table in data.items():
+        if sec not in base.sections():
+            raise ParameterError(f"{path.name}: no section [{sec}] in {base.path.name}"
+                                 + suggest(sec, base.sections()).replace("'", "[", 1).replace("'", "]", 1))
+        if not isinstance(table, dict):
+            raise ParameterError(f"{path.name}: '{sec}' must be a [section]")
+        known = getattr(base, sec).as_dict()
+        for key, leaf in table.items():
+            where = _where(path, sec, key)
+            if key not in known:
+                raise ParameterError(f"{where}: no such parameter in [{sec}]{suggest(key, known)}")
+            if isinstance(leaf, dict):
+                if "value" not in leaf:
+                    raise ParameterError(f"{where}: an inline table needs 'value' (and 'source')")
+                value, src = leaf["value"], str(leaf.get("source") or f"overlay {path.name}")
+            else:
+                value, src = leaf, f"overlay {path.name}"
+            check_value(where, known[key], value, choices.get(f"{sec}.{key}"))
+            changes[f"{sec}.{key}"] = value
+            sources[f"{sec}.{key}"] = src
+    out = base.replace(**changes)
+    for dotted, src in sources.items():
+        sec, _, key = dotted.partition(".")
+        getattr(out, sec).sources[key] = src
+    out.overlay_path = path
+    out.changes = {d: {"value": v, "base": getattr(base, d.partition(".")[0]).get(d.partition(".")[2]),
+                       "source": sources[d]} for d, v in changes.items()}
+    return out
+
+
+def resolve(spec: str | Path | ParameterSet | None = None) -> ParameterSet:
+    """The parameter set a command's `--params` names: None or a vessel name -> that set; a .toml file
+    with a [meta] name -> that full set; any other .toml file -> an overlay on klitsa (`overlay`); a
+    ParameterSet -> itself."""
+    if isinstance(spec, ParameterSet):
+        return spec
+    if spec is None or (isinstance(spec, str) and not spec.endswith(".toml")):
+        return load(spec or "klitsa")
+    path = Path(spec)
+    meta = load_toml(path, str(path), ParameterError).get("meta", {})
+    if isinstance(meta, dict) and meta.get("name") and not meta.get("overlay"):
+        return load(path)
+    return overlay(load("klitsa"), path)
+
+
+def check_params(spec, option: str = "--params") -> ParameterSet:
+    """The parameter set `spec` names (None: the Klitsa set), or ConfigError (one line naming `option`) if
+    it does not load."""
+    try:
+        return resolve(spec)
+    except ParameterError as exc:
+        raise ConfigError(f"{option}: {exc}") from None

@@ -1,0 +1,291 @@
+"""`beips run`: start the plant, the built-in controllers and the telemetry node as separate processes,
+supervise them, shut down cleanly on Ctrl-C/SIGTERM, and write the run record and summary.
+
+    cfg = RunConfig.from_args(args)          # rt/config/processes.py: `beips run` options, validated
+    run(cfg)                                 # the exit status
+
+The plant's and each controller's command line is the `to_argv()` of its configuration
+(`RunConfig.plant_config`, `RunConfig.ctrl_config`; rt/config/processes.py), the controllers those of
+rt/contract/registry.py. Importing this module loads no DBC.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import time
+from pathlib import Path
+
+from rt.bench.supervisor import Supervisor, beips_argv, describe_exit
+from rt.config.processes import RunConfig
+from rt.contract import registry
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# the example ECUs shipped in examples/ (docs/ecu.md), printed for the node they play
+EXAMPLE_ECUS = {"DRV1_CTRL": "examples/ecu_drive1.py", "CHG_CTRL": "examples/ecu_charger.py"}
+
+PLANT_TAG = "PLANT"
+
+
+def bus_urls(bus: str | None) -> tuple[str, str]:
+    """(plant URL, others URL). Default: Zenoh on a free loopback port, the plant listening and publishing
+    under the source tag PLANT (see `controller_url`)."""
+    if bus is None:
+        port = free_port()
+        return (f"zenoh:bench?listen=tcp/127.0.0.1:{port}&tag={PLANT_TAG}",
+                f"zenoh:bench?connect=tcp/127.0.0.1:{port}")
+    return bus, bus
+
+
+def controller_url(node_url: str, node: str, *, private_bus: bool, external: tuple = (),
+                   mode: str | None = None, plant_dt_ms: float | None = None) -> str:
+    """The bus URL of a built-in controller. On the launcher's private Zenoh bus (`private_bus`) each
+    controller publishes under its node name and receives only from the plant process (tag PLANT: status
+    frames, SimClock and, unless HELM is external, the helm commands), so it never pays the receive cost
+    of the other controllers' commands and acknowledges (rt/bus/zenoh/bus.py, source tags). In lockstep a
+    controller that steps less often than the plant (the charger: 100 ms vs 10 ms) reads the plant's lane
+    of its period instead: the same frames, one Zenoh sample per step it acts on instead of one per plant
+    step (rt/bus/zenoh/bus.py, lanes; the plant opens them, rt/nodes/plant/node.py). A bus URL the user gave is used
+    as it is. `plant_dt_ms`: the plant step (default rt.timing.lockstep.DEFAULT_PLANT_DT_MS)."""
+    from rt.timing import lockstep
+    if not private_bus:
+        return node_url
+    url = f"{node_url}&tag={node}"
+    if "HELM" in external:
+        return url
+    plant_dt_ms = lockstep.DEFAULT_PLANT_DT_MS if plant_dt_ms is None else plant_dt_ms
+    lane = lockstep.lane_period_ms(node, plant_dt_ms) if mode == "lockstep" else None
+    return f"{url}&lane={lane}" if lane else f"{url}&accept_from={PLANT_TAG}"
+
+
+# The telemetry node is an observer. At normal priority it runs at nice +10: it yields the CPU to the plant
+# and the controllers when they compete for it and catches up in their idle time. With the nodes at
+# SCHED_FIFO (the default) it gets their priority too: below them it would get only what they leave, fall
+# behind an LP1 run and lose frames when the plant closes; at their priority it records every frame
+# (docs/benchmarks.md). It records from t = 0: the plant waits for it to subscribe.
+TELEMETRY_NICE = 10
+TELEMETRY_JOIN_S = 120.0    # how long the plant waits for it to subscribe to the log stream (Rerun import)
+
+
+class Launcher:
+    def __init__(self, cfg: RunConfig, echo=print):
+        self.cfg = cfg
+        self.echo = echo
+        self.sup = Supervisor(echo=echo, stop_timeout_s=60.0)
+        self.record = Path(cfg.record or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{cfg.profile}")
+        self.record.mkdir(parents=True, exist_ok=True)
+        self._stop = False
+        self._stopping = False
+        self.died: list[str] = []
+
+    def _on_signal(self, signum, frame):
+        if self._stopping:     # a second Ctrl-C / SIGTERM while the nodes finish: tell them to hurry
+            self.sup.signal_all(signal.SIGTERM)   # (the telemetry node then keeps its unoptimized .rrd)
+        self._stop = True
+
+    def start(self) -> None:
+        cfg = self.cfg
+        if cfg.config_file:          # the record says how the run was configured
+            import shutil
+            shutil.copyfile(cfg.config_file, self.record / "run_config.toml")
+        plant_url, node_url = bus_urls(cfg.bus)
+        self.plant_url, self.node_url = plant_url, node_url
+        logs = self.record
+        telemetry = cfg.telemetry
+        if telemetry:
+            try:
+                import rt.telemetry.node  # noqa: F401 - needs rerun-sdk
+            except ModuleNotFoundError:
+                telemetry = False
+        # on the private bus the telemetry node reads the plant's log stream, which carries only what is sent
+        # after it subscribed: the plant waits for it (it starts at nice +10, importing Rerun). The plant, the
+        # built-in controllers and the telemetry node run at one SCHED_FIFO priority (where permitted): none
+        # of them then preempts another, and together they preempt everything else on the machine. The plant
+        # alone at SCHED_FIFO is slower than none (it preempts the controllers it waits for); a telemetry node
+        # below them falls behind (see TELEMETRY_NICE).
+        plant = cfg.plant_config(plant_url, self.record,
+                                 wait_log_s=TELEMETRY_JOIN_S if telemetry and cfg.bus is None else 0.0)
+        # the plant listens first (it owns the Zenoh endpoint); the others connect to it
+        self.sup.start("PLANT", beips_argv(*plant.to_argv(), *cfg.extra_plant_args))
+        time.sleep(0.3)
+        if telemetry:
+            # on the private bus the telemetry node reads the plant's batched log stream (the same
+            # frames in the same order, rt/bus/zenoh/bus.py `stream="log"`) instead of every Zenoh sample
+            tel_url = f"{node_url}&stream=log" if cfg.bus is None else node_url
+            from rt.telemetry.sinks import optimize_budget_s
+            rrd = str(self.record / "telemetry.rrd")
+            # it compacts the .rrd at exit (about a minute for an LP1 run): wait for that
+            from rt.nodes.plant.live_params import EVENTS_FILE
+            self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd,
+                                                   "--events", str(self.record / EVENTS_FILE),
+                                                   "--rt-priority", str(cfg.rt_priority)),
+                           essential=False, log_path=str(logs / "telemetry.log"),
+                           stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)
+        for spec in registry.builtin():
+            if spec.node in cfg.external:
+                continue
+            url = controller_url(node_url, spec.node, private_bus=cfg.bus is None, external=tuple(cfg.external),
+                                 mode=cfg.mode, plant_dt_ms=plant.dt * 1000.0)
+            self.sup.start(spec.node, beips_argv(*cfg.ctrl_config(spec, url).to_argv()),
+                           log_path=str(logs / f"{spec.node.lower()}.log"))
+        self.write_pids()
+        if cfg.external:
+            self.say_external(node_url)
+        if cfg.bus is None:
+            ep = plant_url.split("listen=", 1)[1].split("&", 1)[0]
+            self.echo(f"[launcher] fault control: beips fault --bus-control {ep} --channel bench inject KIND ...")
+
+    def say_external(self, node_url: str) -> None:
+        """Where an external ECU connects (docs/ecu.md); the plant then prints whom it waits for."""
+        nodes = ", ".join(self.cfg.external)
+        if self.cfg.rt_priority > 0 and self.cfg.mode == "realtime":
+            # the bench's nodes preempt everything at normal priority: an ECU process there gets only what
+            # they leave, and on a busy machine its commands time out (docs/ecu.md)
+            self.echo(f"[launcher] the bench runs at SCHED_FIFO priority {self.cfg.rt_priority}: run your ECU at "
+                      f"the same priority (e.g. `chrt -f {self.cfg.rt_priority} python my_ecu.py`), or start "
+                      f"the bench with --rt-priority 0, or its commands may time out on a busy machine")
+        if self.cfg.bus is not None:
+            self.echo(f"[launcher] {nodes} left to your ECU: connect it to the bus {self.cfg.bus}")
+            return
+        ep = node_url.split("connect=", 1)[1].split("&", 1)[0]
+        self.echo(f"[launcher] {nodes} left to your ECU: connect it to zenoh channel 'bench' at {ep}")
+        for tag in self.cfg.external:     # this bus takes a node's frames only from its tag: its DBC name
+            self.echo(f"[launcher]   {tag}: python-can can.Bus(interface=\"zenoh\", channel=\"bench\", "
+                      f"connect=[\"{ep}\"], tag=\"{tag}\")")
+            self.echo(f"[launcher]   {tag} on a real CAN interface: beips gateway --a \"{node_url}&tag={tag}\" "
+                      f"--b socketcan:can0")
+        for tag in self.cfg.external:
+            ex = EXAMPLE_ECUS.get(tag)
+            if ex:
+                self.echo(f"[launcher]   the example ECU ({tag}): python {ex} --channel bench --connect {ep} --tag {tag}")
+
+    def write_pids(self) -> None:
+        """pids.json in the record directory: the plant's process-fault hook (`beips fault inject kill`)
+        reads it to kill a controller (rt/control/server.py)."""
+        pids = {p.name: p.popen.pid for p in self.sup.procs.values() if p.popen is not None}
+        tmp = self.record / "pids.json.tmp"
+        tmp.write_text(json.dumps(pids))
+        tmp.replace(self.record / "pids.json")
+
+    def supervise(self) -> int:
+        old_int = signal.signal(signal.SIGINT, self._on_signal)
+        old_term = signal.signal(signal.SIGTERM, self._on_signal)
+        rc = 0
+        try:
+            while True:
+                if self._stop:
+                    self.echo("[launcher] stopping (signal)")
+                    break
+                ended = self.sup.poll()
+                plant_done = False
+                for p in ended:
+                    if p.name == "PLANT":
+                        plant_done = True
+                        if p.returncode != 0:
+                            self.echo(f"[launcher] PLANT failed: {describe_exit(p.returncode)}")
+                            rc = 1
+                    else:
+                        self.echo(f"[launcher] {p.name} died: {describe_exit(p.returncode)}")
+                        self.died.append(f"{p.name}: {describe_exit(p.returncode)}")
+                        if self.cfg.restart and p.essential:
+                            self.echo(f"[launcher] restarting {p.name}")
+                            self.sup.restart(p.name)
+                            self.write_pids()
+                        elif p.essential:
+                            # the run cannot go on without it: stop the plant now instead of letting it
+                            # wait out its acknowledge timeout (its summary then says "stopped")
+                            rc = 1
+                            self.echo(f"[launcher] stopping the run: {p.name} is gone (--restart restarts it)")
+                            plant = self.sup.procs.get("PLANT")
+                            if plant is not None and plant.popen is not None and plant.popen.poll() is None:
+                                plant.popen.send_signal(signal.SIGTERM)
+                if plant_done:
+                    break
+                time.sleep(0.2)
+        finally:
+            self._stopping = True
+            self._say_telemetry_compacts()
+            self.sup.stop_all(order=["PLANT"])
+            signal.signal(signal.SIGINT, old_int)
+            signal.signal(signal.SIGTERM, old_term)
+        for p in self.sup.procs.values():
+            if p.name != "PLANT" and p.essential and p.returncode not in (0, -signal.SIGTERM, None) \
+                    and not self.cfg.restart and f"{p.name}: {describe_exit(p.returncode)}" not in self.died:
+                self.echo(f"[launcher] {p.name} ended with {describe_exit(p.returncode)}")
+                rc = 1
+        if self._stop:
+            rc = rc or 130
+        return rc
+
+    def _say_telemetry_compacts(self) -> None:
+        rrd = self.record / "telemetry.rrd"
+        if "TELEMETRY" in self.sup.procs and self.sup.alive("TELEMETRY") and rrd.exists():
+            from rt.telemetry.sinks import optimize_budget_s
+            self.echo(f"[launcher] TELEMETRY compacts {rrd} ({rrd.stat().st_size / 1e6:.0f} MB) before it "
+                      f"exits, allowing up to {optimize_budget_s(str(rrd)):.0f} s (Ctrl-C: skip, keeping the "
+                      f"unoptimized file)")
+
+    def write_summary(self, rc: int) -> dict | None:
+        from rt.summary.render import write_summary
+        ps = self.record / "plant_summary.json"
+        plant = self.sup.procs.get("PLANT")
+        if ps.exists():
+            s = json.loads(ps.read_text())
+        else:
+            # the plant wrote nothing (killed, crashed): the record still says what happened
+            if plant is None or plant.returncode in (0, None):
+                return None
+            from rt.bench.crashlog import crash_figures
+            s = {"profile": self.cfg.profile, "exit": f"plant died: {describe_exit(plant.returncode)}",
+                 "faults": {}, "partial": "the plant wrote no summary: its accounting is lost"}
+            log = crash_figures(self.record)
+            if log is not None:
+                s["from_can_log"] = log
+                s["partial"] += (f"; from {log['log']}: sim time {log['sim_time_s']} s, battery "
+                                 f"{log['battery_energy_kwh']} kWh, SOC {log['soc_first']} -> {log['soc_last']}")
+        s["processes"] = {p.name: {"exit": None if p.returncode is None else describe_exit(p.returncode),
+                                   "restarts": p.restarts} for p in self.sup.procs.values()}
+        s["launcher_exit_status"] = rc
+        if self.died:
+            s.setdefault("faults", {})["processes_died"] = self.died
+        f = s.get("faults") or {}
+        if self.cfg.external and self.cfg.mode == "realtime" and self.cfg.rt_priority > 0 and \
+                f.get("command_timeouts"):
+            f["external_starved"] = (f"{f['command_timeouts']} command timeout(s) with {', '.join(self.cfg.external)} "
+                                     f"left to an external ECU while the bench ran at SCHED_FIFO priority "
+                                     f"{self.cfg.rt_priority}: an ECU at normal priority gets only the CPU the "
+                                     f"bench leaves - run it with `chrt -f {self.cfg.rt_priority}` (docs/ecu.md)")
+        s["record"] = {"dir": str(self.record), "can_blf": "can.blf", "can_log": "can.log"}
+        if self.cfg.config_file:
+            s["record"]["run_config"] = "run_config.toml"
+        if "TELEMETRY" in self.sup.procs and (self.record / "telemetry.rrd").exists():
+            s["record"]["telemetry_rrd"] = "telemetry.rrd"
+        write_summary(s, self.record)
+        return s
+
+
+def run(cfg: RunConfig, echo=print) -> int:
+    from rt.summary.render import format_summary
+    la = Launcher(cfg, echo=echo)
+    echo(f"[launcher] profile {cfg.profile}, {cfg.mode}, bus {cfg.bus or 'zenoh (loopback, private port)'}, "
+         f"record {la.record}")
+    la.start()
+    rc = la.supervise()
+    s = la.write_summary(rc)
+    if s is not None and "energy_kwh" not in s:
+        echo(f"[launcher] {s['exit']}; record: {la.record}/summary.json ({s['partial']})")
+        rc = rc or 1
+    elif s is not None:
+        echo(format_summary(s))
+        files = ", ".join(v for k, v in s["record"].items() if k != "dir")
+        echo(f"[launcher] record: {la.record}/summary.json, {files}")
+    else:
+        echo("[launcher] no plant summary was written")
+        rc = rc or 1
+    return rc
