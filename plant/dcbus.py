@@ -99,6 +99,11 @@ class DCBus:
         self.z = p_conv / self.Ki
         self.out = DCBusOut(v_bus=v)
 
+    def prepare(self, dt: float) -> None:
+        """Compute the exact step matrices for dt now (else on the first step with dt: a matrix
+        exponential, not for a step of a real-time or lockstep loop)."""
+        self._discretise(dt)
+
     def _discretise(self, dt: float) -> tuple[float, ...]:
         m = self._cache.get(dt)
         if m is None:
@@ -230,6 +235,10 @@ class DCGrid:
     @property
     def v_bus(self) -> float:
         return self.bus.v
+
+    def prepare(self, dt: float) -> None:
+        """The bus's exact step for dt, computed now (DCBus.prepare)."""
+        self.bus.prepare(dt)
 
     def step(self, dt: float, inp: DCGridIn) -> DCGridOut:
         vb = inp.v_batt

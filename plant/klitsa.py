@@ -157,6 +157,13 @@ class KlitsaPlant:
         self.out.ship = so
         self.out.drives = (douts[0], douts[1])
 
+    def prepare(self, dt: float) -> None:
+        """Precompute everything a step of dt needs that is not cheap (the drives' transition tables, the DC
+        bus's exact step): a run calls it before its first step, so no step computes a matrix exponential."""
+        self.grid.prepare(dt)
+        for d in self.drives:
+            d.prepare(dt)
+
     def step(self, dt: float, inp: PlantIn) -> PlantOut:
         prev = self.out
         e = self.energy

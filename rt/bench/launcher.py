@@ -231,6 +231,28 @@ class Launcher:
                       f"exits, allowing up to {optimize_budget_s(str(rrd)):.0f} s (Ctrl-C: skip, keeping the "
                       f"unoptimized file)")
 
+    def _time_use(self) -> dict:
+        """node -> where its time went (rt/timing/meter.py), from the statistics line each controller
+        prints at exit into its log."""
+        out = {}
+        for p in self.sup.procs.values():
+            if p.name in ("PLANT", "TELEMETRY") or not p.log_path:
+                continue
+            try:
+                lines = Path(p.log_path).read_text(errors="replace").splitlines()
+            except OSError:
+                continue
+            for line in reversed(lines):
+                if line.startswith("{"):
+                    try:
+                        use = json.loads(line).get("time_use")
+                    except ValueError:
+                        break
+                    if isinstance(use, dict):
+                        out[p.name] = use
+                    break
+        return out
+
     def write_summary(self, rc: int) -> dict | None:
         from rt.summary.render import write_summary
         ps = self.record / "plant_summary.json"
@@ -249,6 +271,8 @@ class Launcher:
                 s["from_can_log"] = log
                 s["partial"] += (f"; from {log['log']}: sim time {log['sim_time_s']} s, battery "
                                  f"{log['battery_energy_kwh']} kWh, SOC {log['soc_first']} -> {log['soc_last']}")
+        nodes = s.setdefault("timing", {}).setdefault("nodes", {})
+        nodes.update(self._time_use())
         s["processes"] = {p.name: {"exit": None if p.returncode is None else describe_exit(p.returncode),
                                    "restarts": p.restarts} for p in self.sup.procs.values()}
         s["launcher_exit_status"] = rc

@@ -16,6 +16,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from rt.timing.realtime import SINGLE_THREAD_MATH
+
 _PR_SET_PDEATHSIG = 1
 
 
@@ -85,7 +87,7 @@ class Supervisor:
         if p.log_path:
             p._log_file = open(p.log_path, "ab")  # noqa: SIM115
             out = p._log_file
-        env = dict(os.environ)
+        env = {**os.environ, **SINGLE_THREAD_MATH}       # the nodes' numpy: no thread pool (rt/timing/realtime.py)
         if p.env:
             env.update(p.env)
         p.popen = subprocess.Popen(p.argv, stdout=out, stderr=subprocess.STDOUT if out else None,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import sys
 
 from rt.base.check import ConfigError
@@ -113,6 +114,9 @@ def _with_config_file(parser: argparse.ArgumentParser, argv: list[str], args) ->
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rt.timing.realtime import SINGLE_THREAD_MATH
+    for k, v in SINGLE_THREAD_MATH.items():       # before numpy is first imported
+        os.environ.setdefault(k, v)
     _logging()
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)

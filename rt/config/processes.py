@@ -348,9 +348,15 @@ class CtrlConfig:
             raise ConfigError(f"--rt-priority {self.rt_priority} outside 0..99")
 
 
-# SCHED_FIFO priority of the plant, the built-in controllers and the telemetry node (`--rt-priority`; 0:
-# normal). Measured side by side: tools/bench.py lockstep_zenoh vs lockstep_zenoh_normal_prio.
+# SCHED_FIFO priority of the plant, the built-in controllers and the telemetry node in real-time mode, where
+# permitted (`--rt-priority`; 0: normal). Lockstep is deterministic at any speed and runs at normal priority
+# unless asked: a CI runner or a shared machine stays usable beside it (tools/bench.py measures both).
 NODE_RT_PRIORITY = 10
+
+
+def default_rt_priority(mode: str) -> int:
+    """The `--rt-priority` of a run that does not give one: NODE_RT_PRIORITY in real time, 0 in lockstep."""
+    return NODE_RT_PRIORITY if mode == "realtime" else 0
 
 
 @dataclass
@@ -376,7 +382,7 @@ class RunConfig:
     fmu_map: tuple = ()               # "NODE=MAP.toml": its signal <-> FMU variable map
     config_file: str | None = None    # the --config file the options came from (copied into the record)
     progress: bool = True
-    rt_priority: int = NODE_RT_PRIORITY
+    rt_priority: int | None = None      # None: default_rt_priority(mode)
     extra_plant_args: list = field(default_factory=list)
 
     @staticmethod
@@ -419,8 +425,8 @@ class RunConfig:
                             "an ECU's thrust then shows in the vessel's motion")
         add_priority_argument(p, "`beips run` gives it to the plant, the built-in controllers and the telemetry "
                                  "node; the summary's timing.sched says whether it was applied. 0: normal "
-                                 "priority. Default 10 (docs/benchmarks.md: lockstep runs faster with every node "
-                                 "at SCHED_FIFO)", default=None)
+                                 "priority. Default: 10 in real time, 0 in lockstep (deterministic at any speed: "
+                                 "it needs no real-time priority, and the machine stays usable)", default=None)
         p.add_argument("--no-progress", action="store_true")
 
     _OPTIONS = (("profile", "--profile"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
@@ -435,11 +441,15 @@ class RunConfig:
         """The configuration of parsed `beips run` options, validated (ConfigError)."""
         cfg = cls(**fields_from_args(args, cls._OPTIONS, cls._FLAGS), external=tuple(args.external),
                   fmu=tuple(args.fmu), fmu_map=tuple(args.fmu_map),
-                  rt_priority=NODE_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
+                  rt_priority=args.rt_priority,
                   config_file=getattr(args, "config", None))
         cfg.validate()
         check_record_dir(cfg.record)
         return cfg
+
+    def __post_init__(self):
+        if self.rt_priority is None:
+            self.rt_priority = default_rt_priority(self.mode)
 
     def validate(self) -> None:
         """Every check of the values, the plant's included; ConfigError (one line) on the first that fails."""

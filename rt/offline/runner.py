@@ -115,12 +115,14 @@ class OfflineSim:
                               clutch=s0.clutch, u=s0.surge_u_m_s, berth=s0.berth)
         self.k = 0                     # steps taken (ticks of dt)
         self.fast = bool(fast)
+        self.plant.prepare(self.dt)
         self.steps = 0                 # plant steps taken (= k unless fast)
         self._due = {k: 0 for k in per}
         self._last = {k: None for k in per}
         if self.fast:
             self.fast_m = max(1, int(round(float(fast_dt) / self.dt)))     # ticks per macro step
             self.fast_dt = self.fast_m * self.dt
+            self.plant.prepare(self.fast_dt)
             self._refine_until = self._event_ticks()
             self._ev_i = 0
         self._n_end = 1 << 62          # tick count run() stops at (the fast policy does not step past it)

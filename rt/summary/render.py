@@ -123,6 +123,11 @@ def format_timing(t: dict) -> list[str]:
                                           and not isinstance(v, bool))[:400])
     if t.get("sched"):
         out.append(f"  scheduling: {t['sched']}")
+    nodes = t.get("nodes")
+    if nodes:
+        from rt.timing.meter import table
+        out.append("  where each node's time goes (share of its wall time; CPU s per simulated minute, all threads):")
+        out += table(nodes)
     return out
 
 

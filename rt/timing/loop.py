@@ -54,6 +54,7 @@ handler; the loop finishes the current step (or its current sleep chunk) and ret
 from __future__ import annotations
 
 import math
+import os
 import time
 from array import array
 from dataclasses import asdict, dataclass
@@ -120,6 +121,15 @@ def _med_p99_max(x):
     return float(y[i50]), float(y[i99]), float(y[n - 1])
 
 
+def default_spin_s() -> float:
+    """The busy-spin margin before a deadline: 0.2 ms at normal priority, 0 at real-time priority."""
+    try:
+        rt = os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except (AttributeError, OSError):
+        rt = False
+    return 0.0 if rt else 0.0002
+
+
 class FixedStepLoop:
     """Fixed-step loop with absolute deadlines; see the module docstring for the timing model.
 
@@ -130,7 +140,10 @@ class FixedStepLoop:
     speed           pacing factor (wall period = period_s / speed); 0 or inf = as fast as possible.
     overrun_policy  "continue" | "skip" | "halt".
     halt_grace_steps, halt_max_overruns   see policy "halt".
-    spin_s          busy-spin margin before each deadline (the sleep ends this early).
+    spin_s          busy-spin margin before each deadline (the sleep ends this early); None (default):
+                    0.2 ms at normal priority, none when the thread runs at real-time priority (SCHED_FIFO
+                    or SCHED_RR: its sleeps end on time, and a spin there would hold its core from
+                    everything else - nothing busy-waits at real-time priority).
     sleep_chunk_s   longest single sleep (bounds the reaction time to ``stop()``).
     record_len      ring-buffer length for per-step records.
     stats_window    default number of most recent steps ``stats()`` computes percentiles over.
@@ -143,7 +156,7 @@ class FixedStepLoop:
     def __init__(self, period_s: float, step_fn: Callable[[int, float], object], *,
                  speed: float = 1.0, overrun_policy: str = "continue",
                  halt_grace_steps: int = 1000, halt_max_overruns: int = 10,
-                 spin_s: float = 0.0002, sleep_chunk_s: float = 0.02,
+                 spin_s: float | None = None, sleep_chunk_s: float = 0.02,
                  record_len: int = 65536, stats_window: int = 1000,
                  idle_fn: Callable[[], object] | None = None, idle_min_s: float = 0.0003,
                  clock: Callable[[], int] = time.perf_counter_ns,
@@ -166,7 +179,7 @@ class FixedStepLoop:
         self.overrun_policy = overrun_policy
         self.halt_grace_steps = int(halt_grace_steps)
         self.halt_max_overruns = int(halt_max_overruns)
-        self.spin_ns = int(spin_s * 1e9)
+        self.spin_ns = int((default_spin_s() if spin_s is None else spin_s) * 1e9)
         self.sleep_chunk_ns = max(1, int(sleep_chunk_s * 1e9))
         self.idle_fn = idle_fn
         self.idle_min_ns = int(idle_min_s * 1e9)

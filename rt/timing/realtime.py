@@ -75,6 +75,13 @@ class RTReport:
         return "; ".join(parts) if parts else "no real-time knobs requested"
 
 
+# One thread for the numerical libraries in every bench process (numpy's OpenBLAS, OpenMP, MKL): the plant's
+# few small matrix exponentials gain nothing from a thread pool, and pool threads that busy-wait for work can
+# starve the other nodes - at real-time priority, for ever. Set before numpy is first imported (rt/cli/__init__.py
+# for a `beips` process; rt/bench/supervisor.py for every node it starts).
+SINGLE_THREAD_MATH = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def _oserr(e: OSError) -> str:
     name = errno.errorcode.get(e.errno, str(e.errno)) if e.errno is not None else "?"
     return f"{name}: {e.strerror or e}"

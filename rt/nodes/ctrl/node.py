@@ -52,6 +52,7 @@ from rt.contract.adapters import Adapter
 from rt.nodes.ctrl.stats import NodeStats
 from rt.nodes.identity import SenderCheck
 from rt.timing import join, lockstep
+from rt.timing.meter import Meter
 
 _TIME_EPS = 1e-7          # s: "more than 3 cycles" must not flip on float rounding
 _REJECT_EVENTS = frozenset({"nan", "out_of_range", "counter_repeated", "counter_skipped", "counter_stale",
@@ -111,6 +112,8 @@ class ControllerNode:
         self.pending: list[can.Message] = []               # lockstep: frames waiting for the next SimClock
         self._rxq: collections.deque = collections.deque()  # real-time: frames from the receive thread
         self.stats = NodeStats()
+        self.meter = Meter()                  # where the time goes (rt/timing/meter.py)
+        self.sim_t = 0.0                      # lockstep: the sim time of the last SimClock
         if self.plausibility is not None:
             self.stats.implausible = self.plausibility.counts   # the monitor's dict: message -> rule -> n
         self.last_step: int | None = None
@@ -182,9 +185,12 @@ class ControllerNode:
         invalid = self.invalid_inputs(now)
         st.steps += 1
         cmds = None
+        to = self.meter.to
         if not invalid:
             try:
+                to("compute")
                 cmds = self.adapter.compute(self.dt, self.latest)
+                to("encode")
                 frames = [self.codec.encode(name, sig, clamp=True) for name, sig in cmds.items()]
                 st.valid_steps += 1
             except Exception:      # an ECU never stops: count it, fall back to the safe output
@@ -195,7 +201,9 @@ class ControllerNode:
             for n in invalid:
                 st.invalid_inputs[n] = st.invalid_inputs.get(n, 0) + 1
             st.fault_steps += 1
+            to("compute")
             cmds = self.adapter.safe(self.dt, self.latest, invalid)
+            to("encode")
             frames = [self.codec.encode(name, sig, clamp=True) for name, sig in cmds.items()]
         st.cmd_frames += len(frames)
         fault = bool(invalid)
@@ -209,6 +217,8 @@ class ControllerNode:
         self.last_fault = fault
         self.last_invalid = invalid
         self.last_commands = cmds
+        to("other")
+        self.meter.step()
         return frames
 
     # ------------------------------------------------------------------ lockstep
@@ -229,6 +239,7 @@ class ControllerNode:
         self.last_clock = k
         st.clock_frames += 1
         t = round(float(sim_time), 4)     # SimTime resolution 0.1 ms
+        self.sim_t = t
         frames, self.pending = self.pending, []
         self.apply(frames, t)
         if not lockstep.due_at(t, self.period_ms):
@@ -317,6 +328,7 @@ class ControllerNode:
         join.HELLO_PERIOD_S until the plant lists it as joined or its first SimClock arrives. Returns
         "idle", "stop" or "refused" (the plant refused the node or speaks another protocol/DBC: `refused`)."""
         bus = self.bus
+        to = self.meter.to
         start_timeout = idle_timeout if start_timeout is None else start_timeout
         last = time.monotonic()
         next_hello = last
@@ -327,7 +339,9 @@ class ControllerNode:
                 poll = min(poll_s, join.HELLO_PERIOD_S)
             else:
                 poll = poll_s
+            to("receive")
             msg = bus.recv(timeout=poll)
+            to("decode")
             now = time.monotonic()
             if msg is None:
                 limit = idle_timeout if self.last_clock is not None else start_timeout
@@ -338,6 +352,7 @@ class ControllerNode:
                 last = now
             out = self.handle(msg)
             if out:
+                to("send")
                 self._send(out)
         return "refused" if self.refused else "stop"
 
@@ -368,6 +383,7 @@ class ControllerNode:
                 self._syncq.append(msg)
 
     def _rt_step(self, k: int, t_sim: float) -> None:
+        self.sim_t = self.now()
         while self._syncq:                 # the readiness report: Hello until the plant lists this node
             self.stats.syncs += 1
             d = self.codec.decode(self._syncq.popleft())
@@ -424,4 +440,5 @@ class ControllerNode:
             out["plausibility"] = self.plausibility.summary()
         if self._loop is not None:
             out["timing"] = self._loop.stats().as_dict()
+        out["time_use"] = self.meter.report(self.sim_t)
         return out

@@ -17,6 +17,7 @@ from collections.abc import Callable
 import can
 
 from rt.timing import join, lockstep
+from rt.timing.meter import Meter
 
 REPORT_S = 10.0             # while joining, the waiting list again this often (and at every change)
 
@@ -83,7 +84,8 @@ class Join:
 class AckWait:
     def __init__(self, bus: can.BusABC, tracker: lockstep.AckTracker, cfg, *,
                  handle: Callable[[can.Message], None], resend: Callable[[], None], join_state: Join,
-                 say: Callable[[str], None] = lambda text: None, stopped: Callable[[], bool] = lambda: False):
+                 say: Callable[[str], None] = lambda text: None, stopped: Callable[[], bool] = lambda: False,
+                 meter=None):
         self.bus = bus
         self.tracker = tracker
         self.cfg = cfg
@@ -92,6 +94,7 @@ class AckWait:
         self.join = join_state
         self.say = say              # a progress line for the user (the waiting list)
         self.stopped = stopped      # true: leave the wait at once (Stopped)
+        self.meter = meter if meter is not None else Meter()   # rt/timing/meter.py: receive / decode
 
     def interrupted(self, k: int) -> bool:
         """Did the wait of step k end in an exception before every acknowledge arrived?"""
@@ -110,8 +113,11 @@ class AckWait:
         """Until every controller due has acknowledged (LockstepTimeout past the tracker's timeout)."""
         tr = self.tracker
         resend = time.monotonic() + self.cfg.resend_s
+        to = self.meter.to
         while not tr.complete:
+            to("receive")
             m = self.bus.recv(min(0.2, max(tr.remaining(), 1e-3)))
+            to("decode")
             if m is not None:
                 self.handle(m)
             elif self.stopped():

@@ -54,6 +54,7 @@ from rt.nodes.plant.lockstep import AckWait, Join, Lanes, Stopped
 from rt.nodes.plant.fanout import FrameFanout, LogStream, Tap
 from rt.nodes.plant.status import STATUS
 from rt.timing import lockstep
+from rt.timing.meter import Meter
 from rt.timing.realtime import realtime_context
 
 log = logging.getLogger("plant")    # diagnostics; the CLI prints results (rt/cli/__init__.py)
@@ -79,12 +80,14 @@ class PlantNode:
                               clutch=s0.clutch, u=s0.surge_u_m_s)
         self.dt = cfg.dt
         self.dt_ms = cfg.dt * 1000.0
+        self.plant.prepare(self.dt)             # no matrix exponential on the step path
         self.k = 0
         self.t = 0.0
         self.sample = s0
         self.inp = PlantIn()
         self.acc = PhaseAccumulator()
         self.exec_time = plant_report.StepTiming()
+        self.meter = Meter()                    # where the time goes (rt/timing/meter.py)
         self.codec = Codec(on_event=self._on_codec_event)
         self.faults: dict[str, int] = {"timeouts": 0, "rejected_commands": 0, "conv_trips": 0, "spoofed": 0,
                                        "send_failed": 0, "acks_resent": 0}
@@ -120,7 +123,7 @@ class PlantNode:
         self._burst: list = []
         self.join = Join(self.controllers, self.codec, self._transmit)
         self.acks = AckWait(bus, self.tracker, cfg, handle=self.handle, resend=self.resend_burst,
-                            join_state=self.join, say=self._say, stopped=lambda: self.stopped)
+                            join_state=self.join, say=self._say, stopped=lambda: self.stopped, meter=self.meter)
         self.lanes = (Lanes.open(bus, self.controllers, self.dt_ms, self._note) if lock
                       else Lanes(bus, (), self.dt_ms, self._note))
         self.injector = None
@@ -242,11 +245,14 @@ class PlantNode:
             self.injector.update(self.t, self.plant)
             for m in self.injector.rx_due(self.t):
                 self._handle(m)
-        recv = self.bus.recv
+        recv, to = self.bus.recv, self.meter.to
         while True:
+            to("receive")
             m = recv(0.0)
             if m is None:
+                to("other")
                 return
+            to("decode")
             self.handle(m)
 
     # -- commands -> plant inputs --------------------------------------------------------------------
@@ -277,6 +283,8 @@ class PlantNode:
         zenoh interface, `send_many`; frame by frame on other buses)."""
         burst = []
         inj = self.injector
+        to = self.meter.to
+        to("encode")
         for name in lockstep.messages_due(k, self.dt_ms, self.senders):
             sig = self._signals(name)
             if inj is not None:
@@ -292,9 +300,12 @@ class PlantNode:
         burst.append(self.codec.encode(lockstep.CLOCK_MESSAGE, lockstep.clock_signals(k, self.dt_ms),
                                        timestamp=self.t))
         self._burst = burst
+        to("send")
         self._transmit(burst)
         self.lanes.flush(k)
+        to("record")
         self.frames.sent(burst)
+        to("other")
 
     def _transmit(self, msgs: list) -> None:
         for m, why in send_all(self.bus, msgs):        # in order; a full transmit queue waited out
@@ -346,25 +357,33 @@ class PlantNode:
                 self.acks.startup()
         # the previous step's recording and log-stream batch, now that the controllers have this step's
         # frames (off the critical path: between the last acknowledge and the next burst)
+        to = self.meter.to
+        to("record")
         if self.recorder:
             self.recorder.write_deferred()
         if self.logstream is not None:
             self.logstream.publish()
         self.acks.wait()
+        to("record")
         if self.recorder:
             self.recorder.end_step(defer=True)      # written during the next step's wait
+        to("compute")
         for node, f in self.tracker.faults.items():
             if f:
                 self.ctrl_fault_acks[node] = self.ctrl_fault_acks.get(node, 0) + 1
         self.apply_commands()
         self.physics_step()
+        to("other")
+        self.meter.step()
 
     def realtime_step(self, k: int, t_sim: float) -> None:
         t0 = time.perf_counter()
         self.drain()
+        self.meter.to("compute")
         self.apply_commands()
         self.physics_step()
         self.send_due(self.k)
+        self.meter.step()
         if self.logstream is not None:
             self.logstream.publish()
         self.exec_time.record((time.perf_counter() - t0) * 1e6)

@@ -39,6 +39,7 @@ def timing(n) -> dict:
          "overruns": ex.overruns, "mode": n.cfg.mode, "dt_s": n.dt}
     if n.loop is not None:
         d["loop"] = n.loop.stats().as_dict()
+    d["nodes"] = {"PLANT": n.meter.report(n.t)}
     rep = n.rt_report
     if rep is not None and (rep.applied or rep.refused):
         d["loop_knobs"] = rep.as_dict()

@@ -56,6 +56,7 @@ def _overlay(tmp_path) -> Path:
     return f
 
 
+@pytest.mark.subprocess
 def test_offline_sim_takes_the_count(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rt.cli", "sim", "--profile", "LP1", "--until", "2", "--no-progress",
                         "--params", str(_overlay(tmp_path)), "--out", str(tmp_path / "out")],
@@ -63,6 +64,7 @@ def test_offline_sim_takes_the_count(tmp_path):
     assert r.returncode == 0, r.stderr[-1500:]
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("command", ["run", "plant"])
 def test_a_bench_on_can_refuses_another_count(tmp_path, command):
     r = subprocess.run([sys.executable, "-m", "rt.cli", command, "--params", str(_overlay(tmp_path)),
@@ -90,6 +92,7 @@ def test_a_study_point_with_too_little_converter_power_is_infeasible():
     assert mg["e_unserved_kwh"] == 0.0 and mg["ok_converter"]
 
 
+@pytest.mark.subprocess
 def test_the_plant_fmu_refuses_another_count(tmp_path):
     pytest.importorskip("pythonfmu", reason="the fmi extra (pip install -e '.[fmi]')")
     r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "export", "--out", str(tmp_path / "p.fmu"),

@@ -520,6 +520,7 @@ def _env():
     return env
 
 
+@pytest.mark.subprocess
 def test_ctrl_subprocess_lockstep_over_zenoh():
     port = _free_port()
     ch = f"ctrltest{os.getpid()}"
@@ -553,6 +554,7 @@ def test_ctrl_subprocess_lockstep_over_zenoh():
     assert summary["node_stats"]["acks"] == 30 and summary["node_stats"]["fault_steps"] == 0
 
 
+@pytest.mark.subprocess
 def test_ctrl_subprocess_sigterm_exits_cleanly():
     proc = subprocess.Popen(
         [sys.executable, "-m", "rt.cli", "ctrl", "drive", "--drive", "2", "--bus", "virtual:alone",

@@ -337,6 +337,7 @@ def test_canmatrix_agrees_with_cantools(path):
                     {int(k): str(v) for k, v in s.choices.items()}
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("path", dbc.paths(), ids=lambda p: p.name)
 def test_cantools_dump_runs(path):
     r = subprocess.run([sys.executable, "-m", "cantools", "dump", str(path)], capture_output=True,

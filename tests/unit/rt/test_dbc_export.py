@@ -1,6 +1,8 @@
 """`beips dbc --export` (one database for tools that take one) and `beips dbc --signals`."""
 from __future__ import annotations
 
+import pytest
+
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +23,7 @@ def _all_messages():
     return out
 
 
+@pytest.mark.subprocess
 def test_export_is_one_database_with_every_frame_that_cantools_decode_reads(tmp_path, capsys):
     merged = tmp_path / "merged.dbc"
     assert main(["dbc", "--export", str(merged)]) == 0

@@ -105,6 +105,7 @@ def test_the_fmu_charge_controller_gives_the_built_in_charge(charge_fmu, tmp_pat
     assert got == want and charged_fmu == charged
 
 
+@pytest.mark.subprocess
 def test_fmu_info_lists_the_variables(fmu):
     r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "info", str(fmu)], capture_output=True, text=True,
                        timeout=120)
@@ -125,6 +126,7 @@ def _edited(fmu: Path, tmp_path: Path, old: str, new: str) -> Path:
     return out
 
 
+@pytest.mark.subprocess
 def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
     with pytest.raises(FmuError, match=r"input\(s\) speed_ref_rpm, speed_rpm, v_dc, torque_nm not fed"):
         FmuAdapter(fmu, "DRV1_CTRL")                              # no map: its input names are no signals
@@ -133,7 +135,8 @@ def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
                                                          "speed_rpm": "Drv1_Status.Sped", "v_dc": "DcBus_Status.Vdc"}})
     with pytest.raises(FmuError, match=r"Conv_Cmd\.VdcRef.* set by no FMU output"):
         FmuAdapter(fmu, "CONV_CTRL", mapping={"inputs": {"speed_ref_rpm": "DcBus_Status.Vdc",
-                                                         "speed_rpm": "DcBus_Status.Vdc", "v_dc": "DcBus_Status.Vdc"}})
+                                                         "speed_rpm": "DcBus_Status.Vdc", "v_dc": "DcBus_Status.Vdc",
+                                                         "torque_nm": "DcBus_Status.Vdc"}})
     step = _edited(fmu, tmp_path, "<ModelVariables>",
                    '<DefaultExperiment startTime="0" stepSize="0.003"/>\n\t<ModelVariables>')
     with pytest.raises(FmuError, match=r"step size 0.003 s does not divide the node period 0.01 s"):

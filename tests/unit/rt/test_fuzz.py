@@ -220,6 +220,7 @@ def test_plant_skips_nan_signals_without_stopping(plant_node):
         n._signals = orig
 
 
+@pytest.mark.subprocess
 def test_bad_cli_options_and_files(tmp_path):
     """Malformed profile / parameter files and bad CLI options: a clear message naming the file/option."""
     import subprocess

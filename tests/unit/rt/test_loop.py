@@ -359,6 +359,7 @@ def test_realtime_context_affinity_applied_refused_restored():
     assert os.sched_getaffinity(0) == before
 
 
+@pytest.mark.subprocess
 def test_realtime_context_sched_fifo_applied_or_refused():
     pol = os.sched_getscheduler(0)
     with realtime_context(priority=10, timer_slack_ns=1000, gc=None) as rep:
@@ -372,6 +373,7 @@ def test_realtime_context_sched_fifo_applied_or_refused():
     assert ("sched" in rep.applied) != ("sched" in rep.refused)
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop privileges in a child")
 def test_realtime_context_refusals_as_unprivileged_user():
     code = (
@@ -446,6 +448,7 @@ def test_process_priority_zero_changes_nothing():
     assert rep.sched_label() == "normal" and not rep.applied and not rep.refused
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop privileges in a child")
 def test_process_priority_refused_as_unprivileged_user():
     code = (
@@ -467,6 +470,7 @@ def test_process_priority_refused_as_unprivileged_user():
     assert out.stdout.startswith("True normal (SCHED_FIFO refused: EPERM"), out.stdout
 
 
+@pytest.mark.subprocess
 def test_node_clis_reject_a_bad_rt_priority():
     cwd = str(Path(__file__).resolve().parents[3])
     for argv in (["plant", "--bus", "virtual:x"], ["ctrl", "drive", "--bus", "virtual:x"],
@@ -476,6 +480,7 @@ def test_node_clis_reject_a_bad_rt_priority():
         assert out.returncode == 2 and "--rt-priority 100 outside 0..99" in out.stderr, (argv, out.stderr)
 
 
+@pytest.mark.subprocess
 def test_plant_cli_realtime_loop_knobs(tmp_path):
     """`beips plant --mode realtime --gc freeze --cpus 0 --rt-priority 10`: the loop runs with the garbage
     collector frozen and collecting in idle time, pinned, at SCHED_FIFO, and the summary says so."""
@@ -495,6 +500,7 @@ def test_plant_cli_realtime_loop_knobs(tmp_path):
     assert tm["sched"].startswith("SCHED_FIFO") if fifo_permitted() else tm["sched"].startswith("normal")
 
 
+@pytest.mark.subprocess
 def test_plant_cli_loop_knobs_rejected_in_lockstep():
     cwd = str(Path(__file__).resolve().parents[3])
     out = subprocess.run([sys.executable, "-m", "rt.cli", "plant", "--bus", "virtual:x", "--mode", "lockstep",

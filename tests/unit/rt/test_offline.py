@@ -323,6 +323,7 @@ def test_cli_summary_and_series(cli_lp1):
     assert "transit" in stdout and "summary.json" in stdout
 
 
+@pytest.mark.subprocess
 def test_cli_plot_writes_pngs(tmp_path, short_profile):
     out = tmp_path / "plot"
     r = _cli("--profile", str(short_profile), "--until", "60", "--out", str(out), "--plot", "--no-progress")
@@ -344,6 +345,7 @@ def test_cli_plot_writes_pngs(tmp_path, short_profile):
     (("--dof", "2"), "invalid choice"),
     (("--dt", "abc"), "invalid float"),
 ])
+@pytest.mark.subprocess
 def test_cli_bad_arguments(tmp_path, args, needle):
     r = _cli(*args, "--out", str(tmp_path / "o"), "--no-progress")
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
@@ -352,6 +354,7 @@ def test_cli_bad_arguments(tmp_path, args, needle):
     assert not (tmp_path / "o" / "summary.json").exists()
 
 
+@pytest.mark.subprocess
 def test_cli_malformed_profile(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("t_s,phase\n0,transit\n")

@@ -88,7 +88,7 @@ def test_zero_is_refused_where_it_means_nothing(capsys, path, opt):
     (["plant", "--profile", "/nonexistent/profile.csv"], "--profile"),
     (["run", "--record", "/proc/beips-no"], "--record"),
     (["plant", "--record", "/proc/beips-no"], "--record"),
-    (["sim", "--out", "/proc/beips-no"], "--out"),
+    (["sim", "--out", "/proc/beips-no"], "--record"),
     (["run", "--soc0", "1.5"], "--soc0"),
     (["run", "--external", "DRV9_CTRL"], "--external"),
     (["run", "--rt-priority", "100"], "--rt-priority"),

@@ -91,6 +91,7 @@ def test_the_plant_fmu_reproduces_the_offline_energies(plant_fmu, short_profile)
         assert got[f"{ph}_kWh"] == pytest.approx(want, rel=0.005), (ph, got, off["energy_kwh"])
 
 
+@pytest.mark.subprocess
 def test_export_refuses_bad_options(tmp_path):
     for args, says in ((["--out", str(tmp_path / "x.zip")], "ends in .fmu"), (["--profile", "LP9", "--out",
                        str(tmp_path / "x.fmu")], "LP9"), (["--soc0", "1.5", "--out", str(tmp_path / "x.fmu")], "--soc0")):

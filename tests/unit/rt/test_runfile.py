@@ -38,13 +38,14 @@ def test_the_files_options_paths_relative_to_it_and_the_command_line_wins(tmp_pa
     ("soc = 0.9\n", "unknown key 'soc' - did you mean 'soc0'?"),
     ("restart = 1\n", "restart is a flag: give true or false"),
     ("profile = [\"LP1\", \"LP2\"]\n", "profile takes one value, not a list"),
-    ("soc0 = \n", "not valid TOML"),
+    ("soc0 = \n", "TOML syntax error"),
 ])
 def test_a_bad_file_is_refused_naming_the_key(tmp_path, text, says):
     with pytest.raises(ConfigError, match=r"--config .*bench\.toml: .*" + re.escape(says)):
         _config(tmp_path, text)
 
 
+@pytest.mark.subprocess
 def test_bad_values_in_the_file_exit_2_with_one_line(tmp_path):
     f = tmp_path / "bench.toml"
     for text, says in (("soc0 = 1.5\n", "--soc0"), ("mode = \"fast\"\n", "invalid choice"),

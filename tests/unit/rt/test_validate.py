@@ -110,6 +110,7 @@ def test_figures_written(report):
         assert f"({name}.png)" in text
 
 
+@pytest.mark.subprocess
 def test_bad_option_exit_2(tmp_path):
     r = _cli("--bogus")
     assert r.returncode == 2 and "Traceback" not in r.stderr
