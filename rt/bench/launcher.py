@@ -33,30 +33,41 @@ EXAMPLE_ECUS = {"DRV1_CTRL": "examples/ecu_drive1.py", "CHG_CTRL": "examples/ecu
 PLANT_TAG = "PLANT"
 
 
-def bus_urls(bus: str | None) -> tuple[str, str]:
+def bus_urls(bus: str | None, local: str | None = None) -> tuple[str, str]:
     """(plant URL, others URL). Default: Zenoh on a free loopback port, the plant listening and publishing
-    under the source tag PLANT (see `controller_url`)."""
+    under the source tag PLANT (see `controller_url`); with `local` (a Unix socket path, `local_dir()`) the
+    plant is the hub of the local fast path there (rt/bus/zenoh/local.py), which `controller_url` joins."""
     if bus is None:
         port = free_port()
-        return (f"zenoh:bench?listen=tcp/127.0.0.1:{port}&tag={PLANT_TAG}",
+        hub = f"&local={local}" if local else ""
+        return (f"zenoh:bench?listen=tcp/127.0.0.1:{port}&tag={PLANT_TAG}{hub}",
                 f"zenoh:bench?connect=tcp/127.0.0.1:{port}")
     return bus, bus
 
 
+def local_dir() -> Path:
+    """A new private directory (mode 0700) for the local fast path's socket of one bench; the caller removes
+    it. A short path: a Unix socket's name has at most 107 bytes."""
+    import tempfile
+    return Path(tempfile.mkdtemp(prefix="beips-bus-"))
+
+
 def controller_url(node_url: str, node: str, *, private_bus: bool, external: tuple = (),
-                   mode: str | None = None, plant_dt_ms: float | None = None) -> str:
+                   mode: str | None = None, plant_dt_ms: float | None = None, local: str | None = None) -> str:
     """The bus URL of a built-in controller. On the launcher's private Zenoh bus (`private_bus`) each
     controller publishes under its node name and receives only from the plant process (tag PLANT: status
     frames, SimClock and, unless HELM is external, the helm commands), so it never pays the receive cost
     of the other controllers' commands and acknowledges (rt/bus/zenoh/bus.py, source tags). In lockstep a
     controller that steps less often than the plant (the charger: 100 ms vs 10 ms) reads the plant's lane
     of its period instead: the same frames, one Zenoh sample per step it acts on instead of one per plant
-    step (rt/bus/zenoh/bus.py, lanes; the plant opens them, rt/nodes/plant/node.py). A bus URL the user gave is used
-    as it is. `plant_dt_ms`: the plant step (default rt.timing.lockstep.DEFAULT_PLANT_DT_MS)."""
+    step (rt/bus/zenoh/bus.py, lanes; the plant opens them, rt/nodes/plant/node.py). With `local` (the
+    socket of the plant's local fast path) its frames with the plant go over that socket instead of Zenoh.
+    A bus URL the user gave is used as it is. `plant_dt_ms`: the plant step (default
+    rt.timing.lockstep.DEFAULT_PLANT_DT_MS)."""
     from rt.timing import lockstep
     if not private_bus:
         return node_url
-    url = f"{node_url}&tag={node}"
+    url = f"{node_url}&tag={node}" + (f"&local={local}" if local else "")
     if "HELM" in external:
         return url
     plant_dt_ms = lockstep.DEFAULT_PLANT_DT_MS if plant_dt_ms is None else plant_dt_ms
@@ -83,6 +94,7 @@ class Launcher:
         self._stop = False
         self._stopping = False
         self.died: list[str] = []
+        self.local: Path | None = None      # the private directory of the local fast path's socket
 
     def _on_signal(self, signum, frame):
         if self._stopping:     # a second Ctrl-C / SIGTERM while the nodes finish: tell them to hurry
@@ -94,7 +106,9 @@ class Launcher:
         if cfg.config_file:          # the record says how the run was configured
             import shutil
             shutil.copyfile(cfg.config_file, self.record / "run_config.toml")
-        plant_url, node_url = bus_urls(cfg.bus)
+        if cfg.bus is None and cfg.fast_path:
+            self.local = local_dir()           # the local fast path's socket (removed by `cleanup`)
+        plant_url, node_url = bus_urls(cfg.bus, str(self.local / "bus.sock") if self.local else None)
         self.plant_url, self.node_url = plant_url, node_url
         logs = self.record
         telemetry = cfg.telemetry
@@ -131,7 +145,8 @@ class Launcher:
             if spec.node in cfg.external:
                 continue
             url = controller_url(node_url, spec.node, private_bus=cfg.bus is None, external=tuple(cfg.external),
-                                 mode=cfg.mode, plant_dt_ms=plant.dt * 1000.0)
+                                 mode=cfg.mode, plant_dt_ms=plant.dt * 1000.0,
+                                 local=str(self.local / "bus.sock") if self.local else None)
             self.sup.start(spec.node, beips_argv(*cfg.ctrl_config(spec, url).to_argv()),
                            log_path=str(logs / f"{spec.node.lower()}.log"))
         self.write_pids()
@@ -231,6 +246,12 @@ class Launcher:
                       f"exits, allowing up to {optimize_budget_s(str(rrd)):.0f} s (Ctrl-C: skip, keeping the "
                       f"unoptimized file)")
 
+    def cleanup(self) -> None:
+        """Remove the local fast path's directory (its socket is the plant's, gone with it)."""
+        if self.local is not None:
+            import shutil
+            shutil.rmtree(self.local, ignore_errors=True)
+
     def _time_use(self) -> dict:
         """node -> where its time went (rt/timing/meter.py), from the statistics line each controller
         prints at exit into its log."""
@@ -299,8 +320,11 @@ def run(cfg: RunConfig, echo=print) -> int:
     la = Launcher(cfg, echo=echo)
     echo(f"[launcher] profile {cfg.profile}, {cfg.mode}, bus {cfg.bus or 'zenoh (loopback, private port)'}, "
          f"record {la.record}")
-    la.start()
-    rc = la.supervise()
+    try:
+        la.start()
+        rc = la.supervise()
+    finally:
+        la.cleanup()
     s = la.write_summary(rc)
     if s is not None and "energy_kwh" not in s:
         echo(f"[launcher] {s['exit']}; record: {la.record}/summary.json ({s['partial']})")

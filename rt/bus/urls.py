@@ -180,7 +180,7 @@ def _parse(url: str) -> BusSpec:
 
 # the options of a zenoh: URL: rt.bus.zenoh.bus.ZenohBus's keyword arguments (tests/unit/rt/test_busurl.py
 # checks the two agree), so that a typo (`accept_frm=`) is refused instead of silently doing nothing
-ZENOH_OPTIONS = ("connect", "listen", "mode", "rx_queue_size", "rx_mode", "timestamp", "express", "key_prefix",
+ZENOH_OPTIONS = ("connect", "listen", "local", "local_timeout", "mode", "rx_queue_size", "rx_mode", "timestamp", "express", "key_prefix",
                  "fd", "tag", "accept_from", "stream", "lane", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls",
                  "auth_user", "auth_password_file", "auth_dictionary_file", "receive_own_messages")
 

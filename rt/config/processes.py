@@ -370,6 +370,7 @@ class RunConfig:
     record: str | None = None
     until: float | None = None
     telemetry: bool = True
+    fast_path: bool = True            # the private bus's local fast path (rt/bus/zenoh/local.py)
     restart: bool = False
     ack_timeout: float = 30.0
     soc0: float = 1.0                 # initial state of charge, 0..1
@@ -399,6 +400,9 @@ class RunConfig:
         p.add_argument("--record", default=None, metavar="DIR",
                        help="record directory (default runs/<time>-<profile>)")
         p.add_argument("--no-telemetry", action="store_true", help="do not start the telemetry node")
+        p.add_argument("--no-fast-path", action="store_true",
+                       help="on the private bus, the built-in controllers exchange their frames with the plant "
+                            "over Zenoh instead of the local socket (the same frames, slower; docs/zenoh.md)")
         p.add_argument("--restart", action="store_true", help="restart a controller process that dies")
         p.add_argument("--ack-timeout", type=float, default=30.0,
                        help="lockstep: seconds to wait for an acknowledge once every controller has joined (default "
@@ -433,7 +437,8 @@ class RunConfig:
                 ("rate", "--rate"), ("until", "--until"), ("record", "--record"), ("ack_timeout", "--ack-timeout"),
                 ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"),
                 ("log_epoch", "--log-epoch"))
-    _FLAGS = (("telemetry", "--no-telemetry", False), ("restart", "--restart", True),
+    _FLAGS = (("telemetry", "--no-telemetry", False), ("fast_path", "--no-fast-path", False),
+              ("restart", "--restart", True),
               ("progress", "--no-progress", False), ("vessel_dynamics", "--vessel-dynamics", True))
 
     @classmethod

@@ -58,6 +58,9 @@ class ZenohBus(BusABC):
     :param auth_user: Zenoh user/password authentication: this session's user name
     :param auth_password_file: a file holding its password (never the password itself in a URL)
     :param auth_dictionary_file: ``user:password`` lines accepted from connecting peers
+    :param local: the local fast path (rt/bus/zenoh/local.py): a Unix socket path shared by the buses of one
+        host - the bus that listens is the hub, the others connect; frames between them use the socket
+    :param local_timeout: how long a connecting bus waits for the hub's socket (default 120 s)
     """
 
     def __init__(
@@ -85,6 +88,8 @@ class ZenohBus(BusABC):
         auth_user: str | None = None,
         auth_password_file: str | None = None,
         auth_dictionary_file: str | None = None,
+        local: str | None = None,
+        local_timeout: float = 120.0,
         **kwargs: Any,
     ) -> None:
         channel = "default" if channel is None else str(channel)
@@ -126,6 +131,12 @@ class ZenohBus(BusABC):
                         and not self.receive_own_messages else "callback")     # (the log stream: lossless FIFO)
         self._pending: collections.deque = collections.deque()   # channel mode: frames of the last sample
         self._waker: Waker | None = None
+        self._local = None                      # the local fast path (rt/bus/zenoh/local.py), if any
+        self._hub_tag = None                    # a local client: its hub's tag
+        self._zenoh_out = True                  # this bus's frames go on Zenoh too (local: only with subscribers)
+        if local:
+            self.stats.update(local_sent=0, local_received=0, local_dropped=0)
+            self.rx_mode = "callback"           # Zenoh's frames (other hosts, peers without `local`) queued
 
         sec = zsession.security({"tls_root_ca": tls_root_ca, "tls_cert": tls_cert, "tls_key": tls_key,
                                  "tls_mtls": tls_mtls or None, "auth_user": auth_user,
@@ -133,14 +144,35 @@ class ZenohBus(BusABC):
                                  "auth_dictionary_file": auth_dictionary_file})
         self._shared = zsession.open_session(mode, as_list(connect), as_list(listen), sec)
         try:
+            if local:
+                self._open_local(str(local), bool(listen), float(local_timeout))
             self._declare(express)
         except Exception:
+            if self._local is not None:
+                self._local.close()
             zsession.release_session(self._shared)
             raise
         self.channel_info = (f"zenoh channel {channel!r} ({self._shared.role}; "
                              f"connect={self._shared.connect}, listen={self._shared.listen})")
         zsession.track(self)
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    def _open_local(self, path: str, hub: bool, timeout: float) -> None:
+        """The local fast path: the hub (the bus that listens) or a client connected to it."""
+        from rt.bus.zenoh.local import LocalClient, LocalHub
+        if hub:
+            self._local = LocalHub(path, self.tag, self.stats)
+            return
+        self._local = c = LocalClient(path, tag=self.tag, accept_from=self.accept_from, lane=self.lane,
+                                      sender=self.sender_id, stats=self.stats, timeout=timeout)
+        self._zenoh_out = False             # a client's frames reach the hub only (docs/zenoh.md)
+        self._hub_tag = c.hub_tag           # the hub's frames come over the socket, never twice
+        if self.lane:                       # the hub's lane comes over the socket only
+            self._rx_keys = []
+        elif self.accept_from and c.hub_tag in self.accept_from:
+            rest = [a for a in self.accept_from if a != c.hub_tag]
+            self._rx_keys = list(channel_keys(self.key_prefix, self.channel, self.tag, rest or None,
+                                              self.stream, self.lane).receive) if rest else []
 
     def _declare(self, express: bool) -> None:
         """Declare the subscriber(s), the publisher and the liveliness token on the session."""
@@ -154,8 +186,15 @@ class ZenohBus(BusABC):
             self._waker = Waker(sess, self._rx_keys[0].replace("**", "_wake"), f"zenoh-{self.channel}-waker")
         else:
             self._subs = [sess.declare_subscriber(k, self._on_sample) for k in self._rx_keys]
+        # the local hub's frames reach the buses of its own process over the socket too: on Zenoh they go
+        # only to other processes (and only while one subscribes)
+        where = zenoh.Locality.REMOTE if self._local is not None else None
         self._pub = sess.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                           reliability=zenoh.Reliability.RELIABLE, express=bool(express))
+                                           reliability=zenoh.Reliability.RELIABLE, express=bool(express),
+                                           allowed_destination=where)
+        if self._local is not None and self._zenoh_out:     # the hub: on Zenoh only while someone subscribes
+            self._zenoh_out = bool(self._pub.matching_status.matching)
+            self._matching = self._pub.declare_matching_listener(self._on_matching)
         members = self._members_key
         self._live_sub = sess.liveliness().declare_subscriber(f"{members}/*", self._on_member, history=True)
         self._token = sess.liveliness().declare_token(f"{members}/{self.sender_id:016x}")
@@ -169,12 +208,22 @@ class ZenohBus(BusABC):
 
     def _on_sample(self, sample: "zenoh.Sample") -> None:
         """Callback mode: decode and queue (runs in zenoh-python's callback thread; never blocks)."""
-        for msg in self._rx.frames(sample.payload.to_bytes(), source_tag(str(sample.key_expr))):
+        queued = False
+        src = source_tag(str(sample.key_expr))
+        if self._local is not None and src is not None and src == self._hub_tag:
+            return                              # the hub's frames come over the local socket
+        for msg in self._rx.frames(sample.payload.to_bytes(), src):
             if self._rxq.qsize() >= self._rx_queue_size:
                 self.stats["overflow"] += 1
                 continue
             self.stats["received"] += 1
             self._rxq.put(msg)
+            queued = True
+        if queued and self._local is not None:
+            self._local.wake()
+
+    def _on_matching(self, status) -> None:
+        self._zenoh_out = bool(status.matching)
 
     def _on_member(self, sample: "zenoh.Sample") -> None:
         try:
@@ -192,6 +241,8 @@ class ZenohBus(BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if self._closed:
             raise CanOperationError("zenoh bus is shut down")
+        if self._local is not None:
+            return self._recv_local(timeout), self._rx.whitelist is not None
         if self.rx_mode == "channel":
             return self._recv_channel(timeout), self._rx.whitelist is not None
         try:
@@ -205,6 +256,48 @@ class ZenohBus(BusABC):
         # with an exact-ID whitelist the callback already dropped every other frame (BusABC would only
         # repeat the check per frame)
         return item, self._rx.whitelist is not None
+
+    def _recv_local(self, timeout: float | None) -> Message | None:
+        """The local fast path: frames of the socket(s), then those Zenoh queued (other peers), in order of
+        arrival per source; waits in one poll, which a Zenoh frame or a shutdown interrupts."""
+        pend = self._pending
+        if pend:
+            return pend.popleft()
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        local, rx, q = self._local, self._rx, self._rxq
+        while True:
+            while not q.empty():
+                item = q.get_nowait()
+                if item is _STOP:
+                    q.put(_STOP)
+                    raise CanOperationError("zenoh bus is shut down")
+                pend.append(item)
+            if pend:
+                return pend.popleft()
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                got = local.poll(1.0 if left is None else min(left, 1.0))   # Ctrl-C is seen within a second
+            except ConnectionResetError:
+                got = ()                         # the hub is gone: nothing more will come this way
+                self._local_gone()
+            if self._closed:
+                raise CanOperationError("zenoh bus is shut down")
+            for payload, src in got:
+                frames = rx.frames(payload, src)
+                self.stats["local_received"] += len(frames)
+                pend.extend(frames)
+            if pend:
+                return pend.popleft()
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    def _local_gone(self) -> None:
+        """The hub closed (its process ended): the client's receives wait out their timeouts from now on."""
+        loc = self._local
+        try:
+            loc.poller.unregister(loc.sock.fileno())
+        except (KeyError, ValueError, OSError):
+            pass
 
     def _recv_channel(self, timeout: float | None) -> Message | None:
         pend = self._pending
@@ -267,7 +360,11 @@ class ZenohBus(BusABC):
             except ValueError as exc:
                 raise CanOperationError(f"cannot send {m}: {exc}") from exc
             payload = b"".join(parts)
-            self._put(self._pub, payload)
+            if self._local is not None:
+                self._local.send(payload)
+                self.stats["local_sent"] += len(parts)
+            if self._zenoh_out:
+                self._put(self._pub, payload)
             self._seq = (seq + len(parts)) & 0xFFFFFFFF
             self.stats["sent"] += len(parts)
             for buf in self._lanes.values():
@@ -351,6 +448,8 @@ class ZenohBus(BusABC):
             buf = self._lanes.get(p)
             if buf is None:
                 raise ValueError(f"lane {period_ms} ms was not opened (open_lane)")
+            if self._local is not None and hasattr(self._local, "flush_lane"):
+                self._local.flush_lane(p)
             if not buf or self._closed:
                 return 0
             self._lanes[p] = []
@@ -401,10 +500,14 @@ class ZenohBus(BusABC):
         if waker is not None:
             waker.close()                       # its thread exits
             waker.wake()                        # a receiver blocked in recv() wakes and sees closed
+        loc = getattr(self, "_local", None)
+        if loc is not None:
+            loc.wake()                          # a receiver blocked in its poll wakes and sees closed
         entities = [("_token", getattr(self, "_token", None)), ("_live_sub", getattr(self, "_live_sub", None))]
         entities += [("_sub", o) for o in getattr(self, "_subs", ())]
         entities += [("_pub", getattr(self, "_pub", None)), ("_log_pub", getattr(self, "_log_pub", None))]
         entities += [("_lane_pub", o) for o in getattr(self, "_lane_pubs", {}).values()]
+        entities += [("_matching", getattr(self, "_matching", None))]
         for ent, obj in entities:
             if obj is not None:
                 try:
@@ -414,6 +517,8 @@ class ZenohBus(BusABC):
         zsession.untrack(self)
         zsession.release_session(self._shared)
         self._rxq.put(_STOP)
+        if loc is not None:
+            loc.close()
 
     @staticmethod
     def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:

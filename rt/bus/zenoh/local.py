@@ -5,8 +5,9 @@ liveliness, peers on other hosts or without `local`) stays on Zenoh. docs/zenoh.
 
 One bus is the hub (`LocalHub`, the bus that listens on Zenoh as well: the plant); the others are its clients
 (`LocalClient`: the controllers). A client announces itself with a hello packet (its tag, the tags it
-accepts frames from, its lane, its Zenoh sender id); the hub stamps every frame of that connection with the
-client's tag, sends its own frames to the clients that accept its tag (a lane client: in batches, at
+accepts frames from, its lane, its Zenoh sender id) and waits for the hub's (its tag), which the hub's
+accept thread answers at once, whatever the hub's own thread is doing; from then on the hub stamps every
+frame of that connection with the client's tag, sends its own frames to the clients that accept its tag (a lane client: in batches, at
 `flush_lane`), and never forwards a client's frames to another client. Packets are SOCK_SEQPACKET messages:
 a data packet is a wire payload (rt/bus/zenoh/wire.py, one or more frames), a hello packet starts with
 HELLO_MAGIC. A client that does not read (a stopped process) is sent to without blocking: what its socket
@@ -23,6 +24,7 @@ import json
 import os
 import select
 import socket
+import threading
 import time
 from collections import deque
 
@@ -150,15 +152,17 @@ class LocalHub(_Link):
         self.sock.bind(self.path)
         os.chmod(self.path, 0o600)
         self.sock.listen(64)
-        self.sock.setblocking(False)
-        self.poller.register(self.sock.fileno(), _POLL_IN)
-        self.peers: dict[int, _Peer] = {}
-        self.senders: set[int] = set()              # the Zenoh sender ids of the connected clients
+        self.peers: dict[int, _Peer] = {}           # replaced, never changed in place (read without a lock)
+        self.senders: frozenset = frozenset()        # the Zenoh sender ids of the connected clients
+        self._lock = threading.Lock()
+        self._new: list[_Peer] = []                  # joined by the accept thread, not yet polled
+        self._accepter = threading.Thread(target=self._accept_loop, name="zenoh-local-accept", daemon=True)
+        self._accepter.start()
 
     def send(self, payload: bytes) -> None:
         """The hub's own frames to every client that accepts its tag (lane clients: into their batch)."""
         for p in self.peers.values():
-            if not p.hello or (p.accept is not None and self.tag not in p.accept):
+            if p.accept is not None and self.tag not in p.accept:
                 continue
             if p.lane is not None:
                 p.buf.append(payload)
@@ -175,33 +179,67 @@ class LocalHub(_Link):
                 self._send(p, batch)
         return n
 
-    def lanes(self) -> set[int]:
-        return {p.lane for p in self.peers.values() if p.lane is not None}
-
     def poll(self, timeout: float | None) -> list[tuple[bytes, str | None]]:
         out: list[tuple[bytes, str | None]] = []
+        if self._new:
+            self._register_new()
         ms = None if timeout is None else max(0, int(timeout * 1000 + 0.999))
         for fd, ev in self.poller.poll(ms):
-            if fd == self.sock.fileno():
-                self._accept()
-            elif fd == self.wake_r.fileno():
+            if fd == self.wake_r.fileno():
                 self._drain_wake()
-            else:
-                peer = self.peers.get(fd)
-                if peer is not None:
-                    self._serve(fd, peer, ev, out)
+                if self._new:
+                    self._register_new()
+                continue
+            peer = self.peers.get(fd)
+            if peer is not None:
+                self._serve(fd, peer, ev, out)
         return out
 
-    def _accept(self) -> None:
-        while True:
+    # -- joining: the accept thread ----------------------------------------------------------------------
+    def _accept_loop(self) -> None:
+        while not self.closed:
             try:
                 s, _ = self.sock.accept()
-            except (BlockingIOError, InterruptedError):
-                return
-            s.setblocking(False)
-            self.peers[s.fileno()] = _Peer(s)
-            self.poller.register(s.fileno(), _POLL_IN)
+            except OSError:
+                if self.closed:
+                    return
+                time.sleep(0.05)
+                continue
+            try:
+                self._join(s)
+            except (OSError, ValueError, TypeError, KeyError, UnicodeDecodeError):
+                self.stats["malformed"] += 1
+                s.close()
 
+    def _join(self, s: socket.socket) -> None:
+        """Read the client's hello (within 5 s), answer with the hub's, and make it a peer."""
+        s.settimeout(5.0)
+        data = s.recv(MAX_PACKET)
+        if not data.startswith(HELLO_MAGIC):
+            raise ValueError("no hello")
+        h = json.loads(data[len(HELLO_MAGIC):].decode())
+        peer = _Peer(s)
+        peer.tag = h.get("tag")
+        acc = h.get("accept_from")
+        peer.accept = frozenset(acc) if acc else None
+        peer.lane = int(h["lane"]) if h.get("lane") else None
+        peer.sender = int(h.get("sender") or 0) or None
+        peer.hello = True
+        s.send(HELLO_MAGIC + json.dumps({"tag": self.tag}).encode())
+        s.setblocking(False)
+        with self._lock:
+            self.peers = {**self.peers, s.fileno(): peer}
+            self.senders = frozenset(p.sender for p in self.peers.values() if p.sender)
+            self._new.append(peer)
+        self.wake()
+
+    def _register_new(self) -> None:
+        with self._lock:
+            new, self._new = self._new, []
+        for p in new:
+            self.poller.register(p.sock.fileno(), _POLL_IN | (select.POLLOUT if p.backlog else 0))
+
+    # -- serving a client ----------------------------------------------------------------------------------
     def _serve(self, fd: int, peer: _Peer, ev: int, out: list) -> None:
         if ev & select.POLLOUT:
             self._flush_backlog(peer)
@@ -216,48 +254,36 @@ class LocalHub(_Link):
                 if not data:
                     self._drop(fd, peer)
                     return
-                if data.startswith(HELLO_MAGIC):
-                    self._hello(peer, data[len(HELLO_MAGIC):])
-                else:
+                if not data.startswith(HELLO_MAGIC):
                     out.append((data, peer.tag))
         elif ev & _POLL_ERR:
             self._drop(fd, peer)
-
-    def _hello(self, peer: _Peer, body: bytes) -> None:
-        try:
-            h = json.loads(body.decode())
-            peer.tag = h.get("tag")
-            acc = h.get("accept_from")
-            peer.accept = frozenset(acc) if acc else None
-            peer.lane = int(h["lane"]) if h.get("lane") else None
-            peer.sender = int(h.get("sender") or 0) or None
-        except (ValueError, TypeError, KeyError, UnicodeDecodeError):
-            self.stats["malformed"] += 1
-            return
-        peer.hello = True
-        if peer.sender:
-            self.senders.add(peer.sender)
-        self._send(peer, HELLO_MAGIC + json.dumps({"tag": self.tag}).encode())
 
     def _drop(self, fd: int, peer: _Peer) -> None:
         try:
             self.poller.unregister(fd)
         except (KeyError, ValueError):
             pass
+        with self._lock:
+            self.peers = {k: v for k, v in self.peers.items() if k != fd}
+            self.senders = frozenset(p.sender for p in self.peers.values() if p.sender)
         try:
             peer.sock.close()
         except OSError:
             pass
-        self.peers.pop(fd, None)
-        self.senders.discard(peer.sender)
 
     def close(self) -> None:
-        for fd, p in list(self.peers.items()):
-            self._drop(fd, p)
+        self.closed = True
+        try:
+            self.sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
         try:
             self.sock.close()
         except OSError:
             pass
+        for fd, p in list(self.peers.items()):
+            self._drop(fd, p)
         try:
             os.unlink(self.path)
         except OSError:
@@ -284,14 +310,23 @@ class LocalClient(_Link):
                 if time.monotonic() >= deadline:
                     raise ConnectionError(f"no local hub at {self.path} after {timeout:g} s ({exc.strerror})") from None
                 time.sleep(0.05)
+        hello = {"tag": tag, "accept_from": list(accept_from) if accept_from else None, "lane": lane,
+                 "sender": sender}
+        s.settimeout(max(1.0, deadline - time.monotonic()))
+        try:
+            s.send(HELLO_MAGIC + json.dumps(hello).encode())
+            reply = s.recv(MAX_PACKET)
+            if not reply.startswith(HELLO_MAGIC):
+                raise OSError("not a hub's hello")
+            self.hub_tag = json.loads(reply[len(HELLO_MAGIC):].decode()).get("tag")
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
+            s.close()
+            raise ConnectionError(f"the local hub at {self.path} did not answer ({exc})") from None
         s.setblocking(False)
         self.sock = s
         self.peer = _Peer(s)
         self.peer.hello = True
         self.poller.register(s.fileno(), _POLL_IN)
-        hello = {"tag": tag, "accept_from": list(accept_from) if accept_from else None, "lane": lane,
-                 "sender": sender}
-        self._send(self.peer, HELLO_MAGIC + json.dumps(hello).encode())
 
     def send(self, payload: bytes) -> None:
         self._send(self.peer, payload)
@@ -319,12 +354,6 @@ class LocalClient(_Link):
                 data = b""
             if not data:
                 raise ConnectionResetError(f"the local hub at {self.path} closed the connection")
-            if data.startswith(HELLO_MAGIC):
-                try:
-                    self.hub_tag = json.loads(data[len(HELLO_MAGIC):].decode()).get("tag")
-                except (ValueError, UnicodeDecodeError):
-                    self.stats["malformed"] += 1
-                continue
             out.append((data, self.hub_tag))
 
     def close(self) -> None:

@@ -1,0 +1,88 @@
+"""Lockstep as `beips run` runs it by default - normal priority, the local fast path between the plant and the
+built-in controllers - gives the same CAN log as the Zenoh path and as a rerun, and never stalls: beside CPU
+hogs at real-time priority it completes or ends with a named timeout within its own timeouts."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(record: Path, *extra: str, until: float = 5.0, timeout: float = 600.0) -> subprocess.CompletedProcess:
+    env = {**os.environ, "CI": "true"}
+    return subprocess.run([sys.executable, "-m", "rt.cli", "run", "--profile", "LP1", "--until", f"{until:g}",
+                           "--no-telemetry", "--no-progress", "--log-epoch", "0", "--record", str(record), *extra],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def _blf_frames(path: Path) -> list[tuple]:
+    with can.BLFReader(str(path)) as r:
+        return [(m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx) for m in r]
+
+
+def test_the_fast_path_gives_the_zenoh_paths_log_and_a_rerun_the_same(tmp_path):
+    """The local socket carries the same frames as Zenoh: the lockstep CAN logs of the two transport paths,
+    and of two runs on the fast path, are byte-identical (candump) and frame-identical (BLF: its header holds
+    the writer's clock)."""
+    runs = {}
+    for name, extra in (("fast", ()), ("again", ()), ("zenoh", ("--no-fast-path",))):
+        p = _run(tmp_path / name, *extra)
+        assert p.returncode == 0, p.stderr[-2000:]
+        runs[name] = tmp_path / name
+    logs = {n: (d / "can.log").read_bytes() for n, d in runs.items()}
+    assert len(logs["fast"].splitlines()) > 2000                # 5 s: every frame of 500 steps
+    assert logs["fast"] == logs["again"] == logs["zenoh"]
+    blf = {n: _blf_frames(d / "can.blf") for n, d in runs.items()}
+    assert blf["fast"] == blf["again"] == blf["zenoh"]
+    s = json.loads((runs["fast"] / "summary.json").read_text())
+    assert s["timing"]["sched"] == "normal"                      # lockstep: no real-time priority by default
+    assert set(s["timing"]["nodes"]) == {"PLANT", "CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL"}
+    for node, use in s["timing"]["nodes"].items():              # where the time goes: every kind, summed
+        kinds = use["kinds"]
+        assert abs(sum(k["share"] for k in kinds.values()) - 1.0) < 0.01, node
+        assert use["cpu_s_per_sim_min"] > 0
+
+
+HOG = ("import time\n"
+       "while True:\n"
+       "    t = time.perf_counter() + 0.08\n"
+       "    while time.perf_counter() < t:\n"
+       "        pass\n"
+       "    time.sleep(0.02)\n")
+
+
+@pytest.mark.skipif(shutil.which("chrt") is None, reason="needs chrt (util-linux)")
+def test_beside_real_time_hogs_the_bench_completes_or_names_who_it_waits_for(tmp_path):
+    """Two busy loops at SCHED_FIFO priority 10 (80 % duty cycle each, one per core: the machine stays
+    usable) beside a lockstep bench at normal priority: it advances at the CPU they leave - it completes,
+    or ends with a LockstepTimeout naming a node - and never stalls past its own timeouts."""
+    hogs = []
+    try:
+        for _ in range(2):
+            hogs.append(subprocess.Popen(["chrt", "-f", "10", sys.executable, "-c", HOG]))
+        time.sleep(0.5)
+        if any(h.poll() is not None for h in hogs):
+            pytest.skip("SCHED_FIFO is not permitted here (chrt refused)")
+        t0 = time.monotonic()
+        p = _run(tmp_path / "rec", "--ack-timeout", "60", until=2.0, timeout=900.0)
+        wall = time.monotonic() - t0
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    if p.returncode != 0:
+        assert "LockstepTimeout" in p.stderr or "did not" in p.stderr or "timeout" in p.stderr.lower(), \
+            p.stderr[-2000:]
+    else:
+        s = json.loads((tmp_path / "rec" / "summary.json").read_text())
+        assert s["exit"] == "completed" and s["timing"]["steps"] == 200
+    assert wall < 900.0
