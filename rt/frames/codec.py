@@ -40,7 +40,7 @@ from typing import Any, Callable
 
 import can
 
-from rt.frames import database, e2e
+from rt.frames import compiled, database, e2e
 from rt.frames.layout import MessageLayout, SignalLayout, build_message
 from rt.frames.results import CodecEvent, CodecStats, Decoded, zero_counts
 
@@ -75,6 +75,8 @@ class Codec:
             info = build_message(m, database.e2e_sync_count(self.db, m) if e2e_sync is None else e2e_sync)
             self._by_name[m.name] = info
             self._by_id[(m.frame_id, m.is_extended_frame)] = info
+        self._packs: dict[str, Any] = {}             # name -> compiled pack (rt/frames/compiled.py), on first use
+        self._unpacks: dict[str, Any] = {}
         self._tx_counter: dict[str, int] = {}
         self._rx_counter = e2e.AliveCounters()            # per (frame_id, channel)
         self._last_rx: dict[tuple[int, Any], float] = {}
@@ -148,7 +150,7 @@ class Codec:
         info = self._info(name)
         clamp = self.clamp if clamp is None else clamp
         if info.user_fields is not None and signals.keys() == info.user_set:
-            return self._encode_fast(info, signals, clamp, timestamp, channel)
+            return self._encode_compiled(info, signals, clamp, timestamp, channel)
         unknown = set(signals) - set(info.sigs)
         if unknown:
             raise ValueError(f"{name}: unknown signal(s) {sorted(unknown)}; signals are {list(info.sigs)}")
@@ -188,6 +190,29 @@ class Codec:
         self._sender_stats(info.sender)["tx"] += 1
         return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=bytes(data),
                            dlc=len(data), timestamp=timestamp, channel=channel)
+
+    def _encode_compiled(self, info: MessageLayout, signals: dict[str, Any], clamp: bool, timestamp: float,
+                         channel: Any) -> can.Message:
+        """encode() through the message's compiled packer (rt/frames/compiled.py); anything it does not take
+        goes through _encode_fast, which gives the same frame and its events."""
+        name = info.name
+        pack = self._packs.get(name)
+        if pack is None:
+            pack = self._packs[name] = compiled.packer(info)
+        c = e2e.next_counter(self._tx_counter.get(name, -1), info.counter_mod) if info.counter is not None else 0
+        try:
+            data = pack(signals, c)
+        except compiled.Slow:
+            return self._encode_fast(info, signals, clamp, timestamp, channel)
+        if info.counter is not None:
+            self._tx_counter[name] = c
+        if info.crc is not None:
+            b = info.crc_byte
+            data = data[:b] + bytes((e2e.frame_crc(data, b),)) + data[b + 1:]
+        self.stats.tx_frames += 1
+        self._msg_stats(name)["tx"] += 1
+        self._sender_stats(info.sender)["tx"] += 1
+        return frame(info.frame_id, info.extended, data, info.length, timestamp, channel)
 
     def _encode_fast(self, info: MessageLayout, signals: dict[str, Any], clamp: bool, timestamp: float,
                      channel: Any) -> can.Message:
@@ -316,7 +341,14 @@ class Codec:
                 counter = int(raw[info.counter])
             self._check_counter(info, key, counter, events, ch, ts)
         values: dict[str, float | int] = {}
-        if fast is not None:           # unpack, scale and range-check each signal in one pass
+        ok = False
+        if fast is not None:           # the compiled unpacker (rt/frames/compiled.py): every value in range?
+            unpack = self._unpacks.get(info.name)
+            if unpack is None:
+                unpack = self._unpacks[info.name] = compiled.unpacker(info)
+            values, ok = unpack(x)
+        if fast is not None and not ok:   # unpack, scale and range-check each signal: the events
+            values = {}
             for sname, start, mask, sign, s in fast:
                 r = (x >> start) & mask
                 if sign and r & sign:
@@ -325,7 +357,7 @@ class Codec:
                 if r < s.raw_lo or r > s.raw_hi:
                     self._out_of_range(info, s, v, events, ch, ts)
                 values[sname] = v
-        else:                          # cantools' raw values (float, big-endian or multiplexed signals)
+        elif fast is None:             # cantools' raw values (float, big-endian or multiplexed signals)
             for sname, r in raw.items():
                 s = info.sigs[sname]
                 if s.is_float:
@@ -399,3 +431,20 @@ class Codec:
         self._timed_out.clear()
         if stats:
             self.stats = CodecStats()
+
+
+_new_message = can.Message.__new__
+
+
+def frame(aid: int, extended: bool, data: bytes, dlc: int, timestamp: float, channel: Any) -> can.Message:
+    """A classic data frame the codec built (checked: its layout), without Message's argument checks."""
+    m = _new_message(can.Message)
+    m.timestamp = timestamp
+    m.arbitration_id = aid
+    m.is_extended_id = extended
+    m.is_remote_frame = m.is_error_frame = m.is_fd = m.bitrate_switch = m.error_state_indicator = False
+    m.dlc = dlc
+    m.data = bytearray(data)
+    m.channel = channel
+    m.is_rx = True
+    return m

@@ -52,7 +52,12 @@ def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
 
 def frame_crc(data: bytes | bytearray, crc_byte: int) -> int:
     """The CRC a frame's byte `crc_byte` must hold: over every other payload byte, in order."""
-    return crc8_sae_j1850(bytes(data[:crc_byte]) + bytes(data[crc_byte + 1:]))
+    crc = CRC8_INIT
+    table = _CRC8_TABLE
+    for i, b in enumerate(data):
+        if i != crc_byte:
+            crc = table[crc ^ b]
+    return crc ^ CRC8_XOROUT
 
 
 def crc_byte(message: Any, signal: Any) -> int:

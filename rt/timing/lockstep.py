@@ -79,6 +79,15 @@ def _cycle_ms(msg) -> float | None:
 def controller_period_ms(node: str, db=None) -> int:
     """Step period of a controller node in ms: the DBC cycle time of its command message (the shortest,
     if it sends several). Conv_Cmd 10, Chg_Cmd 100, Drv1_Cmd/Drv2_Cmd 10."""
+    return _period_ms(node) if db is None else _period_of(node, db)
+
+
+@functools.lru_cache(maxsize=64)
+def _period_ms(node: str) -> int:
+    return _period_of(node, None)
+
+
+def _period_of(node: str, db) -> int:
     if db is None:
         cmds = COMMAND_MESSAGES.get(node)
         db = _DB
@@ -185,7 +194,13 @@ def messages_due(step_index: int, dt_ms: float = DEFAULT_PLANT_DT_MS,
 def nodes_due(step_index: int, dt_ms: float = DEFAULT_PLANT_DT_MS,
               nodes: Iterable[str] = CONTROLLER_NODES) -> list[str]:
     """The controller nodes (of `nodes`) due at plant step k, in the given order."""
-    return [n for n in nodes if due(step_index, dt_ms, controller_period_ms(n))]
+    t = _us(step_index * dt_ms)
+    return [n for n, p in _periods_us(tuple(nodes)) if t % p == 0]
+
+
+@functools.lru_cache(maxsize=32)
+def _periods_us(nodes: tuple[str, ...]) -> tuple[tuple[str, int], ...]:
+    return tuple((n, _us(controller_period_ms(n))) for n in nodes)
 
 
 # ---------------------------------------------------------------------------------------------------

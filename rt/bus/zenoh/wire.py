@@ -31,6 +31,26 @@ class SourcedMessage(Message):
         super().__init__(*args, **kwargs)
         self.source = source
 
+    @classmethod
+    def received(cls, ts: float, aid: int, flags: int, dlc: int, data: bytes) -> "SourcedMessage":
+        """A frame decoded from the wire, built without Message's argument checks (the wire format was
+        checked): the receive path's hot loop."""
+        m = cls.__new__(cls)
+        m.timestamp = ts
+        m.arbitration_id = aid
+        m.is_extended_id = bool(flags & F_EXT)
+        m.is_remote_frame = bool(flags & F_RTR)
+        m.is_error_frame = bool(flags & F_ERR)
+        m.is_fd = bool(flags & F_FD)
+        m.bitrate_switch = bool(flags & F_BRS)
+        m.error_state_indicator = bool(flags & F_ESI)
+        m.dlc = dlc
+        m.data = bytearray(data)
+        m.channel = None
+        m.is_rx = True
+        m.source = None
+        return m
+
 
 class MalformedFrame(ValueError):
     """A Zenoh payload that is not a version-1 CAN frame."""
@@ -101,11 +121,4 @@ def decode_frame(payload: bytes) -> tuple[int, int, float, Message]:
         raise MalformedFrame(f"arbitration id 0x{aid:X} out of range")
     if ts != ts:  # NaN
         raise MalformedFrame("NaN timestamp")
-    msg = SourcedMessage(
-        timestamp=ts, arbitration_id=aid, is_extended_id=bool(flags & F_EXT),
-        is_remote_frame=bool(flags & F_RTR), is_error_frame=bool(flags & F_ERR),
-        is_fd=bool(flags & F_FD), bitrate_switch=bool(flags & F_BRS),
-        error_state_indicator=bool(flags & F_ESI), dlc=dlc, data=payload[HEADER.size:],
-        check=False,
-    )
-    return sender, seq, ts, msg
+    return sender, seq, ts, SourcedMessage.received(ts, aid, flags, dlc, payload[HEADER.size:])

@@ -209,7 +209,7 @@ class ControllerNode:
         fault = bool(invalid)
         if ack:
             self._last_ack = self.codec.encode(self.ack_message, {
-                "StepIndex": int(step_index) & 0xFFFFFFFF, "Fault": "FAULT" if fault else "OK",
+                "StepIndex": int(step_index) & 0xFFFFFFFF, "Fault": int(fault),        # 1 FAULT, 0 OK
                 "Overrun": int(bool(overrun))})
             frames.append(self._last_ack)
             st.acks += 1

@@ -456,3 +456,33 @@ def test_encode_fast_path_keeps_labels_clamping_and_errors(codec, rec):
         codec.encode("Drv1_Cmd", {**DRV, "IqRef": float("nan")})
     with pytest.raises(ValueError, match="outside"):
         codec.encode("Drv1_Cmd", {**DRV, "IqRef": 1e9})
+
+
+def test_the_compiled_pack_and_unpack_give_the_general_paths_bits_and_values():
+    """rt/frames/compiled.py: for every message of both DBC files, random in-range signal values packed by the
+    compiled function and by the general loop give the same frame, and the compiled unpacker the same values
+    as the loop (the expressions of the layout, written out)."""
+    import random
+    from rt.frames import compiled
+    rng = random.Random(7)
+    a, b = Codec(), Codec()
+    for info in a._by_name.values():                       # noqa: SLF001 - the codec's layouts
+        if info.user_fields is None:
+            continue
+        for _ in range(20):
+            sig = {}
+            for name, _, _, _, s in info.user_fields:
+                r = rng.randint(int(s.raw_lo), int(s.raw_hi))
+                sig[name] = r if s.integral else r * s.scale + s.offset
+            fa = a._encode_compiled(info, sig, False, 0.0, None)    # noqa: SLF001
+            fb = b._encode_fast(info, sig, False, 0.0, None)        # noqa: SLF001
+            assert bytes(fa.data) == bytes(fb.data), info.name
+            x = int.from_bytes(bytes(fa.data), "little")
+            values, ok = compiled.unpacker(info)(x)
+            loop = {}
+            for name, start, mask, sign, s in info.all_fields:
+                r = (x >> start) & mask
+                if sign and r & sign:
+                    r -= mask + 1
+                loop[name] = r if s.integral else r * s.scale + s.offset
+            assert ok and values == loop, info.name
