@@ -249,21 +249,53 @@ class Battery:
 
     # ---- dynamics ------------------------------------------------------------------------------
     def step(self, dt: float, inp: BatteryIn) -> BatteryOut:
+        """One step with the current held over it: Coulomb counting of the SOC (kept in [0, 1]), the RC
+        branches advanced exactly, the energies integrated exactly, the outputs at the end of the step."""
         closed = bool(inp.contactor_cmd)
         i = float(inp.current) if closed else 0.0
+        soc0, soc1, dsoc, clamp = self._coulomb(dt, i)
+        r0, r1, c1, r2, c2 = self.rc_params(soc0 + 0.5 * dsoc)   # frozen at mid-step
+        v1n, v2n, ocv1 = self._advance(dt, i, soc1, r0, r1, c1, r2, c2)
+        if clamp:
+            self.q_clamp += clamp
+            self.e_clamp += clamp * ocv1                   # held OCV at the limit
+        self.soc = soc1
+        self.v1 = v1n
+        self.v2 = v2n
+        self._ocv_now = ocv1
+        self.current = i
+        self.contactor_closed = closed
+        # End-of-step outputs
+        r0e, r1e, _, r2e, _ = self.rc_params(soc1)
+        e_rel = ocv1 - v1n - v2n
+        v_term = e_rel - i * r0e
+        i_dis, i_chg = self._limits(soc1, e_rel, r0e)
+        return BatteryOut(
+            v_term, ocv1, i, soc1,
+            i * i * r0e + v1n * v1n / r1e + v2n * v2n / r2e,
+            v_term * i, i_dis, i_chg, self.v_min, self.v_max, closed, self.temp_c,
+            v1n, v2n, self.e_out, self.e_ocv, self.e_loss, self.e_rc, self.q_out,
+            self.soc_clamps, self.q_clamp, self.e_clamp, r0e,
+        )
+
+    def _coulomb(self, dt: float, i: float) -> tuple[float, float, float, float]:
+        """(soc0, soc1, dsoc, clamp): Coulomb counting, refusing to leave [0, 1] (module docstring); clamp
+        is the charge [C] that does not move the SOC (+ = discharge)."""
         soc0 = self.soc
-        dsoc = -i * dt / self.capacity_As                  # Coulomb counting
+        dsoc = -i * dt / self.capacity_As
         soc1 = soc0 + dsoc
         clamp = 0.0
-        if soc1 > 1.0 or soc1 < 0.0:                       # refuse to leave [0, 1] (module docstring)
+        if soc1 > 1.0 or soc1 < 0.0:
             lim = 1.0 if soc1 > 1.0 else 0.0
-            clamp = (lim - soc1) * self.capacity_As        # C, charge that does not move the SOC (+ = discharge)
+            clamp = (lim - soc1) * self.capacity_As
             soc1 = lim
             dsoc = soc1 - soc0
             self.soc_clamps += 1
-        r0, r1, c1, r2, c2 = self.rc_params(soc0 + 0.5 * dsoc)   # frozen at mid-step
+        return soc0, soc1, dsoc, clamp
 
-        # Exact RC update for constant i over dt: v(t) = v_inf + (v0 - v_inf) exp(-t/tau)
+    def _advance(self, dt: float, i: float, soc1: float, r0, r1, c1, r2, c2) -> tuple[float, float, float]:
+        """The RC branch voltages after dt for constant i (exact: v(t) = v_inf + (v0 - v_inf) exp(-t/tau)),
+        the energies over the step from the exact step integrals of v_k and v_k^2; (v1, v2, OCV at soc1)."""
         v1, v2 = self.v1, self.v2
         tau1 = r1 * c1
         tau2 = r2 * c2
@@ -275,8 +307,6 @@ class Battery:
         d2 = v2 - vi2
         v1n = vi1 + d1 * a1
         v2n = vi2 + d2 * a2
-
-        # Exact step integrals of v_k and v_k^2
         b1 = tau1 * (1.0 - a1)
         b2 = tau2 * (1.0 - a2)
         int_v1 = vi1 * dt + d1 * b1
@@ -291,26 +321,4 @@ class Battery:
         self.e_out += i * (int_ocv - i * r0 * dt - int_v1 - int_v2)
         self.e_rc += 0.5 * (c1 * (v1n * v1n - v1 * v1) + c2 * (v2n * v2n - v2 * v2))
         self.q_out += i * dt
-        if clamp:
-            self.q_clamp += clamp
-            self.e_clamp += clamp * ocv1                   # held OCV at the limit
-
-        self.soc = soc1
-        self.v1 = v1n
-        self.v2 = v2n
-        self._ocv_now = ocv1
-        self.current = i
-        self.contactor_closed = closed
-
-        # End-of-step outputs
-        r0e, r1e, _, r2e, _ = self.rc_params(soc1)
-        e_rel = ocv1 - v1n - v2n
-        v_term = e_rel - i * r0e
-        i_dis, i_chg = self._limits(soc1, e_rel, r0e)
-        return BatteryOut(
-            v_term, ocv1, i, soc1,
-            i * i * r0e + v1n * v1n / r1e + v2n * v2n / r2e,
-            v_term * i, i_dis, i_chg, self.v_min, self.v_max, closed, self.temp_c,
-            v1n, v2n, self.e_out, self.e_ocv, self.e_loss, self.e_rc, self.q_out,
-            self.soc_clamps, self.q_clamp, self.e_clamp, r0e,
-        )
+        return v1n, v2n, ocv1

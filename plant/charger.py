@@ -109,44 +109,21 @@ class ShoreCharger:
         return self.i_max
 
     def step(self, dt: float, inp: ChargerIn) -> ChargerOut:
+        """The contactors (closing after t_close, opening on a withdrawn request, a lost shore or a fault),
+        then the output current: the reference plus the load, within the rating and the voltage limit,
+        through the first-order lag."""
         connected = bool(inp.shore_connected)
         req = bool(inp.contactor_req)
         v = float(inp.v_batt)
-        if not req:
-            self.fault = False                     # a fault is cleared by withdrawing the request
-        if not connected or not req or self.fault:
-            self.closed = False
-            self.t_req = 0.0
-        elif not self.closed:
-            self.t_req += dt
-            if self.t_req >= self.t_close - 1e-12:
-                self.closed = True
-
+        self._contactors(dt, connected, req)
         i_lim = self.current_limit(v)
-        limited = False
         v_lim = inp.v_limit if inp.v_limit < self.v_max else self.v_max
+        if self.closed and v > v_lim + self.v_trip_margin:
+            self.fault = True
+            self.closed = False
+        limited = False
         if self.closed:
-            if v > v_lim + self.v_trip_margin:
-                self.fault = True
-                self.closed = False
-        if self.closed:
-            i_cmd = inp.i_ref + inp.i_load
-            if i_cmd > i_lim:
-                i_cmd = i_lim
-                limited = True
-            elif i_cmd < 0.0:
-                i_cmd = 0.0
-            if dt != self._dt:
-                self._dt = dt
-                self._a = math.exp(-dt / self.tau_i)
-            self.i_out = i_cmd + (self.i_out - i_cmd) * self._a
-            if self.i_out > i_lim:                 # the rating is a hard limit on the output too
-                self.i_out = i_lim
-            if inp.r_th > 0.0:                     # output voltage limit (inner loop, see the docstring)
-                i_v = inp.i_load + (v_lim - inp.v_th) / inp.r_th
-                if self.i_out > i_v:
-                    self.i_out = i_v if i_v > 0.0 else 0.0
-                    limited = True
+            limited = self._output(dt, inp, i_lim, v_lim, v)
             v_out = v
         else:
             self.i_out = 0.0
@@ -157,15 +134,47 @@ class ShoreCharger:
         i_avail = i_lim - inp.i_load if connected and not self.fault else 0.0
         if i_avail < 0.0:
             i_avail = 0.0
-        if self.fault:
-            mode = MODE_FAULT
-        elif not connected:
-            mode = MODE_OFF
-        elif self.closed:
-            mode = MODE_ACTIVE
-        elif req:
-            mode = MODE_CLOSING
-        else:
-            mode = MODE_STANDBY
         return ChargerOut(self.i_out, v_out, p_out, i_avail, self.closed, connected, self.fault,
-                          limited, mode, self.energy, power_limited)
+                          limited, self._mode(connected, req), self.energy, power_limited)
+
+    def _contactors(self, dt: float, connected: bool, req: bool) -> None:
+        if not req:
+            self.fault = False                     # a fault is cleared by withdrawing the request
+        if not connected or not req or self.fault:
+            self.closed = False
+            self.t_req = 0.0
+        elif not self.closed:
+            self.t_req += dt
+            if self.t_req >= self.t_close - 1e-12:
+                self.closed = True
+
+    def _output(self, dt: float, inp: ChargerIn, i_lim: float, v_lim: float, v: float) -> bool:
+        """The output current with the contactors closed; True if a limit bound it."""
+        limited = False
+        i_cmd = inp.i_ref + inp.i_load
+        if i_cmd > i_lim:
+            i_cmd = i_lim
+            limited = True
+        elif i_cmd < 0.0:
+            i_cmd = 0.0
+        if dt != self._dt:
+            self._dt = dt
+            self._a = math.exp(-dt / self.tau_i)
+        self.i_out = i_cmd + (self.i_out - i_cmd) * self._a
+        if self.i_out > i_lim:                 # the rating is a hard limit on the output too
+            self.i_out = i_lim
+        if inp.r_th > 0.0:                     # output voltage limit (inner loop, see the docstring)
+            i_v = inp.i_load + (v_lim - inp.v_th) / inp.r_th
+            if self.i_out > i_v:
+                self.i_out = i_v if i_v > 0.0 else 0.0
+                limited = True
+        return limited
+
+    def _mode(self, connected: bool, req: bool) -> int:
+        if self.fault:
+            return MODE_FAULT
+        if not connected:
+            return MODE_OFF
+        if self.closed:
+            return MODE_ACTIVE
+        return MODE_CLOSING if req else MODE_STANDBY

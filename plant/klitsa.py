@@ -165,12 +165,25 @@ class KlitsaPlant:
             d.prepare(dt)
 
     def step(self, dt: float, inp: PlantIn) -> PlantOut:
+        """One step in the order of the module docstring, each component advanced once with the previous
+        step's coupling variables; the latched protection trips of the previous step act on this one."""
         prev = self.out
-        e = self.energy
         v_bus = self.grid.v_bus
+        pr = self.protection.out
+        douts = self._step_drives(dt, inp, v_bus, pr)                  # 1.
+        io = self._step_islanding(dt, inp, v_bus)                      # 2.
+        go = self._step_grid(dt, inp, douts, io, prev, pr)             # 3.
+        co, bo = self._step_battery_node(dt, inp, go, prev, pr)        # 4., 5.
+        so = self._step_ship(dt, inp, douts)                           # 6.
+        po = self._step_protection(dt, inp, bo, go, co, so)            # 7.
+        self.t += dt
+        out = self.out = PlantOut(self.t, bo, co, go, (douts[0], douts[1]), io, so, self.energy, inp.hotel_ac_w, po)
+        return out
+
+    def _step_drives(self, dt: float, inp: PlantIn, v_bus: float, pr) -> list:
+        """1. The drives: machine currents with the bus voltage and shaft speed at the start of the step."""
+        e = self.energy
         omega = self.ship.out.motor_speed_rad_s
-        pr = self.protection.out          # latched trips of the previous step act on this step
-        # 1. drives
         douts = []
         for k in (0, 1):
             di = self._din[k]
@@ -185,19 +198,25 @@ class KlitsaPlant:
             e.motor_shaft[k] += d.p_mech * dt
             e.drive_loss[k] += (d.p_copper + d.p_iron + d.p_inverter) * dt
             e.drive_stored[k] += d.p_stored * dt
-        # 2. hotel through the islanding converter
+        return douts
+
+    def _step_islanding(self, dt: float, inp: PlantIn, v_bus: float) -> IslandingOut:
+        """2. The hotel load through the islanding converter."""
         ii = self._iin
         ii.p_ac = inp.hotel_ac_w
         ii.v_bus = v_bus
         io = self.islanding.step(dt, ii)
-        e.hotel_ac += max(inp.hotel_ac_w, 0.0) * dt
-        e.islanding_loss += io.p_loss * dt
-        # 3. DC grid
+        self.energy.hotel_ac += max(inp.hotel_ac_w, 0.0) * dt
+        self.energy.islanding_loss += io.p_loss * dt
+        return io
+
+    def _step_grid(self, dt: float, inp: PlantIn, douts, io, prev: PlantOut, pr) -> DCGridOut:
+        """3. The DC grid: the converters and the bus capacitor, with the battery voltage at the start."""
+        e = self.energy
         gi = self._gin
         gi.enable = inp.conv_enable
-        trip = pr.conv_trip
         # converter i+1's injected fault (DCGrid: missing entries healthy); a protection trip stops them all
-        gi.fault = (True,) * self.grid.n if trip else inp.conv_fault
+        gi.fault = (True,) * self.grid.n if pr.conv_trip else inp.conv_fault
         gi.v_set = inp.v_set
         gi.p_drive1, gi.p_drive2 = douts[0].p_dc, douts[1].p_dc
         gi.p_hotel_dc = io.p_dc
@@ -209,7 +228,12 @@ class KlitsaPlant:
         e.bus_stored += go.dW
         e.bus_unserved += go.p_unserved * dt
         e.bus_chopper += go.p_chopper * dt
-        # 4. charger at the battery node
+        return go
+
+    def _step_battery_node(self, dt: float, inp: PlantIn, go: DCGridOut, prev: PlantOut, pr):
+        """4. The shore charger into the battery node (it carries the load while connected), 5. the battery
+        with the net current. The node: battery + charger deliver exactly what the converters draw."""
+        e = self.energy
         ci = self._cin
         ci.shore_connected = bool(inp.shore_connected)
         ci.contactor_req = bool(inp.charger_contactor_req) and not pr.charger_trip
@@ -221,17 +245,19 @@ class KlitsaPlant:
         ci.v_th = pb.v_oc - pb.v1 - pb.v2
         ci.r_th = pb.r0 if pb.contactor_closed else 0.0
         co = self.charger.step(dt, ci)
-        # 5. battery
         bi = self._bin
         bi.current = go.i_batt_side - co.i_out
         bi.contactor_cmd = bool(inp.battery_contactor) and not pr.battery_trip
-        e0_out, e0_loss = prev.battery.energy_out_J, prev.battery.energy_loss_J
+        e0_out, e0_loss = pb.energy_out_J, pb.energy_loss_J
         bo = self.battery.step(dt, bi)
         e.battery_out += bo.energy_out_J - e0_out
         e.battery_loss += bo.energy_loss_J - e0_loss
-        # the node: battery + charger deliver exactly what the converters draw (same v_term)
         e.charger_out += co.i_out * bo.v_term * dt
-        # 6. ship
+        return co, bo
+
+    def _step_ship(self, dt: float, inp: PlantIn, douts) -> ShipOut:
+        """6. The ship: thrusters, drivetrains and hull with the motor torques (a stuck azimuth servo holds
+        the angle it had when it stuck)."""
         si = self._sin
         si.motor_torque = (douts[0].torque, douts[1].torque)
         az = inp.azimuth_ref_deg
@@ -251,18 +277,17 @@ class KlitsaPlant:
         si.clutch = inp.clutch
         si.prescribed_speed = inp.prescribed_speed
         si.berth = inp.berth
-        so = self.ship.step(dt, si)
-        # 7. protections (plant/protection.py), acting from the next step on
+        return self.ship.step(dt, si)
+
+    def _step_protection(self, dt: float, inp: PlantIn, bo, go, co, so) -> ProtectionOut:
+        """7. The physical protections (plant/protection.py), acting from the next step on."""
         pi = self._pin
         pi.v_batt, pi.i_batt, pi.batt_closed, pi.soc = bo.v_term, bo.current, bo.contactor_closed, bo.soc
         pi.v_bus = go.v_bus
         pi.speed_rpm = so.motor_speed_rpm
         pi.i_charger = co.i_out
         pi.charger_req = bool(inp.charger_contactor_req)
-        po = self.protection.step(dt, pi)
-        self.t += dt
-        out = self.out = PlantOut(self.t, bo, co, go, (douts[0], douts[1]), io, so, e, inp.hotel_ac_w, po)
-        return out
+        return self.protection.step(dt, pi)
 
     def energy_residual(self) -> tuple[float, float]:
         """(residual J, reference J) of the electrical energy balance of the whole plant:

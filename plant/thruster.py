@@ -100,20 +100,21 @@ class ThrusterMap:
     """The KT/KQ surfaces (shared by both thrusters). Built once from [thruster] parameters."""
 
     def __init__(self, pt):
-        pd = float(pt.pitch_ratio)
+        """The surfaces on the J x alpha grid from [thruster]: the 0 deg column from the Ka4-70 polynomials
+        (blended into Table 5's low-J row if asked), 30..150 deg from Table 5, 180 deg from the vague
+        four-quadrant fit, mirrored to 360 deg; and their Carlton form on the beta grid for the step."""
+        self.pitch_ratio = pd = float(pt.pitch_ratio)
         j5 = [float(x) for x in pt.table5_J]
         a5 = [float(x) for x in pt.table5_alpha_deg]
         if [round(a) for a in a5] != [30, 60, 90, 120, 150]:
             raise ValueError("[thruster] table5_alpha_deg must be 30, 60, 90, 120, 150")
-        kt5 = self._fill(j5, pt.table5_KT)
-        kq5 = self._fill(j5, pt.table5_KQ)
-        self.pitch_ratio = pd
+        kt5, kq5 = self._fill(j5, pt.table5_KT), self._fill(j5, pt.table5_KQ)
         src = str(pt.get("low_j_source", "polynomial"))
         if src not in LOW_J_SOURCES:      # a user's file is checked before (rt/base/params.py)
             raise ValueError(f"[thruster] low_j_source '{src}' unknown; choose one of {', '.join(LOW_J_SOURCES)}")
         self.low_j_source = src
-        jb = float(pt.get("low_j_blend_J", 0.58))
-        low = {"kt": kt5[0][0], "kq": kq5[0][0]}          # Table 5, J = 0.163, 30 deg
+        self._pd, self._j5, self._jb = pd, j5, float(pt.get("low_j_blend_J", 0.58))
+        self._low = {"kt": kt5[0][0], "kq": kq5[0][0]}          # Table 5, J = 0.163, 30 deg
         jc = float(pt.J_car)
         dj = float(pt.lookup_dJ)
         jmax = j5[-1]
@@ -121,52 +122,52 @@ class ThrusterMap:
         nodes.update(j5)
         nodes.add(jc)
         if src == "table5":
-            nodes.add(jb)
+            nodes.add(self._jb)
         js = sorted(x for x in nodes if 0.0 <= x <= jmax)
         self.J_nodes = js
+        self.kt0 = self._col0(0.0, pt.kt_poly, "kt")
+        self.kq0 = self._col0(0.0, pt.kq_poly, "kq")
+        self.KT = self._columns(js, pt.kt_poly, "kt", kt5, pt.kt180_vague, self.kt0, jc)
+        self.KQ = self._columns(js, pt.kq_poly, "kq", kq5, pt.kq180_vague, self.kq0, jc)
+        self._carlton(js)
 
-        def col0(j, poly, key=None):
-            kp = max(_poly(poly, pd, j), 0.0)
-            if src == "polynomial" or key is None or j >= jb:
-                return kp
-            k_lo = low[key]
+    def _col0(self, j: float, poly, key: str | None = None) -> float:
+        """The 0 deg column at J: the polynomial, or below low_j_blend_J the blend into Table 5's low row."""
+        kp = max(_poly(poly, self._pd, j), 0.0)
+        j5, jb = self._j5, self._jb
+        if self.low_j_source == "polynomial" or key is None or j >= jb:
+            return kp
+        k_lo = self._low[key]
+        if j <= j5[0]:
+            return k_lo
+        k_b = max(_poly(poly, self._pd, jb), 0.0)
+        return k_lo + (k_b - k_lo) * (j - j5[0]) / (jb - j5[0])
+
+    def _columns(self, js, poly, key, k5, vague180, k0, jc) -> list[list[float]]:
+        """[alpha index][J node] of one surface: 0 deg, 30..150 deg (Table 5; no inflow: the bollard value
+        linear up to the first CFD row), 180 deg, then the mirror K(360 - alpha) = K(alpha)."""
+        j5 = self._j5
+
+        def col5(j, c):
             if j <= j5[0]:
-                return k_lo
-            k_b = max(_poly(poly, pd, jb), 0.0)
-            return k_lo + (k_b - k_lo) * (j - j5[0]) / (jb - j5[0])
-
-        self.kt0 = col0(0.0, pt.kt_poly, "kt")
-        self.kq0 = col0(0.0, pt.kq_poly, "kq")
-
-        def col5(j, k5, c, k0):
-            if j <= j5[0]:                       # no inflow -> bollard value, linear up to the first CFD row
                 return k0 + (k5[0][c] - k0) * j / j5[0]
             return _interp(j5, [row[c] for row in k5], j)
 
-        def col180(j, par, k0):
-            kc, a, b = (float(x) for x in par)
+        def col180(j):
+            kc, a, b = (float(x) for x in vague180)
             if j >= jc:
                 x = j - jc
                 return kc + a * x + b * x * x
             return k0 - (k0 - kc) * (j / jc) ** 2
+        cols = [[self._col0(j, poly, key) for j in js]]
+        cols += [[col5(j, ia - 1) for j in js] for ia in range(1, 6)]
+        cols.append([col180(j) for j in js])
+        cols += [list(cols[N_ALPHA - ia]) for ia in range(7, N_ALPHA)]
+        return cols
 
-        kt_cols, kq_cols = [], []               # [alpha index][J node]
-        for ia in range(7):                     # 0, 30, ..., 180
-            if ia == 0:
-                kt_cols.append([col0(j, pt.kt_poly, "kt") for j in js])
-                kq_cols.append([col0(j, pt.kq_poly, "kq") for j in js])
-            elif ia < 6:
-                kt_cols.append([col5(j, kt5, ia - 1, self.kt0) for j in js])
-                kq_cols.append([col5(j, kq5, ia - 1, self.kq0) for j in js])
-            else:
-                kt_cols.append([col180(j, pt.kt180_vague, self.kt0) for j in js])
-                kq_cols.append([col180(j, pt.kq180_vague, self.kq0) for j in js])
-        for ia in range(7, N_ALPHA):            # mirror: K(360 - alpha) = K(alpha)
-            kt_cols.append(list(kt_cols[N_ALPHA - ia]))
-            kq_cols.append(list(kq_cols[N_ALPHA - ia]))
-        self.KT = kt_cols
-        self.KQ = kq_cols
-        # Carlton form on the beta grid (deg); extra node at 90 deg holds the last value
+    def _carlton(self, js) -> None:
+        """The Carlton form on the beta grid (deg); an extra node at 90 deg holds the last value."""
+        kt_cols, kq_cols = self.KT, self.KQ
         self.beta_nodes = [math.degrees(math.atan2(j, _SEVEN_TENTHS_PI)) for j in js] + [90.0]
         self._ct = []                           # [beta index][alpha index] (row-major for the step lookup)
         self._cq = []

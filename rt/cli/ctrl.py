@@ -78,7 +78,6 @@ def _run(cfg, adapter, say, rt) -> int:
     import signal
     import sys
 
-    from rt.timing import lockstep
     from rt.bus.urls import BusOpenError, BusURLError, open_bus
     from rt.nodes.ctrl.node import ControllerNode
     try:
@@ -99,25 +98,8 @@ def _run(cfg, adapter, say, rt) -> int:
         node.stop()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-    rc = 0
     try:
-        if cfg.wait_peers > 0 and hasattr(bus, "wait_for_peers"):
-            bus.wait_for_peers(1, timeout=cfg.wait_peers)
-        say(f"beips ctrl: {node.node} on {cfg.bus}, {cfg.mode}, period {node.period_ms} ms")
-        if cfg.mode == "lockstep":
-            idle = lockstep.DEFAULT_IDLE_TIMEOUT_S if cfg.timeout is None else cfg.timeout
-            reason = node.run_lockstep(idle_timeout=idle, start_timeout=cfg.start_timeout)
-        else:
-            reason = node.run_realtime(speed=cfg.speed, duration=cfg.duration)
-        say(f"beips ctrl: {node.node} stopped ({reason}) after {node.stats.steps} steps, "
-            f"{node.stats.fault_steps} with a missing input")
-        if reason == "refused":
-            print(f"beips ctrl: {node.node}: not run with this plant: {node.refused}", file=sys.stderr)
-            rc = 3
-    except Exception as exc:  # noqa: BLE001 - report and fail
-        print(f"beips ctrl: {node.node}: {type(exc).__name__}: {exc}", file=sys.stderr)
-        rc = 1
-        reason = "error"
+        rc, reason = _serve(cfg, node, bus, say)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -135,6 +117,31 @@ def _run(cfg, adapter, say, rt) -> int:
               flush=True)
         os._exit(rc)
     return rc
+
+
+def _serve(cfg, node, bus, say) -> tuple[int, str]:
+    """Run the node in its mode until it ends; (exit status, why it stopped)."""
+    import sys
+
+    from rt.timing import lockstep
+    try:
+        if cfg.wait_peers > 0 and hasattr(bus, "wait_for_peers"):
+            bus.wait_for_peers(1, timeout=cfg.wait_peers)
+        say(f"beips ctrl: {node.node} on {cfg.bus}, {cfg.mode}, period {node.period_ms} ms")
+        if cfg.mode == "lockstep":
+            idle = lockstep.DEFAULT_IDLE_TIMEOUT_S if cfg.timeout is None else cfg.timeout
+            reason = node.run_lockstep(idle_timeout=idle, start_timeout=cfg.start_timeout)
+        else:
+            reason = node.run_realtime(speed=cfg.speed, duration=cfg.duration)
+        say(f"beips ctrl: {node.node} stopped ({reason}) after {node.stats.steps} steps, "
+            f"{node.stats.fault_steps} with a missing input")
+        if reason == "refused":
+            print(f"beips ctrl: {node.node}: not run with this plant: {node.refused}", file=sys.stderr)
+            return 3, reason
+        return 0, reason
+    except Exception as exc:  # noqa: BLE001 - report and fail
+        print(f"beips ctrl: {node.node}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1, "error"
 
 
 def _shutdown_within(bus, timeout_s: float) -> bool:

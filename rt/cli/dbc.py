@@ -36,6 +36,33 @@ def _file_of(db_by_file: dict, name: str) -> str:
     return "?"
 
 
+def _bus_load(db, bitrate: int, by_file: dict, as_json: bool) -> int:
+    """`beips dbc --bus-load`: every message's share of the bus at `bitrate`, per file and in all."""
+    import json
+
+    from rt.frames import database
+    load = database.bus_load(db, bitrate)
+    if as_json:
+        d = load.as_dict()
+        for row in d["messages"]:
+            row["file"] = _file_of(by_file, row["name"])
+        d["per_file_percent"] = {f: round(100.0 * sum(m.load for m in load.messages if m.name in names), 6)
+                                 for f, names in by_file.items()}
+        print(json.dumps(d, indent=2))
+        return 0
+    print(f"{'ID':>5}  {'message':<18} {'DLC':>3} {'cycle ms':>8} {'bits':>5} {'bit/s':>8} {'load %':>7}")
+    for m in load.messages:
+        cyc = "-" if m.cycle_s is None else f"{m.cycle_s * 1000:g}"
+        print(f"0x{m.frame_id:03X}  {m.name:<18} {m.dlc:>3} {cyc:>8} {m.bits:>5} {m.bits_per_s:>8.0f} "
+              f"{100 * m.load:>7.2f}")
+    for f, names in by_file.items():
+        part = sum(m.load for m in load.messages if m.name in names)
+        print(f"{'':5}  {f:<18} {'':>3} {'':>8} {'':>5} {'':>8} {100 * part:>7.2f}")
+    print(f"{'':5}  {'TOTAL':<18} {'':>3} {'':>8} {'':>5} {load.bits_per_s:>8.0f} {100 * load.total:>7.2f}"
+          f"   of {bitrate} bit/s (worst-case bit stuffing)")
+    return 0
+
+
 def run(args) -> int:
     import json
 
@@ -59,29 +86,8 @@ def run(args) -> int:
     if args.signals is not None:
         return _signals(db, msgs, args.signals, args.json)
     if args.bus_load:
-        bitrate = args.bitrate or database.database_bitrate(db) or database.DEFAULT_BITRATE
-        load = database.bus_load(db, bitrate)
-        if args.json:
-            d = load.as_dict()
-            for row in d["messages"]:
-                row["file"] = _file_of(by_file, row["name"])
-            d["per_file_percent"] = {
-                f: round(100.0 * sum(m.load for m in load.messages if m.name in names), 6)
-                for f, names in by_file.items()}
-            print(json.dumps(d, indent=2))
-            return 0
-        print(f"{'ID':>5}  {'message':<18} {'DLC':>3} {'cycle ms':>8} {'bits':>5} {'bit/s':>8} {'load %':>7}")
-        for m in load.messages:
-            cyc = "-" if m.cycle_s is None else f"{m.cycle_s * 1000:g}"
-            print(f"0x{m.frame_id:03X}  {m.name:<18} {m.dlc:>3} {cyc:>8} {m.bits:>5} {m.bits_per_s:>8.0f} "
-                  f"{100 * m.load:>7.2f}")
-        for f, names in by_file.items():
-            part = sum(m.load for m in load.messages if m.name in names)
-            print(f"{'':5}  {f:<18} {'':>3} {'':>8} {'':>5} {'':>8} {100 * part:>7.2f}")
-        print(f"{'':5}  {'TOTAL':<18} {'':>3} {'':>8} {'':>5} {load.bits_per_s:>8.0f} {100 * load.total:>7.2f}"
-              f"   of {bitrate} bit/s (worst-case bit stuffing)")
-        return 0
-
+        return _bus_load(db, args.bitrate or database.database_bitrate(db) or database.DEFAULT_BITRATE, by_file,
+                         args.json)
     rows = []
     for m in msgs:
         ct = database.cycle_time_s(m)

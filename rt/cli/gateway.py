@@ -28,14 +28,12 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import json
     import signal
     import sys
     import threading
-    import time
 
-    from rt.bus.urls import BusURLError, open_bus, parse_bus_url
-    from rt.bus.gateway import Gateway, parse_id_filter
+    from rt.bus.gateway import parse_id_filter
+    from rt.bus.urls import BusURLError, parse_bus_url
 
     try:
         spec_a, spec_b = parse_bus_url(args.a), parse_bus_url(args.b)
@@ -46,9 +44,7 @@ def run(args) -> int:
     if args.stats_interval < 0:
         print("beips gateway: --stats-interval must be >= 0", file=sys.stderr)
         return 2
-
     stop = threading.Event()
-
     signalled = []
 
     def on_signal(signum, frame):  # noqa: ARG001
@@ -56,8 +52,22 @@ def run(args) -> int:
             return
         signalled.append(signum)
         stop.set()
-
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _serve(args, spec_a, spec_b, id_filter, stop)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _serve(args, spec_a, spec_b, id_filter, stop) -> int:
+    """Open both buses, forward until `stop` (or --duration), printing the counts every --stats-interval."""
+    import json
+    import sys
+    import time
+
+    from rt.bus.gateway import Gateway
+    from rt.bus.urls import open_bus
     bus_a = bus_b = gw = None
     t0 = time.monotonic()
 
@@ -67,7 +77,6 @@ def run(args) -> int:
             print(json.dumps({"final": final, "elapsed": round(elapsed, 3), **gw.stats()}), flush=True)
         else:
             print(f"[{elapsed:8.1f} s] {'final: ' if final else ''}{gw.format_stats()}", flush=True)
-
     try:
         try:
             bus_a = open_bus(spec_a, receive_own_messages=False)
@@ -79,8 +88,8 @@ def run(args) -> int:
                      on_error=lambda d, e: print(f"gateway {d}: {e}", file=sys.stderr))
         gw.start()
         if not args.json:
-            print(f"gateway up: a={spec_a} <-> b={spec_b}"
-                  + (f" filter={id_filter}" if id_filter else ""), flush=True)
+            print(f"gateway up: a={spec_a} <-> b={spec_b}" + (f" filter={id_filter}" if id_filter else ""),
+                  flush=True)
         else:
             print(json.dumps({"up": True, "a": str(spec_a), "b": str(spec_b),
                               "filter": str(id_filter) if id_filter else None}), flush=True)
@@ -100,7 +109,5 @@ def run(args) -> int:
         for bus in (bus_a, bus_b):
             if bus is not None:
                 bus.shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
     emit(True)
     return 0

@@ -284,20 +284,63 @@ class Codec:
             return None
 
     def _decode(self, msg: can.Message) -> Decoded | None:
+        """decode(): the frame's checks (`_layout_of`: kind, identifier, DLC, CRC), its counter, then its
+        values (the compiled unpacker; the general loops where a value is out of range or the layout is not
+        an integer one)."""
+        self.stats.rx_frames += 1
+        info = self._layout_of(msg)
+        if info is None:
+            return None
+        fid, ch, ts, data = msg.arbitration_id, msg.channel, msg.timestamp, msg.data
+        fast = info.all_fields
+        if fast is not None:           # integer layout (every DBC message): the frame is one little-endian int
+            x, raw = int.from_bytes(data, "little"), None
+        else:
+            try:
+                x, raw = 0, info.cmsg.decode(bytes(data), decode_choices=False, scaling=False)
+            except Exception as exc:
+                self._event("decode_error", info, fid, f"{info.name}: {exc}", ch, ts)
+                return None
+        events: list[str] = []
+        key = (fid, ch)
+        self._last_rx[key] = ts
+        self._timed_out.discard(key)
+        counter = None
+        if info.counter is not None:
+            if fast is not None:
+                start, mask = info.counter_field
+                counter = (x >> start) & mask
+            else:
+                counter = int(raw[info.counter])
+            self._check_counter(info, key, counter, events, ch, ts)
+        ok = False
+        if fast is not None:           # the compiled unpacker (rt/frames/compiled.py): every value in range?
+            unpack = self._unpacks.get(info.name)
+            if unpack is None:
+                unpack = self._unpacks[info.name] = compiled.unpacker(info)
+            values, ok = unpack(x)
+        if not ok:
+            values = (self._values_int(info, x, events, ch, ts) if fast is not None
+                      else self._values_raw(info, raw, events, ch, ts))
         st = self.stats
-        st.rx_frames += 1
+        st.rx_decoded += 1
+        if not events:
+            st.rx_ok += 1
+        return Decoded(info.name, fid, values, ts, ch, info.sender, counter, tuple(events))
+
+    def _layout_of(self, msg: can.Message) -> MessageLayout | None:
+        """The layout of a frame that passes the checks before its values (a data frame of classic CAN, a
+        known identifier, the DBC length, the right CRC), else None with the event counted."""
         fid, ch, ts = msg.arbitration_id, msg.channel, msg.timestamp
-        if msg.is_error_frame:
-            self._event("error_frame", None, fid, "error frame", ch, ts)
-            return None
-        if msg.is_remote_frame:
-            self._event("remote_frame", None, fid, f"remote frame 0x{fid:X}", ch, ts)
-            return None
-        if msg.is_fd:
-            self._event("fd_frame", None, fid, f"CAN FD frame 0x{fid:X}", ch, ts)
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
+            kind = "error_frame" if msg.is_error_frame else "remote_frame" if msg.is_remote_frame else "fd_frame"
+            text = {"error_frame": "error frame", "remote_frame": f"remote frame 0x{fid:X}",
+                    "fd_frame": f"CAN FD frame 0x{fid:X}"}[kind]
+            self._event(kind, None, fid, text, ch, ts)
             return None
         info = self._by_id.get((fid, bool(msg.is_extended_id)))
         if info is None:
+            st = self.stats
             if msg.is_extended_id:
                 self._event("extended_id", None, fid, f"29-bit identifier 0x{fid:08X}", ch, ts)
             else:
@@ -319,64 +362,40 @@ class Codec:
                 self._event("bad_crc", info, fid, f"{info.name}: CRC 0x{got:02X}, computed 0x{want:02X}",
                             ch, ts, info.crc, got)
                 return None
-        fast = info.all_fields
-        if fast is not None:           # integer layout (every DBC message): the frame is one little-endian int
-            x = int.from_bytes(data, "little")
-        else:
-            try:
-                raw = info.cmsg.decode(bytes(data), decode_choices=False, scaling=False)
-            except Exception as exc:
-                self._event("decode_error", info, fid, f"{info.name}: {exc}", ch, ts)
-                return None
-        events: list[str] = []
-        key = (fid, ch)
-        self._last_rx[key] = ts
-        self._timed_out.discard(key)
-        counter = None
-        if info.counter is not None:
-            if fast is not None:
-                start, mask = info.counter_field
-                counter = (x >> start) & mask
-            else:
-                counter = int(raw[info.counter])
-            self._check_counter(info, key, counter, events, ch, ts)
-        values: dict[str, float | int] = {}
-        ok = False
-        if fast is not None:           # the compiled unpacker (rt/frames/compiled.py): every value in range?
-            unpack = self._unpacks.get(info.name)
-            if unpack is None:
-                unpack = self._unpacks[info.name] = compiled.unpacker(info)
-            values, ok = unpack(x)
-        if fast is not None and not ok:   # unpack, scale and range-check each signal: the events
-            values = {}
-            for sname, start, mask, sign, s in fast:
-                r = (x >> start) & mask
-                if sign and r & sign:
-                    r -= mask + 1
-                v = r if s.integral else r * s.scale + s.offset
-                if r < s.raw_lo or r > s.raw_hi:
-                    self._out_of_range(info, s, v, events, ch, ts)
+        return info
+
+    def _values_int(self, info: MessageLayout, x: int, events: list[str], ch, ts) -> dict:
+        """Unpack, scale and range-check each signal of an integer layout: the values and their events."""
+        values = {}
+        for sname, start, mask, sign, s in info.all_fields:
+            r = (x >> start) & mask
+            if sign and r & sign:
+                r -= mask + 1
+            v = r if s.integral else r * s.scale + s.offset
+            if r < s.raw_lo or r > s.raw_hi:
+                self._out_of_range(info, s, v, events, ch, ts)
+            values[sname] = v
+        return values
+
+    def _values_raw(self, info: MessageLayout, raw: dict, events: list[str], ch, ts) -> dict:
+        """cantools' raw values (float, big-endian or multiplexed signals): scaled and range-checked."""
+        values = {}
+        for sname, r in raw.items():
+            s = info.sigs[sname]
+            if s.is_float:
+                v = float(r)
+                if math.isnan(v):
+                    events.append("nan")
+                    self._event("nan", info, info.frame_id, f"{info.name}.{sname} is NaN", ch, ts, sname, v)
+                elif v < s.lo or v > s.hi:
+                    self._out_of_range(info, s, v, events, ch, ts, unit=False)
                 values[sname] = v
-        elif fast is None:             # cantools' raw values (float, big-endian or multiplexed signals)
-            for sname, r in raw.items():
-                s = info.sigs[sname]
-                if s.is_float:
-                    v = float(r)
-                    if math.isnan(v):
-                        events.append("nan")
-                        self._event("nan", info, fid, f"{info.name}.{sname} is NaN", ch, ts, sname, v)
-                    elif v < s.lo or v > s.hi:
-                        self._out_of_range(info, s, v, events, ch, ts, unit=False)
-                    values[sname] = v
-                    continue
-                v = r if s.integral else r * s.scale + s.offset
-                if r < s.raw_lo or r > s.raw_hi:
-                    self._out_of_range(info, s, v, events, ch, ts)
-                values[sname] = v
-        st.rx_decoded += 1
-        if not events:
-            st.rx_ok += 1
-        return Decoded(info.name, fid, values, ts, ch, info.sender, counter, tuple(events))
+                continue
+            v = r if s.integral else r * s.scale + s.offset
+            if r < s.raw_lo or r > s.raw_hi:
+                self._out_of_range(info, s, v, events, ch, ts)
+            values[sname] = v
+        return values
 
     def _out_of_range(self, info: MessageLayout, s: SignalLayout, v, events: list[str], ch, ts,
                       unit: bool = True) -> None:

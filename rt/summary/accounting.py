@@ -185,33 +185,9 @@ def build_summary(acc: PhaseAccumulator, *, profile: str, dt: float, damping: st
     kwh = {ph: sum(acc.motor_shaft[ph]) / J_PER_KWH for ph in PHASES}
     per_drive = {ph: [round(v / J_PER_KWH, 3) for v in acc.motor_shaft[ph]] for ph in PHASES}
     dc_kwh = {ph: round(sum(acc.drive_dc[ph]) / J_PER_KWH, 3) for ph in PHASES}
-    ref = reference_table34().get(profile.upper())
     complete = phase_complete(acc, profile_phase_s, dt)
-    table34 = None
-    if ref:
-        table34 = {}
-        for col, vals in ref.items():
-            table34[col] = {}
-            for ph, v in zip(PHASES, vals):
-                if v is None:
-                    continue
-                err = (kwh[ph] - v) / v if v and complete[ph] else None
-                table34[col][ph] = {"thesis_kwh": v, "model_kwh": round(kwh[ph], 3),
-                                    "rel_error": None if err is None else round(err, 4),
-                                    "complete": complete[ph]}
-    eff = {}
-    for ph in PHASES:
-        shaft, dcin = sum(acc.motor_shaft[ph]), sum(acc.drive_dc[ph])
-        eff[ph] = {
-            "motors": _eff(shaft, dcin),
-            # net boost: bus-side out / battery-side in; net buck: battery-side / bus-side magnitudes
-            "converters": _eff(acc.conv_out[ph], acc.conv_in[ph]) if acc.conv_in[ph] > 0
-            else _eff(-acc.conv_in[ph], -acc.conv_out[ph]),
-            # charge: energy stored (OCV side) / energy put in at the terminals; discharge: the reverse
-            "battery_charge": _eff(-acc.battery_chg[ph][1], -acc.battery_chg[ph][0]),
-            "battery_discharge": _eff(acc.battery_dis[ph][0], acc.battery_dis[ph][1]),
-            "dcac": 0.93 if acc.hotel_ac[ph] > 0 else None,
-        }
+    table34 = compare_table34(kwh, profile, complete)
+    eff = efficiencies(acc)
     vb = acc.v_bus
     summary = {
         "profile": profile,
@@ -249,6 +225,42 @@ def build_summary(acc: PhaseAccumulator, *, profile: str, dt: float, damping: st
     if extra:
         summary.update(extra)
     return summary
+
+
+def compare_table34(kwh: dict, profile: str, complete: dict) -> dict | None:
+    """The run's energy per phase next to each column of thesis Table 34 for its profile (None for a
+    profile the table does not have): the relative error where the run went through the whole phase."""
+    ref = reference_table34().get(profile.upper())
+    if not ref:
+        return None
+    table34 = {}
+    for col, vals in ref.items():
+        table34[col] = {}
+        for ph, v in zip(PHASES, vals):
+            if v is None:
+                continue
+            err = (kwh[ph] - v) / v if v and complete[ph] else None
+            table34[col][ph] = {"thesis_kwh": v, "model_kwh": round(kwh[ph], 3),
+                                "rel_error": None if err is None else round(err, 4), "complete": complete[ph]}
+    return table34
+
+
+def efficiencies(acc: PhaseAccumulator) -> dict:
+    """Component efficiencies per phase from the integrated energies (None where nothing flowed)."""
+    eff = {}
+    for ph in PHASES:
+        shaft, dcin = sum(acc.motor_shaft[ph]), sum(acc.drive_dc[ph])
+        eff[ph] = {
+            "motors": _eff(shaft, dcin),
+            # net boost: bus-side out / battery-side in; net buck: battery-side / bus-side magnitudes
+            "converters": _eff(acc.conv_out[ph], acc.conv_in[ph]) if acc.conv_in[ph] > 0
+            else _eff(-acc.conv_in[ph], -acc.conv_out[ph]),
+            # charge: energy stored (OCV side) / energy put in at the terminals; discharge: the reverse
+            "battery_charge": _eff(-acc.battery_chg[ph][1], -acc.battery_chg[ph][0]),
+            "battery_discharge": _eff(acc.battery_dis[ph][0], acc.battery_dis[ph][1]),
+            "dcac": 0.93 if acc.hotel_ac[ph] > 0 else None,      # thesis ch. 5.2.5: the islanding converter
+        }
+    return eff
 
 
 def accumulate(acc: PhaseAccumulator, phase: str, dt: float, o, ocv0: float, crossing: int | None = None) -> None:

@@ -10,9 +10,20 @@ from rt.summary.accounting import PHASES
 
 
 def format_summary(s: dict) -> str:
+    """The summary as the terminal shows it: the energies next to Table 34, the battery, bus and drives,
+    the efficiencies, the faults and the timing."""
     lines = [f"profile {s['profile']}  dt {s['dt_s']*1000:g} ms  damping {s['damping']}  dynamics {s['dynamics']}"]
-    lines.append("")
-    lines.append("propulsive motor energy, both drives [kWh]")
+    lines += format_energies(s) + format_run(s) + format_efficiency(s)
+    if "faults" in s:
+        lines += [""] + format_faults(s["faults"])
+    if "timing" in s:
+        lines += [""] + format_timing(s["timing"])
+    return "\n".join(lines)
+
+
+def format_energies(s: dict) -> list[str]:
+    """Propulsive energy per phase, next to the columns of Table 34 (their relative errors)."""
+    lines = ["", "propulsive motor energy, both drives [kWh]"]
     hdr = f"  {'phase':<12}{'model':>9}"
     t34 = s.get("table34") or {}
     cols = [c for c in ("model_revised", "model_linear", "experiment") if c in t34]
@@ -36,8 +47,13 @@ def format_summary(s: dict) -> str:
         if not complete.get(ph, True):
             row += "   (run ended before this phase did)" if s["phase_time_s"][ph] > 0 else "   (not reached)"
         lines.append(row)
+    return lines
+
+
+def format_run(s: dict) -> list[str]:
+    """The battery, the DC bus, the converters, the charges, the drives' limits and the protections."""
+    lines = [""]
     soc = s["soc"]
-    lines.append("")
     lines.append(f"SOC [%] start {100 * soc['start']:.1f}  end {100 * soc['end']:.1f}  min {100 * soc['min']:.1f}  "
                  f"depth of discharge {100 * soc['depth_of_discharge']:.1f}")
     bv = s["bus_voltage"]
@@ -64,17 +80,16 @@ def format_summary(s: dict) -> str:
     prot = s.get("protection")
     if prot and (sum(prot["trips"].values()) or prot.get("battery_soc_clamps")):
         lines.append(f"protection trips {prot['trips']}, battery SOC clamps {prot.get('battery_soc_clamps', 0)}")
-    lines.append("")
-    lines.append("efficiency per phase     motors  converters  battery charge  battery discharge   DC-AC")
+    return lines
+
+
+def format_efficiency(s: dict) -> list[str]:
+    lines = ["", "efficiency per phase     motors  converters  battery charge  battery discharge   DC-AC"]
     for ph in PHASES:
         e = s["efficiency"][ph]
         cells = ["-" if e.get(k) is None else f"{e[k]:.3f}" for k in EFFICIENCIES]
         lines.append(f"  {ph:<20}" + "".join(f"{c:>{w}}" for c, w in zip(cells, (8, 12, 16, 19, 8))))
-    if "faults" in s:
-        lines += [""] + format_faults(s["faults"])
-    if "timing" in s:
-        lines += [""] + format_timing(s["timing"])
-    return "\n".join(lines)
+    return lines
 
 
 EFFICIENCIES = ("motors", "converters", "battery_charge", "battery_discharge", "dcac")

@@ -295,89 +295,89 @@ class FixedStepLoop:
                 return
 
     def _run_paced(self, k_end, until) -> None:
-        clock = self._clock
-        sleep = self._sleep
         step_fn = self.step_fn
         period_s = self.period_s
         P = self.wall_period_ns
         t0 = self.t0_ns
-        spin = self.spin_ns
-        chunk = self.sleep_chunk_ns
-        idle_fn = self.idle_fn
-        idle_thr = spin + self.idle_min_ns
-        policy = self.overrun_policy
-        skip = policy == "skip"
-        halt = policy == "halt"
-        grace = self.halt_grace_steps
-        max_over = self.halt_max_overruns
+        clock = self._clock
         r_ov = self._r_over
         k = self.k
         slot = self.slot
         while not self._should_stop(k, k_end):
             d = t0 + int(slot * P)
-            now = clock()
-            rem = d - now
-            if idle_fn is not None and rem > idle_thr:
-                idle_fn()
-                now = clock()
-                rem = d - now
-            # hybrid wake-up: coarse sleep until d - spin, in chunks (stop() responsiveness) ...
-            while rem > spin:
-                s = rem - spin
-                if s > chunk:
-                    s = chunk
-                sleep(s * 1e-9)
-                if self._stop:
-                    self.stop_reason = "stop"
-                    return
-                now = clock()
-                rem = d - now
-            # ... then spin on the clock until the deadline
-            while now < d:
-                now = clock()
-            start = now
+            start = self._wait_until(d)
+            if start is None:
+                self.stop_reason = "stop"
+                return
             step_fn(k, k * period_s)
             end = clock()
             i = self._record(k, slot, d, start, end)
             late = start - d
             if late > self._max_late:
                 self._max_late = late
-            ex = end - start
             k += 1
             self.k = k
-            over = end > t0 + int((slot + 1) * P)
-            if over:
+            if end > t0 + int((slot + 1) * P):
                 r_ov[i] = 1
-                self.overruns += 1
-                if skip:
-                    # first grid slot whose deadline is still ahead of `end`
-                    nxt = int((end - t0) // P) + 1
-                    if t0 + int(nxt * P) < end:      # float rounding guard
-                        nxt += 1
-                    self.skipped += nxt - (slot + 1)
-                    slot = nxt
-                else:
-                    slot += 1
-                if halt and k > grace:            # step k-1 was outside the grace window
-                    self.halt_overruns += 1
-                    if self.halt_overruns > max_over:
-                        self.slot = slot
-                        self.stop_reason = "halt"
-                        st = self.stats()
-                        raise OverrunError(
-                            f"FixedStepLoop halted: step {k - 1} (t_sim={(k - 1) * period_s:.6f} s) "
-                            f"finished {(end - d) / 1e3:.1f} us after its deadline "
-                            f"(period {P / 1e3:.1f} us, exec {ex / 1e3:.1f} us); "
-                            f"{self.halt_overruns} overruns after the {grace}-step grace period "
-                            f"exceed halt_max_overruns={max_over}",
-                            k=k - 1, lateness_ns=end - d, exec_ns=ex,
-                            overruns=self.halt_overruns, stats=st)
+                slot = self._overrun(k, slot, d, end, end - start)
             else:
                 slot += 1
             self.slot = slot
             if until is not None and until():
                 self.stop_reason = "until"
                 return
+
+    def _wait_until(self, d: int) -> int | None:
+        """The hybrid wake-up for deadline d (ns): the idle function if the slack allows, a coarse sleep until
+        d - spin in chunks (stop() is seen between them), then a spin on the clock to d. The clock at the
+        wake-up, or None if stop() came first."""
+        clock = self._clock
+        spin = self.spin_ns
+        now = clock()
+        rem = d - now
+        if self.idle_fn is not None and rem > spin + self.idle_min_ns:
+            self.idle_fn()
+            now = clock()
+            rem = d - now
+        chunk = self.sleep_chunk_ns
+        while rem > spin:
+            s = rem - spin
+            self._sleep((s if s < chunk else chunk) * 1e-9)
+            if self._stop:
+                return None
+            now = clock()
+            rem = d - now
+        while now < d:
+            now = clock()
+        return now
+
+    def _overrun(self, k: int, slot: int, d: int, end: int, ex: int) -> int:
+        """Count an overrun of step k - 1 (slot `slot`, deadline d, finished at `end` after `ex` ns) and
+        return the next slot: the one after, or with policy "skip" the first still ahead. Policy "halt":
+        OverrunError past the grace window and the allowed count."""
+        P, t0 = self.wall_period_ns, self.t0_ns
+        self.overruns += 1
+        if self.overrun_policy == "skip":
+            nxt = int((end - t0) // P) + 1           # first grid slot whose deadline is still ahead of `end`
+            if t0 + int(nxt * P) < end:              # float rounding guard
+                nxt += 1
+            self.skipped += nxt - (slot + 1)
+        else:
+            nxt = slot + 1
+        grace, max_over = self.halt_grace_steps, self.halt_max_overruns
+        if self.overrun_policy == "halt" and k > grace:       # step k-1 was outside the grace window
+            self.halt_overruns += 1
+            if self.halt_overruns > max_over:
+                self.slot = nxt
+                self.stop_reason = "halt"
+                raise OverrunError(
+                    f"FixedStepLoop halted: step {k - 1} (t_sim={(k - 1) * self.period_s:.6f} s) "
+                    f"finished {(end - d) / 1e3:.1f} us after its deadline "
+                    f"(period {P / 1e3:.1f} us, exec {ex / 1e3:.1f} us); "
+                    f"{self.halt_overruns} overruns after the {grace}-step grace period "
+                    f"exceed halt_max_overruns={max_over}",
+                    k=k - 1, lateness_ns=end - d, exec_ns=ex, overruns=self.halt_overruns, stats=self.stats())
+        return nxt
 
     # ------------------------------------------------------------------ records and statistics
     def records(self, last: int | None = None) -> dict:

@@ -218,105 +218,16 @@ def realtime_context(priority: int | None = None, cpus: Iterable[int] | None = N
         raise ValueError(f"gc must be one of {_GC_MODES}, got {gc!r}")
     rep = RTReport()
     undo: list[tuple[str, Callable[[], str]]] = []
-
-    # --- SCHED_FIFO
     if priority is not None:
-        try:
-            old_pol = os.sched_getscheduler(0)
-            old_par = os.sched_getparam(0)
-            lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
-            prio = min(max(int(priority), lo), hi)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-            rep.applied["sched"] = f"SCHED_FIFO priority {prio} (calling thread)"
-
-            def _undo_sched(old_pol=old_pol, old_par=old_par):
-                os.sched_setscheduler(0, old_pol, old_par)
-                return f"policy {old_pol} priority {old_par.sched_priority}"
-            undo.append(("sched", _undo_sched))
-        except (OSError, AttributeError) as e:
-            rep.refused["sched"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
-
-    # --- CPU affinity
+        _knob_sched(priority, rep, undo)
     if cpus is not None:
-        want = set(int(c) for c in cpus)
-        try:
-            old = os.sched_getaffinity(0)
-            os.sched_setaffinity(0, want)
-            rep.applied["affinity"] = f"cpus {sorted(want)}"
-
-            def _undo_aff(old=old):
-                os.sched_setaffinity(0, old)
-                return f"cpus {sorted(old)}"
-            undo.append(("affinity", _undo_aff))
-        except (OSError, AttributeError) as e:
-            rep.refused["affinity"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
-
-    # --- timer slack
+        _knob_affinity(cpus, rep, undo)
     if timer_slack_ns is not None:
-        try:
-            libc = _get_libc()
-            old = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
-            if libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, int(timer_slack_ns))), 0, 0, 0) != 0:
-                e = ctypes.get_errno()
-                raise OSError(e, os.strerror(e))
-            rep.applied["timer_slack"] = f"{max(1, int(timer_slack_ns))} ns (was {old} ns)"
-
-            def _undo_slack(old=old):
-                _get_libc().prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(old), 0, 0, 0)
-                return f"{old} ns"
-            undo.append(("timer_slack", _undo_slack))
-        except (OSError, AttributeError) as e:
-            rep.refused["timer_slack"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
-
-    # --- mlockall
+        _knob_timer_slack(timer_slack_ns, rep, undo)
     if lock_memory:
-        try:
-            libc = _get_libc()
-            if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
-                e = ctypes.get_errno()
-                raise OSError(e, os.strerror(e))
-            rep.applied["mlockall"] = "MCL_CURRENT|MCL_FUTURE"
-
-            def _undo_lock():
-                _get_libc().munlockall()
-                return "munlockall"
-            undo.append(("mlockall", _undo_lock))
-        except (OSError, AttributeError) as e:
-            rep.refused["mlockall"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
-
-    # --- garbage collector
+        _knob_mlock(lock_memory, rep, undo)
     if gc not in (None, "off"):
-        was_enabled = _gc.isenabled()
-        old_thr = _gc.get_threshold()
-        if gc in ("freeze", "gen0"):
-            _gc.collect()
-            _gc.freeze()
-        if gc in ("freeze", "disable"):
-            _gc.disable()
-        if gc == "gen0":
-            _gc.set_threshold(old_thr[0] or 700, 1 << 30, 1 << 30)
-            _gc.enable()
-        if gc == "freeze":
-            rep.idle = GcIdleCollector(every=gc_every)
-            rep.applied["gc"] = (f"frozen ({_gc.get_freeze_count()} objects), automatic gc disabled, "
-                                 f"gen-0 collection in idle time every {gc_every} step(s)")
-        elif gc == "gen0":
-            rep.idle = GcIdleCollector(every=max(10, gc_every), min_generation=1)
-            rep.applied["gc"] = (f"frozen ({_gc.get_freeze_count()} objects), automatic gc gen-0 only, "
-                                 "older generations in idle time")
-        else:
-            rep.applied["gc"] = "automatic gc disabled"
-
-        def _undo_gc(was_enabled=was_enabled, old_thr=old_thr, mode=gc):
-            _gc.set_threshold(*old_thr)
-            if mode in ("freeze", "gen0"):
-                _gc.unfreeze()
-            if was_enabled:
-                _gc.enable()
-            else:
-                _gc.disable()
-            return f"thresholds {old_thr}, {'enabled' if was_enabled else 'disabled'}"
-        undo.append(("gc", _undo_gc))
+        _knob_gc(gc, rep, undo, gc_every)
 
     try:
         yield rep
@@ -326,5 +237,109 @@ def realtime_context(priority: int | None = None, cpus: Iterable[int] | None = N
                 rep.restored[name] = fn()
             except OSError as e:
                 rep.restored[name] = f"restore failed: {_oserr(e)}"
+
+
+def _knob_sched(priority, rep: RTReport, undo: list) -> None:
+    """The SCHED_FIFO knob of realtime_context: applied into `rep`, its undo appended to `undo`."""
+    try:
+        old_pol = os.sched_getscheduler(0)
+        old_par = os.sched_getparam(0)
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        prio = min(max(int(priority), lo), hi)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        rep.applied["sched"] = f"SCHED_FIFO priority {prio} (calling thread)"
+
+        def _undo_sched(old_pol=old_pol, old_par=old_par):
+            os.sched_setscheduler(0, old_pol, old_par)
+            return f"policy {old_pol} priority {old_par.sched_priority}"
+        undo.append(("sched", _undo_sched))
+    except (OSError, AttributeError) as e:
+        rep.refused["sched"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
+
+
+def _knob_affinity(cpus, rep: RTReport, undo: list) -> None:
+    """The CPU affinity knob of realtime_context: applied into `rep`, its undo appended to `undo`."""
+    want = set(int(c) for c in cpus)
+    try:
+        old = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, want)
+        rep.applied["affinity"] = f"cpus {sorted(want)}"
+
+        def _undo_aff(old=old):
+            os.sched_setaffinity(0, old)
+            return f"cpus {sorted(old)}"
+        undo.append(("affinity", _undo_aff))
+    except (OSError, AttributeError) as e:
+        rep.refused["affinity"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
+
+
+def _knob_timer_slack(timer_slack_ns, rep: RTReport, undo: list) -> None:
+    """The timer slack knob of realtime_context: applied into `rep`, its undo appended to `undo`."""
+    try:
+        libc = _get_libc()
+        old = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        if libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, int(timer_slack_ns))), 0, 0, 0) != 0:
+            e = ctypes.get_errno()
+            raise OSError(e, os.strerror(e))
+        rep.applied["timer_slack"] = f"{max(1, int(timer_slack_ns))} ns (was {old} ns)"
+
+        def _undo_slack(old=old):
+            _get_libc().prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(old), 0, 0, 0)
+            return f"{old} ns"
+        undo.append(("timer_slack", _undo_slack))
+    except (OSError, AttributeError) as e:
+        rep.refused["timer_slack"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
+
+
+def _knob_mlock(lock_memory, rep: RTReport, undo: list) -> None:
+    """The mlockall knob of realtime_context: applied into `rep`, its undo appended to `undo`."""
+    try:
+        libc = _get_libc()
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            e = ctypes.get_errno()
+            raise OSError(e, os.strerror(e))
+        rep.applied["mlockall"] = "MCL_CURRENT|MCL_FUTURE"
+
+        def _undo_lock():
+            _get_libc().munlockall()
+            return "munlockall"
+        undo.append(("mlockall", _undo_lock))
+    except (OSError, AttributeError) as e:
+        rep.refused["mlockall"] = _oserr(e) if isinstance(e, OSError) else f"unsupported: {e}"
+
+
+def _knob_gc(gc, rep: RTReport, undo: list, gc_every: int = 1) -> None:
+    """The garbage collector knob of realtime_context: applied into `rep`, its undo appended to `undo`."""
+    was_enabled = _gc.isenabled()
+    old_thr = _gc.get_threshold()
+    if gc in ("freeze", "gen0"):
+        _gc.collect()
+        _gc.freeze()
+    if gc in ("freeze", "disable"):
+        _gc.disable()
+    if gc == "gen0":
+        _gc.set_threshold(old_thr[0] or 700, 1 << 30, 1 << 30)
+        _gc.enable()
+    if gc == "freeze":
+        rep.idle = GcIdleCollector(every=gc_every)
+        rep.applied["gc"] = (f"frozen ({_gc.get_freeze_count()} objects), automatic gc disabled, "
+                             f"gen-0 collection in idle time every {gc_every} step(s)")
+    elif gc == "gen0":
+        rep.idle = GcIdleCollector(every=max(10, gc_every), min_generation=1)
+        rep.applied["gc"] = (f"frozen ({_gc.get_freeze_count()} objects), automatic gc gen-0 only, "
+                             "older generations in idle time")
+    else:
+        rep.applied["gc"] = "automatic gc disabled"
+
+    def _undo_gc(was_enabled=was_enabled, old_thr=old_thr, mode=gc):
+        _gc.set_threshold(*old_thr)
+        if mode in ("freeze", "gen0"):
+            _gc.unfreeze()
+        if was_enabled:
+            _gc.enable()
+        else:
+            _gc.disable()
+        return f"thresholds {old_thr}, {'enabled' if was_enabled else 'disabled'}"
+    undo.append(("gc", _undo_gc))
 
 

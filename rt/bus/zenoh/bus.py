@@ -33,6 +33,20 @@ LOG_FIFO_SAMPLES = 256
 _STOP = object()
 
 
+def _checked(channel, mode: str, timestamp: str, rx_mode: str) -> str:
+    """The channel name, once the bus's basic options are known good (ValueError naming the bad one)."""
+    channel = "default" if channel is None else str(channel)
+    if not _CHANNEL_RE.match(channel):
+        raise ValueError(f"bad zenoh channel name {channel!r}: use letters, digits, '_', '-', '.'")
+    if mode not in ZENOH_MODES:
+        raise ValueError(f"bad zenoh mode {mode!r}: use one of {', '.join(ZENOH_MODES)}")
+    if timestamp not in ("receive", "sender"):
+        raise ValueError("timestamp must be 'receive' or 'sender'")
+    if rx_mode not in ("channel", "callback"):
+        raise ValueError(f"bad zenoh rx_mode {rx_mode!r}: use 'channel' or 'callback'")
+    return channel
+
+
 class ZenohBus(BusABC):
     """python-can bus over Zenoh (docs/zenoh.md: the model, the options, the receive modes).
 
@@ -92,13 +106,7 @@ class ZenohBus(BusABC):
         local_timeout: float = 120.0,
         **kwargs: Any,
     ) -> None:
-        channel = "default" if channel is None else str(channel)
-        if not _CHANNEL_RE.match(channel):
-            raise ValueError(f"bad zenoh channel name {channel!r}: use letters, digits, '_', '-', '.'")
-        if mode not in ZENOH_MODES:
-            raise ValueError(f"bad zenoh mode {mode!r}: use one of {', '.join(ZENOH_MODES)}")
-        if timestamp not in ("receive", "sender"):
-            raise ValueError("timestamp must be 'receive' or 'sender'")
+        channel = _checked(channel, mode, timestamp, rx_mode)
         if stream == "log":
             timestamp = "sender"
         self.channel = channel
@@ -106,56 +114,62 @@ class ZenohBus(BusABC):
         k = channel_keys(self.key_prefix, channel, tag, accept_from, stream, lane)
         self.tag, self.accept_from, self.stream, self.lane = k.tag, k.accept_from, k.stream, k.lane
         self.key, self.log_key, self._members_key, self._rx_keys = k.publish, k.log, k.members, list(k.receive)
+        self.receive_own_messages = bool(receive_own_messages)
+        self._rx_queue_size = int(rx_queue_size)
+        self._sender_ts = timestamp == "sender"
+        self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
+        self._init_state()
+        # channel mode needs exactly one subscriber and no local loopback of own frames; the local fast path
+        # queues Zenoh's frames (other hosts, peers without `local`) from the callback
+        self.rx_mode = ("channel" if (rx_mode == "channel" or stream == "log") and len(self._rx_keys) == 1
+                        and not self.receive_own_messages and not local else "callback")
+        if local:
+            self.stats.update(local_sent=0, local_received=0, local_dropped=0)
+        sec = zsession.security({"tls_root_ca": tls_root_ca, "tls_cert": tls_cert, "tls_key": tls_key,
+                                 "tls_mtls": tls_mtls or None, "auth_user": auth_user,
+                                 "auth_password_file": auth_password_file,
+                                 "auth_dictionary_file": auth_dictionary_file})
+        self._open(mode, connect, listen, sec, express, local, float(local_timeout))
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    def _init_state(self) -> None:
+        """The bus's own state before anything is opened: ids, counters, queues, locks."""
         self._lanes: dict[int, list[bytes]] = {}       # sender side: period -> payloads since last flush
         self._lane_pubs: dict[int, Any] = {}
         self._log_pub = None
         self._log_seq = 0
         self._log_sender = int.from_bytes(os.urandom(8), "little") or 1
-        self.receive_own_messages = bool(receive_own_messages)
-        self._rx_queue_size = int(rx_queue_size)
-        self._sender_ts = timestamp == "sender"
-        self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         self.sender_id = int.from_bytes(os.urandom(8), "little") or 1
         self.stats = {"sent": 0, "received": 0, "malformed": 0, "lost": 0, "overflow": 0, "filtered": 0}
-        self._rx = Decoder(self.sender_id, channel, self.stats, self._sender_ts)
+        self._rx = Decoder(self.sender_id, self.channel, self.stats, self._sender_ts)
         self._seq = 0
         self._tx_lock = threading.Lock()
         self._rxq: "queue.SimpleQueue[Any]" = queue.SimpleQueue()
         self._closed = False
         self._members: set[int] = set()
         self._members_cond = threading.Condition()
-        if rx_mode not in ("channel", "callback"):
-            raise ValueError(f"bad zenoh rx_mode {rx_mode!r}: use 'channel' or 'callback'")
-        # channel mode needs exactly one subscriber and no local loopback of own frames
-        self.rx_mode = ("channel" if (rx_mode == "channel" or stream == "log") and len(self._rx_keys) == 1
-                        and not self.receive_own_messages else "callback")     # (the log stream: lossless FIFO)
         self._pending: collections.deque = collections.deque()   # channel mode: frames of the last sample
         self._waker: Waker | None = None
         self._local = None                      # the local fast path (rt/bus/zenoh/local.py), if any
         self._hub_tag = None                    # a local client: its hub's tag
         self._zenoh_out = True                  # this bus's frames go on Zenoh too (local: only with subscribers)
-        if local:
-            self.stats.update(local_sent=0, local_received=0, local_dropped=0)
-            self.rx_mode = "callback"           # Zenoh's frames (other hosts, peers without `local`) queued
 
-        sec = zsession.security({"tls_root_ca": tls_root_ca, "tls_cert": tls_cert, "tls_key": tls_key,
-                                 "tls_mtls": tls_mtls or None, "auth_user": auth_user,
-                                 "auth_password_file": auth_password_file,
-                                 "auth_dictionary_file": auth_dictionary_file})
+    def _open(self, mode, connect, listen, sec, express: bool, local, local_timeout: float) -> None:
+        """The Zenoh session (shared with the process's other buses of the same configuration), the local
+        fast path if asked for, and the bus's Zenoh entities; everything undone if one of them fails."""
         self._shared = zsession.open_session(mode, as_list(connect), as_list(listen), sec)
         try:
             if local:
-                self._open_local(str(local), bool(listen), float(local_timeout))
+                self._open_local(str(local), bool(listen), local_timeout)
             self._declare(express)
         except Exception:
             if self._local is not None:
                 self._local.close()
             zsession.release_session(self._shared)
             raise
-        self.channel_info = (f"zenoh channel {channel!r} ({self._shared.role}; "
+        self.channel_info = (f"zenoh channel {self.channel!r} ({self._shared.role}; "
                              f"connect={self._shared.connect}, listen={self._shared.listen})")
         zsession.track(self)
-        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
     def _open_local(self, path: str, hub: bool, timeout: float) -> None:
         """The local fast path: the hub (the bus that listens) or a client connected to it."""

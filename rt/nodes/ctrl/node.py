@@ -85,15 +85,7 @@ class ControllerNode:
         self.inputs = tuple(adapter.inputs)
         self._cycle_s = {n: db.get_message_by_name(n).cycle_time / 1000.0 for n in self.inputs}
         self._id_input = {self.codec.frame_id(n): n for n in self.inputs}
-        self.plausibility = None
-        self._optional: frozenset[str] = frozenset()
-        if plausibility is not False and plausibility is not None:
-            from rt.nodes.ctrl.plausibility import PlausibilityMonitor
-            mon = plausibility if isinstance(plausibility, PlausibilityMonitor) else PlausibilityMonitor.for_inputs(
-                self.inputs, path=None if plausibility is True else plausibility)
-            self.plausibility = mon
-            self._optional = frozenset(m for m in mon.extra_messages if m not in self._cycle_s)
-            self._id_input.update({self.codec.frame_id(n): n for n in self._optional})
+        self._plausibility(plausibility)
         self._clock_id = self.codec.frame_id(lockstep.CLOCK_MESSAGE)
         self._sync_id = self.codec.frame_id(join.SYNC_MESSAGE)
         self.hello_message = join.HELLO_MESSAGE[self.node]
@@ -131,6 +123,20 @@ class ControllerNode:
         self._loop = None
         self._t0 = 0
         self._speed = 1.0
+
+    def _plausibility(self, plausibility) -> None:
+        """The plausibility monitor of the inputs (module docstring) and the redundant partner messages it
+        reads besides them."""
+        self.plausibility = None
+        self._optional: frozenset[str] = frozenset()
+        if plausibility is False or plausibility is None:
+            return
+        from rt.nodes.ctrl.plausibility import PlausibilityMonitor
+        mon = plausibility if isinstance(plausibility, PlausibilityMonitor) else PlausibilityMonitor.for_inputs(
+            self.inputs, path=None if plausibility is True else plausibility)
+        self.plausibility = mon
+        self._optional = frozenset(m for m in mon.extra_messages if m not in self._cycle_s)
+        self._id_input.update({self.codec.frame_id(n): n for n in self._optional})
 
     # ------------------------------------------------------------------ input handling
 

@@ -71,6 +71,41 @@ class PlantNode:
         self.bus = bus
         self.cfg = cfg
         self.echo = echo
+        self._physics(cfg)
+        self.codec = Codec(on_event=self._on_codec_event)
+        self.faults: dict[str, int] = {"timeouts": 0, "rejected_commands": 0, "conv_trips": 0, "spoofed": 0,
+                                       "send_failed": 0, "acks_resent": 0}
+        self.fault_log: list[str] = []
+        self.external = tuple(cfg.external)
+        helm_internal = "HELM" not in self.external
+        self.senders = ("PLANT", *lockstep.daq_senders(), *(("HELM",) if helm_internal else ()))
+        self.controllers = tuple(lockstep.CONTROLLER_NODES)     # built-in or external: all take part
+        # sender identity (rt/nodes/identity.py); a plant publishing under a source tag (the launcher's private
+        # bus) takes other nodes' frames only from tagged senders: there every node publishes under its name
+        self.sender_check = SenderCheck(self.codec.db, self.senders,
+                                        tags_required=getattr(bus, "tag", None) is not None)
+        self.commands = CommandSupervisor(cfg, helm_internal=helm_internal, faults=self.faults,
+                                          log=self.fault_log)
+        self.cmds = self.commands.cmds                   # CommandState per command message
+        self.helm_override = self.commands.helm_override
+        self.monitors = PlantMonitors(cfg, faults=self.faults, log=self.fault_log)
+        self.frames = FrameFanout(lambda: self.t)
+        self.recorder, self.logstream = self._open_sinks(cfg.mode == "lockstep")
+        self.live = LiveParams.for_node(self)   # `beips param` (rt/nodes/plant/live_params.py)
+        self._tap: Tap | None = None
+        self.loop = None
+        self.rt_report = None                   # real-time mode: what realtime_context applied/refused
+        self.stopped = False
+        self._lockstep(bus, cfg)
+        self.injector = None
+        self.control = None
+        if cfg.faults:
+            self.fault_injector().load(cfg.faults)
+        if cfg.control or (cfg.control is None and hasattr(bus, "_shared")):
+            self.enable_control()
+
+    def _physics(self, cfg: PlantNodeConfig) -> None:
+        """The plant of `cfg` at the profile's start, its inputs, step, accounting and step timing."""
         self.params = resolve(cfg.params)
         fits_can(self.params)                  # ValueError: the design does not fit the CAN database
         self.profile = load_profile(cfg.profile)
@@ -88,50 +123,22 @@ class PlantNode:
         self.acc = PhaseAccumulator()
         self.exec_time = plant_report.StepTiming()
         self.meter = Meter()                    # where the time goes (rt/timing/meter.py)
-        self.codec = Codec(on_event=self._on_codec_event)
-        self.faults: dict[str, int] = {"timeouts": 0, "rejected_commands": 0, "conv_trips": 0, "spoofed": 0,
-                                       "send_failed": 0, "acks_resent": 0}
-        self.fault_log: list[str] = []
-        self.external = tuple(cfg.external)
-        helm_internal = "HELM" not in self.external
-        self.senders = ("PLANT", *lockstep.daq_senders(), *(("HELM",) if helm_internal else ()))
-        self.controllers = tuple(lockstep.CONTROLLER_NODES)     # built-in or external: all take part
-        db = self.codec.db
-        # sender identity (rt/nodes/identity.py); a plant publishing under a source tag (the launcher's private
-        # bus) takes other nodes' frames only from tagged senders: there every node publishes under its name
-        self.sender_check = SenderCheck(db, self.senders, tags_required=getattr(bus, "tag", None) is not None)
+        self._n_active = None                   # converters active at the previous step (switch count)
+        self._charge_mode_last = None
+
+    def _lockstep(self, bus, cfg: PlantNodeConfig) -> None:
+        """The plant's side of the lockstep protocol: the acknowledge tracker and wait, the join, the lanes."""
         self._ack_ids = frozenset(self.codec.frame_id(m) for m in lockstep.ACK_NODE)
         self._last_ack: dict[int, bytes] = {}
         self.tracker = lockstep.AckTracker(timeout_s=cfg.ack_timeout_s)
         self.ctrl_fault_acks: dict[str, int] = {}
-        self.commands = CommandSupervisor(cfg, helm_internal=helm_internal, faults=self.faults,
-                                          log=self.fault_log)
-        self.cmds = self.commands.cmds                   # CommandState per command message
-        self.helm_override = self.commands.helm_override
-        self.monitors = PlantMonitors(cfg, faults=self.faults, log=self.fault_log)
-        self._n_active = None                   # converters active at the previous step (switch count)
-        self._charge_mode_last = None
-        lock = cfg.mode == "lockstep"
-        self.frames = FrameFanout(lambda: self.t)
-        self.recorder, self.logstream = self._open_sinks(lock)
-        self.live = LiveParams.for_node(self)   # `beips param` (rt/nodes/plant/live_params.py)
-        self._tap: Tap | None = None
-        self.loop = None
-        self.rt_report = None                   # real-time mode: what realtime_context applied/refused
-        self.stopped = False
         self._first_step = 0
         self._burst: list = []
         self.join = Join(self.controllers, self.codec, self._transmit)
         self.acks = AckWait(bus, self.tracker, cfg, handle=self.handle, resend=self.resend_burst,
                             join_state=self.join, say=self._say, stopped=lambda: self.stopped, meter=self.meter)
-        self.lanes = (Lanes.open(bus, self.controllers, self.dt_ms, self._note) if lock
+        self.lanes = (Lanes.open(bus, self.controllers, self.dt_ms, self._note) if cfg.mode == "lockstep"
                       else Lanes(bus, (), self.dt_ms, self._note))
-        self.injector = None
-        self.control = None
-        if cfg.faults:
-            self.fault_injector().load(cfg.faults)
-        if cfg.control or (cfg.control is None and hasattr(bus, "_shared")):
-            self.enable_control()
 
     def _open_sinks(self, lock: bool):
         """The listeners of `frames`: the CAN recorder (stamped with sim time in lockstep), the log
