@@ -101,6 +101,39 @@ def _slopes(xs: list[float], ys: list[float]) -> list[float]:
     return [(ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k]) for k in range(len(xs) - 1)]
 
 
+@dataclass(frozen=True, slots=True)
+class PackRatings:
+    """The pack's ratings from its module ratings and its strings (Table 18 module values scaled; Table 19
+    lists the results for 3S20P)."""
+    n_series: int
+    n_parallel: int
+    capacity_Ah: float
+    v_nom: float
+    v_max: float
+    v_min: float
+    energy_nom_Wh: float
+    i_max_discharge: float         # A, the C-rate limit (Table 19: 3C)
+    i_max_charge: float            # A, the C-rate limit (ch. 5.2.4: 7C)
+
+    @property
+    def capacity_As(self) -> float:
+        return self.capacity_Ah * 3600.0
+
+    @property
+    def i_1c(self) -> float:
+        return self.capacity_Ah
+
+
+def pack_ratings(p_battery, n_parallel: int | None = None) -> PackRatings:
+    """The ratings of the pack of [battery] `p_battery` (with `n_parallel` strings instead, e.g. one lost)."""
+    p = p_battery
+    ns, np_ = int(p.n_series), int(p.n_parallel if n_parallel is None else n_parallel)
+    cap = p.module_capacity_Ah * np_
+    return PackRatings(ns, np_, cap, p.module_v_nom * ns, p.module_v_max * ns, p.module_v_min * ns,
+                       p.module_energy_kWh * 1e3 * ns * np_, p.c_rate_max_discharge * cap,
+                       p.c_rate_max_charge * cap)
+
+
 class Battery:
     """3S20P LTO pack from the Table 15 module model. ``Battery(p.battery, soc0=1.0)``."""
 
@@ -109,16 +142,14 @@ class Battery:
         self.ns = int(p.n_series)
         self.np = int(p.n_parallel)
         ns, np_ = self.ns, self.np
-        # Pack-level ratings (Table 18 module values scaled; Table 19 lists the results)
-        self.capacity_Ah = p.module_capacity_Ah * np_
-        self.capacity_As = self.capacity_Ah * 3600.0
-        self.i_1c = self.capacity_Ah          # A, 1C current (1 h)
-        self.v_nom = p.module_v_nom * ns
-        self.v_max = p.module_v_max * ns
-        self.v_min = p.module_v_min * ns
-        self.energy_nom_Wh = p.module_energy_kWh * 1e3 * ns * np_
-        self.i_max_dis_c = p.c_rate_max_discharge * self.i_1c
-        self.i_max_chg_c = p.c_rate_max_charge * self.i_1c
+        r = self.ratings = pack_ratings(p)     # Table 18 module values scaled (Table 19: the results)
+        self.capacity_Ah = r.capacity_Ah
+        self.capacity_As = r.capacity_As
+        self.i_1c = r.i_1c                     # A, 1C current (1 h)
+        self.v_nom, self.v_max, self.v_min = r.v_nom, r.v_max, r.v_min
+        self.energy_nom_Wh = r.energy_nom_Wh
+        self.i_max_dis_c = r.i_max_discharge
+        self.i_max_chg_c = r.i_max_charge
         self.temp_c = float(p.temp_c)
 
         soc = [float(x) for x in p.soc_table]

@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import os
 import sys
 
-from rt.base.check import ConfigError
+from rt.base.check import ConfigError, check_number
 
 # name -> module; order is the order shown in --help
 COMMANDS = {
@@ -76,17 +75,14 @@ def _numeric_actions(parser: argparse.ArgumentParser, args) -> list[argparse.Act
 
 
 def check_numbers(parser: argparse.ArgumentParser, args) -> None:
-    """Every command: a number option is finite and, but for NEGATIVE_OK, not negative (ConfigError). The
-    commands check their own ranges beyond that (rt/base/check.py check_number)."""
+    """Every command: a number option is finite and, but for NEGATIVE_OK, not negative (ConfigError, by
+    rt/base/check.py check_number). The commands check their own ranges beyond that."""
     for a in _numeric_actions(parser, args):
         v = getattr(args, a.dest, None)
         if v is None or v == a.default:
             continue
         flag = a.option_strings[-1]
-        if not math.isfinite(v):
-            raise ConfigError(f"{flag} {v!r}: give a finite number")
-        if v < 0 and flag not in NEGATIVE_OK:
-            raise ConfigError(f"{flag} {v:g}: must not be negative")
+        check_number(v, flag, None if flag in NEGATIVE_OK else 0.0)
 
 
 def _logging() -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+from plant.battery import pack_ratings
+
 RPM_PER_RAD_S = 30.0 / math.pi
 
 
@@ -64,8 +66,8 @@ def batt_r0_halfspread(p) -> float:
 
 
 def _i_max(p) -> float:
-    b = p.battery
-    return max(float(b.c_rate_max_charge), float(b.c_rate_max_discharge)) * float(b.module_capacity_Ah) * float(b.n_parallel)
+    r = pack_ratings(p.battery)
+    return max(r.i_max_charge, r.i_max_discharge)
 
 
 def batt_v_slew(p) -> float:
@@ -79,7 +81,7 @@ def batt_v_slew(p) -> float:
     c2 = min(float(x) for x in b.c2_table) * np_ / ns
     soc, ocv = [float(x) for x in b.soc_table], [float(x) for x in b.ocv_table]
     slope = max((ocv[k + 1] - ocv[k]) / (soc[k + 1] - soc[k]) for k in range(len(soc) - 1)) * ns
-    dsoc = i / (3600.0 * float(b.module_capacity_Ah) * np_)
+    dsoc = i / pack_ratings(b, int(np_)).capacity_As
     return 2.0 * i / c1 + 2.0 * i / c2 + slope * dsoc
 
 

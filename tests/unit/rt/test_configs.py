@@ -80,7 +80,7 @@ def test_ctrl_config_round_trips_through_its_argv(fields):
     (["plant", "--cpus", "a,b"], "beips plant: --cpus 'a,b': give CPU numbers"),
     (["plant", "--gc", "freeze"], "beips plant: --gc, --mlock and --cpus apply to the real-time loop"),
     (["plant", "--rt-priority", "100"], "beips plant: --rt-priority 100 outside 0..99"),
-    (["ctrl", "drive", "--rt-priority", "-1"], "beips ctrl: --rt-priority -1: must not be negative"),
+    (["ctrl", "drive", "--rt-priority", "-1"], "beips ctrl: --rt-priority -1: must be >= 0"),
     (["run", "--rt-priority", "100"], "beips run: --rt-priority 100 outside 0..99"),
     (["run", "--external", "DRV9_CTRL"], "beips run: unknown --external node(s) ['DRV9_CTRL']"),
 ])
