@@ -8,6 +8,11 @@ measured in the same run on this machine.
     .venv/bin/python tools/bench.py --only offline,lockstep_zenoh --against main
                                                        # before/after: the same phases with main's code
 
+With --against, each phase runs with that revision's code right after ours. A revision whose bench has no
+priority rows (its lockstep ran at SCHED_FIFO by default) gives the normal-priority rows from its
+lockstep_zenoh_normal_prio phase, or from its FIFO phase run without CAP_SYS_NICE (setpriv), where the
+request for SCHED_FIFO is refused and the nodes run at normal priority.
+
 Figures (row | ours | baseline | ratio = ours / baseline):
 
   step_cost        plant step cost per subsystem, median/p99 us, at dt = 1 ms and 10 ms (the LP1 profile
@@ -31,28 +36,31 @@ Figures (row | ours | baseline | ratio = ours / baseline):
                    Zenoh loopback bus: alone; with the four controller processes (`beips ctrl ... --mode
                    realtime`); with the controllers and the telemetry node (`beips telemetry`). Baseline:
                    the issue's targets (p99 lateness 200 us, overruns 0.1 %).
-  lockstep_zenoh   lockstep LP1, plant + 4 controller processes on Zenoh loopback (the topology of
-                   `beips run --no-telemetry`), wall time and real-time factor; where the plant's wall time
-                   goes (physics, status/clock send, waiting for acknowledges). Baseline: the 10x target.
-  lockstep_zenoh_untagged
-                   the same without Zenoh source tags (every process receives every frame, as before
-                   the launcher tagged its private bus). Baseline row: tagged vs untagged.
-  lockstep_zenoh_nolane
-                   the same without the lockstep lane (the charger reads every plant burst instead of one
-                   batch per 100 ms step it acts on). Baseline row: with vs without the lane.
-  lockstep_zenoh_callback
-                   the same with every zenoh bus in callback receive mode (rx_mode=callback: zenoh-python's
-                   dispatch thread hands each frame to the receiver through a queue - the receive path
-                   before the channel mode). Baseline row: channel vs callback.
-  lockstep_zenoh_normal_prio
-                   the same with the plant and the controllers at normal priority (SCHED_OTHER) instead of
-                   `beips run`'s SCHED_FIFO priority 10 for every thread of each (rt/timing/realtime.py
-                   process_priority; the other lockstep and plant_rt phases run them so, where permitted:
-                   the plant in this process, the controllers and the telemetry node with `--rt-priority`).
-                   Baseline row: SCHED_FIFO vs normal.
+  lockstep_zenoh   lockstep LP1, plant + 4 controller processes at normal priority, the controllers on the
+                   local fast path of the plant's Zenoh bus (the topology and priority of `beips run
+                   --no-telemetry`), wall time and real-time factor; where the plant's wall time goes
+                   (physics, status/clock send, waiting for acknowledges). Baseline: the 15x target.
+  lockstep_zenoh_fifo
+                   the same with the plant and the controllers at SCHED_FIFO priority 10 for every thread
+                   (rt/timing/realtime.py process_priority; the controllers with `--rt-priority`): lockstep's
+                   explicit opt-in. Baseline row: normal vs SCHED_FIFO.
   lockstep_zenoh_telemetry
-                   the same plus the telemetry node (`beips telemetry`, reading the plant's log stream)
-                   and the plant recording the CAN log (can.blf + can.log): what `make run` does.
+                   lockstep_zenoh plus the telemetry node (`beips telemetry`, reading the plant's log stream)
+                   and the plant recording the CAN log (can.blf + can.log): what `make run` does. Also each
+                   node's CPU seconds per simulated minute.
+  lockstep_zenoh_telemetry_fifo
+                   the same at SCHED_FIFO priority 10.
+  lockstep_zenoh_nofast
+                   lockstep_zenoh with every frame over Zenoh (`beips run --no-fast-path`). Baseline row:
+                   the local fast path vs Zenoh.
+  lockstep_zenoh_untagged
+                   lockstep_zenoh_nofast without Zenoh source tags (every process receives every frame).
+  lockstep_zenoh_nolane
+                   lockstep_zenoh_nofast without the lockstep lane (the charger reads every plant burst
+                   instead of one batch per 100 ms step it acts on).
+  lockstep_zenoh_callback
+                   lockstep_zenoh_nofast with every zenoh bus in callback receive mode (rx_mode=callback:
+                   zenoh-python's dispatch thread hands each frame to the receiver through a queue).
   lockstep_zenoh_multihost
                    the extra hop of a bench spread over machines, side by side in one phase: a short
                    segment (at most 120 s) on the one-host bench and through two `beips router`s joined
@@ -61,6 +69,10 @@ Figures (row | ours | baseline | ratio = ours / baseline):
   lockstep_virtual the same with python-can's in-process `virtual` bus: plant and 4 ControllerNodes as
                    threads in one process (the transport floor). Baseline: the Zenoh figure.
                    Both lockstep figures stop after --budget s of wall time and extrapolate (said so).
+  make_run         `make run` on a fresh clone (git clone of HEAD, or of --against's revision for its row):
+                   `make venv` (the install, pip's download cache as on this machine; --extra
+                   '{"cold_cache": true}' for an empty one) then `make run`, each timed. Baseline: the
+                   3-minute target. Full run only.
   rtt              frame round trip p50/p99 over the zenoh python-can interface (two processes, echo)
                    against raw Zenoh pub/sub with the same 36-byte payload and the same thread structure
                    (the cost our layer adds).
@@ -98,10 +110,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 TOOLS = ROOT / "tools"
 
-PHASES = ("bus_load", "step_cost", "offline", "day_fast", "rt_loop", "plant_rt", "lockstep_zenoh", "lockstep_zenoh_untagged",
-          "lockstep_zenoh_nolane", "lockstep_zenoh_callback", "lockstep_zenoh_normal_prio",
-          "lockstep_zenoh_telemetry", "lockstep_zenoh_multihost", "lockstep_virtual",
-          "rtt", "vcan_rtt", "telemetry")
+PHASES = ("bus_load", "step_cost", "offline", "day_fast", "rt_loop", "plant_rt",
+          "lockstep_zenoh", "lockstep_zenoh_fifo", "lockstep_zenoh_telemetry", "lockstep_zenoh_telemetry_fifo",
+          "lockstep_zenoh_nofast", "lockstep_zenoh_untagged", "lockstep_zenoh_nolane", "lockstep_zenoh_callback",
+          "lockstep_zenoh_multihost", "lockstep_virtual", "make_run", "rtt", "vcan_rtt", "telemetry")
 
 # durations per mode
 MODES = {
@@ -119,7 +131,8 @@ MODES = {
 STEP_BUDGET_US = 150.0            # PREAMBLE: electrical plant + two drives, median, CPython
 LATE_P99_TARGET_US = 200.0        # issue 5
 OVERRUN_TARGET_PCT = 0.1          # issue 5
-LOCKSTEP_RTF_TARGET = 10.0        # issue 5
+LOCKSTEP_RTF_TARGET = 15.0        # lockstep LP1 with telemetry at normal priority (moonshot 25x)
+LOCKSTEP_RTF_MOONSHOT = 25.0
 BUS_LOAD_BUDGET_PCT = 40.0
 TELEMETRY_RATE_X = 5.0            # issue 6
 
@@ -514,68 +527,90 @@ def _lockstep_result(run: dict, node, acc: _Acc, profile_dur: float, t_end: floa
     return out
 
 
+def _fifo_priority() -> int:
+    """The SCHED_FIFO priority of the FIFO rows: `beips run --mode realtime`'s default."""
+    from rt.config.processes import NODE_RT_PRIORITY
+    return NODE_RT_PRIORITY
+
+
 def ph_lockstep_zenoh(cfg) -> dict:
-    return _lockstep_zenoh(cfg, tagged=True)
+    return _lockstep_zenoh(cfg, tagged=True, fast=True)
 
 
-def ph_lockstep_zenoh_untagged(cfg) -> dict:
-    return _lockstep_zenoh(cfg, tagged=False)
-
-
-def ph_lockstep_zenoh_nolane(cfg) -> dict:
-    return _lockstep_zenoh(cfg, tagged=True, lanes=False)
-
-
-def ph_lockstep_zenoh_callback(cfg) -> dict:
-    return _lockstep_zenoh(cfg, tagged=True, rx_mode="callback")
-
-
-def ph_lockstep_zenoh_normal_prio(cfg) -> dict:
-    return _lockstep_zenoh(cfg, tagged=True, rt_priority=0)
+def ph_lockstep_zenoh_fifo(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, fast=True, rt_priority=_fifo_priority())
 
 
 def ph_lockstep_zenoh_telemetry(cfg) -> dict:
-    return _lockstep_zenoh(cfg, tagged=True, telemetry=True)
+    return _lockstep_zenoh(cfg, tagged=True, fast=True, telemetry=True)
 
 
-def _lockstep_zenoh(cfg, tagged: bool, telemetry: bool = False, lanes: bool = True, rx_mode: str | None = None,
-                    rt_priority: int | None = None) -> dict:
+def ph_lockstep_zenoh_telemetry_fifo(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, fast=True, telemetry=True, rt_priority=_fifo_priority())
+
+
+def ph_lockstep_zenoh_nofast(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, fast=False)
+
+
+def ph_lockstep_zenoh_untagged(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=False, fast=False)
+
+
+def ph_lockstep_zenoh_nolane(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, fast=False, lanes=False)
+
+
+def ph_lockstep_zenoh_callback(cfg) -> dict:
+    return _lockstep_zenoh(cfg, tagged=True, fast=False, rx_mode="callback")
+
+
+def _lockstep_zenoh(cfg, tagged: bool, fast: bool, telemetry: bool = False, lanes: bool = True,
+                    rx_mode: str | None = None, rt_priority: int = 0) -> dict:
     """`rt_priority`: SCHED_FIFO priority of the plant (this process) and the controllers (their
-    `--rt-priority`, the telemetry node's too); None: `beips run`'s default."""
-    from rt.config.processes import NODE_RT_PRIORITY
+    `--rt-priority`, the telemetry node's too); 0: normal priority, `beips run`'s lockstep default.
+    `fast`: the controllers reach the plant over the local fast path (rt/bus/zenoh/local.py), as on
+    `beips run`'s private bus; otherwise every frame goes over Zenoh."""
     from rt.timing.realtime import process_priority
-    prio = NODE_RT_PRIORITY if rt_priority is None else rt_priority
-    with process_priority(prio) as rep:     # before the bus opens, as `beips plant` does
-        out = _lockstep_zenoh_run(cfg, tagged, telemetry, lanes, rx_mode, prio)
+    with process_priority(rt_priority) as rep:     # before the bus opens, as `beips plant` does
+        out = _lockstep_zenoh_run(cfg, tagged, fast, telemetry, lanes, rx_mode, rt_priority)
     out["plant_sched"] = rep.sched_label()
     return out
 
 
-def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode: str | None, prio: int) -> dict:
-    from plant.profiles import load_profile
-    from rt.bus.urls import open_bus
-    from rt.bench.launcher import PLANT_TAG, TELEMETRY_JOIN_S, TELEMETRY_NICE, controller_url
-    from rt.bench.supervisor import Supervisor
-    dur = load_profile("LP1").duration
-    t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
+def _lockstep_urls(tagged: bool, fast: bool, rx_mode: str | None, lanes: bool, sock: str):
+    """(plant URL, node -> controller URL) of a lockstep phase, as the launcher builds them."""
+    from rt.bench.launcher import PLANT_TAG, controller_url
     purl, nurl = zenoh_urls("benchls")
     if rx_mode:
         purl, nurl = purl + f"&rx_mode={rx_mode}", nurl + f"&rx_mode={rx_mode}"
     if tagged:      # the topology of `beips run`: source tags on the private bus (rt/bench/launcher.py)
-        purl += f"&tag={PLANT_TAG}"
-    w_start = time.perf_counter()
-    bus = open_bus(purl)
+        purl += f"&tag={PLANT_TAG}" + (f"&local={sock}" if fast else "")
+
+    def url_of(node_name):
+        return (controller_url(nurl, node_name, private_bus=True, mode="lockstep" if lanes else None,
+                               local=sock if fast else None) if tagged else nurl)
+    return purl, nurl, url_of
+
+
+def _lockstep_zenoh_run(cfg, tagged: bool, fast: bool, telemetry: bool, lanes: bool, rx_mode: str | None,
+                        prio: int) -> dict:
+    from plant.profiles import load_profile
+    from rt.bus.urls import open_bus
+    from rt.bench.launcher import TELEMETRY_JOIN_S, TELEMETRY_NICE
+    from rt.bench.supervisor import Supervisor, beips_argv
+    dur = load_profile("LP1").duration
+    t_end = dur if cfg["lockstep_until"] is None else cfg["lockstep_until"]
     sup = Supervisor(echo=lambda *a: None)
     with tempfile.TemporaryDirectory(prefix="bench_ls_") as td:
+        purl, nurl, url_of = _lockstep_urls(tagged, fast, rx_mode, lanes, str(Path(td) / "bus.sock"))
+        w_start = time.perf_counter()
+        bus = open_bus(purl)
         try:
             if telemetry:      # as `beips run`: the telemetry node reads the plant's log stream
-                from rt.bench.supervisor import beips_argv
                 sup.start("TELEMETRY", beips_argv("telemetry", "--bus", nurl + "&stream=log", "--save",
                                                   str(Path(td) / "tel.rrd"), "--rt-priority", str(prio)),
                           essential=False, log_path=str(Path(td) / "telemetry.log"), nice=TELEMETRY_NICE)
-            def url_of(node_name):
-                return (controller_url(nurl, node_name, private_bus=True, mode="lockstep" if lanes else None)
-                        if tagged else nurl)
             for node_name, argv in _ctrl_argvs(url_of, "lockstep", start_timeout=120.0, rt_priority=prio).items():
                 sup.start(node_name, argv, log_path=str(Path(td) / f"{node_name}.log"))
             # the make-run topology records the CAN log too (can.blf + can.log), as `beips run` does
@@ -590,7 +625,8 @@ def _lockstep_zenoh_run(cfg, tagged: bool, telemetry: bool, lanes: bool, rx_mode
                                         for k in cpu1}
             out["transport"] = ("zenoh tcp/127.0.0.1, plant in this process + 4 `beips ctrl --mode lockstep` processes"
                                 + (", source tags (controllers receive only the plant's frames)" if tagged
-                                   else ", no source tags (every process receives every frame)"))
+                                   else ", no source tags (every process receives every frame)")
+                                + (", the local fast path (Unix socket)" if fast else ""))
             for p in sup.poll():
                 out.setdefault("controller_exits", {})[p.name] = p.returncode
             return out
@@ -604,14 +640,14 @@ MULTIHOST_SEGMENT_S = 120.0      # sim seconds of LP1 at most, both topologies
 
 def ph_lockstep_zenoh_multihost(cfg) -> dict:
     """The spread bench's extra hop, side by side: the same short lockstep LP1 segment on the one-host bench
-    (`_lockstep_zenoh`, tagged) and through two `beips router`s joined by mutual TLS + user/password with
+    (`_lockstep_zenoh`, tagged, every frame over Zenoh) and through two `beips router`s joined by mutual TLS + user/password with
     access control (tools/multihost_lab.py, both on loopback here), every node their client. Everything at
     normal priority (the routers have no SCHED_FIFO option)."""
     if shutil.which("openssl") is None:
         return {"na": "needs the openssl command (the routers' certificates)"}
     t_end = min(cfg["lockstep_until"] or MULTIHOST_SEGMENT_S, MULTIHOST_SEGMENT_S)
     seg = dict(cfg, lockstep_until=t_end)
-    out = {"target_sim_s": t_end, "one_host": _lockstep_zenoh(seg, tagged=True, rt_priority=0)}
+    out = {"target_sim_s": t_end, "one_host": _lockstep_zenoh(seg, tagged=True, fast=False)}
     try:
         out["two_routers"] = _lockstep_multihost_run(seg)
     except Exception as exc:  # noqa: BLE001 - an 'n/a' row with the reason
@@ -704,6 +740,64 @@ def ph_lockstep_virtual(cfg) -> dict:
         for _, b in nodes:
             b.shutdown()
         bus.shutdown()
+
+
+# ---------------------------------------------------------------------------------------------------
+# phase: `make run` on a fresh clone
+def _clean_env(**extra) -> dict:
+    """This environment without any virtualenv of ours (a fresh shell's), plus `extra`."""
+    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME")}
+    env["PATH"] = os.pathsep.join(d for d in env.get("PATH", "").split(os.pathsep)
+                                  if not (Path(d) / "activate").exists())
+    env.update(extra)
+    return env
+
+
+def _timed_make(target: str, cwd: Path, env: dict, timeout: float) -> dict:
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run(["make", "--no-print-directory", target], cwd=str(cwd), env=env, capture_output=True,
+                           text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"wall_s": time.perf_counter() - t0, "error": f"make {target} timed out after {timeout:.0f} s"}
+    d = {"wall_s": time.perf_counter() - t0, "exit": p.returncode}
+    if p.returncode != 0:
+        d["error"] = f"make {target} exited {p.returncode}: " + " | ".join((p.stderr or p.stdout).strip()
+                                                                              .splitlines()[-3:])[:300]
+    return d
+
+
+def ph_make_run(cfg) -> dict:
+    """`make run` on a fresh clone of revision `cfg['revision']` (default HEAD of this checkout): `make venv`
+    (the install: venv, pip, every extra) then `make run` (the main job), each timed. pip's download cache
+    is this machine's (`cold_cache`: a new empty one, everything downloaded)."""
+    if cfg["mode"] != "full":
+        return {"na": "full run only (a fresh install takes minutes)"}
+    rev = cfg.get("revision") or "HEAD"
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", rev + "^{commit}"], capture_output=True,
+                         text=True).stdout.strip()
+    if not sha:
+        return {"error": f"{rev} is not a revision of this repository"}
+    with tempfile.TemporaryDirectory(prefix="bench_mr_") as td:
+        clone = Path(td) / "clone"
+        subprocess.run(["git", "clone", "--quiet", "--no-checkout", str(ROOT), str(clone)], check=True)
+        subprocess.run(["git", "-C", str(clone), "checkout", "--quiet", sha], check=True)
+        env = _clean_env(CI="true", **({"PIP_CACHE_DIR": str(Path(td) / "pip-cache")} if cfg.get("cold_cache") else {}))
+        out = {"revision": rev, "commit": sha[:12], "pip_cache": "empty" if cfg.get("cold_cache") else "this machine's"}
+        out["install"] = _timed_make("venv", clone, env, cfg["phase_timeout"] * 0.5)
+        if "error" in out["install"]:
+            return dict(out, error=out["install"]["error"])
+        out["run"] = _timed_make("run", clone, env, cfg["phase_timeout"] * 0.5)
+        if "error" in out["run"]:
+            return dict(out, error=out["run"]["error"])
+        out["total_wall_s"] = out["install"]["wall_s"] + out["run"]["wall_s"]
+        try:
+            s = json.loads((clone / "runs" / "make-run" / "summary.json").read_text())
+            out["sim_s"] = s.get("sim_time_s")
+            out["nodes"] = (s.get("timing") or {}).get("nodes")
+        except (OSError, ValueError):
+            pass
+        return out
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -938,10 +1032,12 @@ def ph_telemetry(cfg) -> dict:
 PHASE_FN = {"bus_load": ph_bus_load, "step_cost": ph_step_cost, "offline": ph_offline, "day_fast": ph_day_fast,
             "rt_loop": ph_rt_loop,
             "plant_rt": ph_plant_rt, "lockstep_zenoh": ph_lockstep_zenoh,
+            "lockstep_zenoh_fifo": ph_lockstep_zenoh_fifo,
+            "lockstep_zenoh_telemetry_fifo": ph_lockstep_zenoh_telemetry_fifo,
+            "lockstep_zenoh_nofast": ph_lockstep_zenoh_nofast, "make_run": ph_make_run,
             "lockstep_zenoh_untagged": ph_lockstep_zenoh_untagged,
             "lockstep_zenoh_nolane": ph_lockstep_zenoh_nolane,
             "lockstep_zenoh_callback": ph_lockstep_zenoh_callback,
-            "lockstep_zenoh_normal_prio": ph_lockstep_zenoh_normal_prio,
             "lockstep_zenoh_telemetry": ph_lockstep_zenoh_telemetry,
             "lockstep_zenoh_multihost": ph_lockstep_zenoh_multihost, "lockstep_virtual": ph_lockstep_virtual,
             "rtt": ph_rtt, "vcan_rtt": ph_vcan_rtt, "vcan_inner": ph_vcan_inner, "telemetry": ph_telemetry}
@@ -964,17 +1060,95 @@ def _ratio(a, b):
         return "n/a"
 
 
-def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
-    rows = []
+LOCKSTEP_ROWS = (("lockstep_zenoh", "Zenoh, 5 processes, normal priority"),
+                 ("lockstep_zenoh_fifo", "Zenoh, 5 processes, SCHED_FIFO"),
+                 ("lockstep_zenoh_telemetry", "Zenoh + telemetry (make run), normal priority"),
+                 ("lockstep_zenoh_telemetry_fifo", "Zenoh + telemetry, SCHED_FIFO"),
+                 ("lockstep_zenoh_nofast", "every frame over Zenoh, normal priority"),
+                 ("lockstep_zenoh_untagged", "over Zenoh without source tags"),
+                 ("lockstep_zenoh_nolane", "over Zenoh without the lane"),
+                 ("lockstep_zenoh_callback", "over Zenoh, callback receive mode"),
+                 ("lockstep_virtual", "virtual bus, 1 process"))
 
-    def add(fig, ours, base, ratio):
-        rows.append((fig, ours, base, ratio))
+# side-by-side rows within one run: (what, phase, reference phase)
+LOCKSTEP_PAIRS = (("+ telemetry, normal priority vs SCHED_FIFO", "lockstep_zenoh_telemetry",
+                   "lockstep_zenoh_telemetry_fifo"),
+                  ("normal priority vs SCHED_FIFO", "lockstep_zenoh", "lockstep_zenoh_fifo"),
+                  ("local fast path vs every frame over Zenoh", "lockstep_zenoh", "lockstep_zenoh_nofast"),
+                  ("over Zenoh, with vs without source tags", "lockstep_zenoh_nofast", "lockstep_zenoh_untagged"),
+                  ("over Zenoh, with vs without the charger's lane", "lockstep_zenoh_nofast", "lockstep_zenoh_nolane"),
+                  ("over Zenoh, channel vs callback receive mode", "lockstep_zenoh_nofast", "lockstep_zenoh_callback"),
+                  ("Zenoh vs the virtual-bus floor", "lockstep_zenoh", "lockstep_virtual"))
 
-    def na(prefix, d):
-        reason = d.get("na") or d.get("error") or d.get("skipped") or "n/a"
-        add(prefix, "n/a", "n/a", reason[:120])
 
-    # step cost
+def _node_cpu_per_sim_min(d: dict) -> dict[str, float]:
+    """node -> CPU seconds per simulated minute in a lockstep phase (the plant: this process's CPU)."""
+    minutes = d["sim_s"] / 60.0
+    cpu = {"PLANT": d.get("cpu_s_this_process")}
+    cpu.update(d.get("controllers_cpu_s") or {})
+    return {k: v / minutes for k, v in cpu.items() if v is not None and minutes > 0}
+
+
+def _lockstep_rows(R: dict, add, na) -> None:
+    for ph, lab in LOCKSTEP_ROWS:
+        d = R.get(ph, {})
+        if "real_time_factor" not in d:
+            na(f"lockstep LP1 {lab}", d)
+            continue
+        part = "" if d["target_sim_s"] >= d["profile_duration_s"] - 1e-6 else f" (first {d['target_sim_s']:.0f} s)"
+        est = " (extrapolated)" if d.get("extrapolated") else ""
+        wall = d.get("wall_s_estimated_full", d["wall_s"])
+        target = d["target_sim_s"] / LOCKSTEP_RTF_TARGET
+        add(f"lockstep LP1{part} {lab}: wall time [s]{est}", _f(wall), f"{_f(target)} ({LOCKSTEP_RTF_TARGET:g}x target)",
+            _ratio(wall, target))
+        add(f"lockstep LP1{part} {lab}: real-time factor", f"{_f(d['real_time_factor'])}x",
+            f"{LOCKSTEP_RTF_TARGET:g}x (target; moonshot {LOCKSTEP_RTF_MOONSHOT:g}x)",
+            _ratio(d["real_time_factor"], LOCKSTEP_RTF_TARGET))
+    for ph, lab in (("lockstep_zenoh_telemetry", "+ telemetry, normal priority"),
+                    ("lockstep_zenoh_telemetry_fifo", "+ telemetry, SCHED_FIFO")):
+        d = R.get(ph, {})
+        if "real_time_factor" in d:
+            for node, v in sorted(_node_cpu_per_sim_min(d).items()):
+                add(f"lockstep LP1 {lab}: {node} CPU s per simulated minute", _f(v, "{:.2f}"), "-", "-")
+    for what, a_ph, b_ph in LOCKSTEP_PAIRS:
+        a, b = R.get(a_ph, {}), R.get(b_ph, {})
+        if "real_time_factor" in a and "real_time_factor" in b:
+            add(f"lockstep RTF: {what}", f"{_f(a['real_time_factor'])}x", f"{_f(b['real_time_factor'])}x",
+                _ratio(a["real_time_factor"], b["real_time_factor"]))
+    for ph, lab in (("lockstep_zenoh", "normal priority"), ("lockstep_zenoh_telemetry", "+ telemetry")):
+        w = R.get(ph, {}).get("where_time_goes")
+        if w:
+            add(f"lockstep {lab}: plant wall per step: physics / send / drain+apply / ack wait / rest [us]",
+                " / ".join(_f(v["us_per_step"], "{:.0f}") for k, v in w.items() if isinstance(v, dict)), "-", "-")
+    _multihost_rows(R.get("lockstep_zenoh_multihost", {}), add, na)
+
+
+def _multihost_rows(lm: dict, add, na) -> None:
+    if "extra_us_per_step" in lm:
+        a, b = lm["two_routers"], lm["one_host"]
+        add(f"lockstep LP1 (first {lm['target_sim_s']:.0f} s) wall per step [us]: two routers over TLS vs one host "
+            f"(+{lm['extra_us_per_step']:.0f} us per step)", _f(a["wall_us_per_step"], "{:.0f}"),
+            _f(b["wall_us_per_step"], "{:.0f}"), _ratio(a["wall_us_per_step"], b["wall_us_per_step"]))
+    else:
+        why = [d for d in (lm, lm.get("two_routers", {}), lm.get("one_host", {})) if "na" in d or "error" in d]
+        na("lockstep LP1 two routers over TLS", why[0] if why else lm)
+
+
+MAKE_RUN_TARGET_S = 180.0     # `make run` on a fresh clone, install included, 2 cores
+
+
+def _make_run_rows(d: dict, add, na) -> None:
+    if "total_wall_s" not in d:
+        na("make run on a fresh clone", d)
+        return
+    cache = f"pip cache {d.get('pip_cache', '?')}"
+    add(f"make run on a fresh clone, install included ({cache}): wall [s]", _f(d["total_wall_s"], "{:.0f}"),
+        f"{MAKE_RUN_TARGET_S:g} (target)", _ratio(d["total_wall_s"], MAKE_RUN_TARGET_S))
+    add(f"make run on a fresh clone: install (make venv, {cache}) / the run [s]",
+        f"{_f(d['install']['wall_s'], '{:.0f}')} / {_f(d['run']['wall_s'], '{:.0f}')}", "-", "-")
+
+
+def _rows_step_cost(R: dict, add, na) -> None:
     sc = R.get("step_cost", {})
     if "dt_1ms" in sc:
         for dtk, lab in (("dt_1ms", "1 ms"), ("dt_10ms", "10 ms")):
@@ -992,7 +1166,10 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
                 _ratio(t["median_us"], 1000.0 if dtk == "dt_1ms" else 10000.0))
     else:
         na("plant step cost", sc)
-    # offline
+
+
+
+def _rows_offline(R: dict, add, na) -> None:
     of = R.get("offline", {})
     for prof in ("LP1", "day"):
         d = of.get(prof)
@@ -1008,7 +1185,10 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
         add(f"offline {prof}{part} real-time factor (CPU-time RTF)",
             f"{_f(d['real_time_factor'])}x ({_f(d['cpu_real_time_factor'])}x)", "1x (real time)",
             _f(d["real_time_factor"], "{:.1f}"))
-    # fast day
+
+
+
+def _rows_fast_day(R: dict, add, na) -> None:
     df = R.get("day_fast", {})
     if "fast" in df:
         r, f = df["ref"], df["fast"]
@@ -1031,7 +1211,10 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
                 f"{df[where] if df[where] is not None else '-'})", _f(v, "{:.4f}"), f"{crit:g} (criterion)", _ratio(v, crit))
     else:
         na("day_fast", df)
-    # rt loop
+
+
+
+def _rows_rt_loop(R: dict, add, na) -> None:
     rl = R.get("rt_loop", {})
     if "naive" in rl:
         a, b = rl["fixed_step_loop"], rl["naive"]
@@ -1046,7 +1229,10 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
             _ratio(a["drift_ms"], b["drift_ms"]))
     else:
         na("real-time loop", rl)
-    # plant rt
+
+
+
+def _rows_plant_rt(R: dict, add, na) -> None:
     pr = R.get("plant_rt", {})
     for key, lab in (("alone", "alone"), ("with_controllers", "+ 4 controllers"),
                      ("with_controllers_telemetry", "+ controllers + telemetry")):
@@ -1063,66 +1249,10 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
             f"p99 < {LATE_P99_TARGET_US:g} (target)", _ratio(d["late_p99_us"], LATE_P99_TARGET_US))
         add(f"{L}: overruns", f"{d['overruns']} ({d['overrun_pct']:.3f} %)", f"< {OVERRUN_TARGET_PCT:g} % (target)",
             _ratio(d["overrun_pct"], OVERRUN_TARGET_PCT))
-    # lockstep
-    lz, lv, lu = R.get("lockstep_zenoh", {}), R.get("lockstep_virtual", {}), R.get("lockstep_zenoh_untagged", {})
-    lt = R.get("lockstep_zenoh_telemetry", {})
-    ln, lc = R.get("lockstep_zenoh_nolane", {}), R.get("lockstep_zenoh_callback", {})
-    lp = R.get("lockstep_zenoh_normal_prio", {})
-    for d, lab in ((lz, "Zenoh, 5 processes"), (lu, "Zenoh without source tags"), (ln, "Zenoh without the lane"),
-                   (lc, "Zenoh, callback receive mode"), (lp, "Zenoh, all at normal priority"),
-                   (lt, "Zenoh + telemetry (make run)"), (lv, "virtual bus, 1 process")):
-        if "real_time_factor" not in d:
-            na(f"lockstep LP1 {lab}", d)
-            continue
-        part = "" if d["target_sim_s"] >= d["profile_duration_s"] - 1e-6 else f" (first {d['target_sim_s']:.0f} s)"
-        est = " (extrapolated)" if d.get("extrapolated") else ""
-        wall = d.get("wall_s_estimated_full", d["wall_s"])
-        add(f"lockstep LP1{part} {lab}: wall time [s]{est}", _f(wall), _f(d["target_sim_s"] / LOCKSTEP_RTF_TARGET)
-            + " (10x target)", _ratio(wall, d["target_sim_s"] / LOCKSTEP_RTF_TARGET))
-        add(f"lockstep LP1{part} {lab}: real-time factor", f"{_f(d['real_time_factor'])}x",
-            f"{LOCKSTEP_RTF_TARGET:g}x (target)", _ratio(d["real_time_factor"], LOCKSTEP_RTF_TARGET))
-    if "real_time_factor" in lz and "real_time_factor" in lu:
-        add("lockstep RTF: Zenoh with vs without source tags", f"{_f(lz['real_time_factor'])}x",
-            f"{_f(lu['real_time_factor'])}x", _ratio(lz["real_time_factor"], lu["real_time_factor"]))
-    def vs(other, what, node, cpu_label, rtf=True):
-        """Side-by-side rows: RTF of lz vs `other` (if rtf), and `node`'s CPU per plant step in both."""
-        if "real_time_factor" not in lz or "real_time_factor" not in other:
-            return
-        if rtf:
-                add(f"lockstep RTF: Zenoh {what}", f"{_f(lz['real_time_factor'])}x", f"{_f(other['real_time_factor'])}x",
-                _ratio(lz["real_time_factor"], other["real_time_factor"]))
-        ca, cb = lz.get("controllers_cpu_s", {}), other.get("controllers_cpu_s", {})
-        if node == "PLANT":
-            ca, cb = {"PLANT": lz["cpu_s_this_process"]}, {"PLANT": other["cpu_s_this_process"]}
-        if ca.get(node) and cb.get(node):
-            a, b = ca[node] / lz["steps"] * 1e6, cb[node] / other["steps"] * 1e6
-            add(f"lockstep Zenoh: {cpu_label} CPU per 10 ms plant step, {what} [us]", _f(a, "{:.0f}"),
-                _f(b, "{:.0f}"), _ratio(a, b))
-    vs(lc, "channel vs callback receive mode", "DRV1_CTRL", "drive 1 controller")
-    vs(lc, "channel vs callback receive mode", "PLANT", "plant process", rtf=False)
-    vs(ln, "with vs without the charger's lane", "CHG_CTRL", "charger")
-    if "real_time_factor" in lz and "real_time_factor" in lp:
-        add(f"lockstep RTF: Zenoh, plant + controllers at {lz.get('plant_sched', '?').split(' (')[0]} vs normal priority",
-            f"{_f(lz['real_time_factor'])}x", f"{_f(lp['real_time_factor'])}x",
-            _ratio(lz["real_time_factor"], lp["real_time_factor"]))
-    if "real_time_factor" in lz and "real_time_factor" in lv:
-        add("lockstep RTF: Zenoh vs virtual-bus floor", f"{_f(lz['real_time_factor'])}x",
-            f"{_f(lv['real_time_factor'])}x", _ratio(lz["real_time_factor"], lv["real_time_factor"]))
-        w = lz["where_time_goes"]
-        add("lockstep Zenoh: plant wall per step: physics / send / drain+apply / ack wait [us]",
-            " / ".join(_f(w[k]["us_per_step"], "{:.0f}") for k in ("physics", "send_due (status + SimClock encode/send)",
-                                                                   "drain + apply commands",
-                                                                   "waiting for acks (+ their decode)")), "-", "-")
-    lm = R.get("lockstep_zenoh_multihost", {})
-    if "extra_us_per_step" in lm:
-        a, b = lm["two_routers"], lm["one_host"]
-        add(f"lockstep LP1 (first {lm['target_sim_s']:.0f} s) wall per step [us]: two routers over TLS vs one host "
-            f"(+{lm['extra_us_per_step']:.0f} us per step)", _f(a["wall_us_per_step"], "{:.0f}"),
-            _f(b["wall_us_per_step"], "{:.0f}"), _ratio(a["wall_us_per_step"], b["wall_us_per_step"]))
-    else:
-        why = [d for d in (lm, lm.get("two_routers", {}), lm.get("one_host", {})) if "na" in d or "error" in d]
-        na("lockstep LP1 two routers over TLS", why[0] if why else lm)
-    # rtt
+
+
+
+def _rows_rtt(R: dict, add, na) -> None:
     rt_ = R.get("rtt", {})
     if "raw_zenoh" in rt_:
         a, b = rt_["ours_zenoh_interface"], rt_["raw_zenoh"]
@@ -1154,6 +1284,33 @@ def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
             _ratio(bl["total_percent"], BUS_LOAD_BUDGET_PCT))
     else:
         na("bus load", bl)
+
+
+
+def _rows_make_run(R: dict, add, na) -> None:
+    _make_run_rows(R.get("make_run", {}), add, na)
+
+
+ROW_SECTIONS = (_rows_step_cost, _rows_offline, _rows_fast_day, _rows_rt_loop, _rows_plant_rt, _lockstep_rows, _rows_make_run, _rows_rtt)
+
+
+def build_rows(R: dict) -> list[tuple[str, str, str, str]]:
+    """The table's rows from the phases' results (ours, or a baseline's: a result a section cannot read
+    becomes an n/a row naming what it lacks)."""
+    rows = []
+
+    def add(fig, ours, base, ratio):
+        rows.append((fig, ours, base, ratio))
+
+    def na(prefix, d):
+        reason = d.get("na") or d.get("error") or d.get("skipped") or "n/a"
+        add(prefix, "n/a", "n/a", reason[:120])
+    for section in ROW_SECTIONS:
+        try:
+            section(R, add, na)
+        except (KeyError, TypeError, AttributeError) as exc:
+            add(f"{section.__name__.strip('_').replace('_', ' ')}", "n/a", "n/a",
+                f"result without {type(exc).__name__}: {exc}"[:120])
     return rows
 
 
@@ -1164,11 +1321,18 @@ def format_table(rows) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------
-def run_phase_subprocess(name: str, mode: str, extra: dict, timeout: float, root: Path = ROOT) -> dict:
-    """One phase in a child process, with the code of the checkout `root` (this one, or --against's)."""
+def run_phase_subprocess(name: str, mode: str, extra: dict, timeout: float, root: Path = ROOT,
+                         normal_only: bool = False) -> dict:
+    """One phase in a child process, with the code of the checkout `root` (this one, or --against's).
+    `normal_only`: the child cannot raise its scheduling priority (CAP_SYS_NICE dropped with setpriv): a
+    phase that asks for SCHED_FIFO is refused it and runs at normal priority."""
     with tempfile.TemporaryDirectory(prefix="bench_ph_") as td:
         out = Path(td) / "out.json"
         cmd = [sys.executable, str(root / "tools" / "bench.py"), "--phase", name, "--mode", mode, "--out", str(out)]
+        if normal_only:
+            if shutil.which("setpriv") is None:
+                return {"na": "needs setpriv (util-linux) to run this baseline at normal priority"}
+            cmd = ["setpriv", "--bounding-set", "-sys_nice", "--"] + cmd
         if extra:
             cmd += ["--extra", json.dumps(extra)]
         env = dict(os.environ, PYTHONPATH=str(root)) if root != ROOT else None
@@ -1216,6 +1380,35 @@ def before_after(rows, base_rows, rev: str) -> str:
     return "\n".join(out)
 
 
+# the phases of a baseline whose bench predates the priority rows: phase -> (its phase, at normal priority
+# only). Lockstep ran at SCHED_FIFO by default there; the normal-priority rows pair with its
+# lockstep_zenoh_normal_prio, or with its FIFO phase run where it cannot raise its priority.
+LEGACY_BASELINE = {"lockstep_zenoh": ("lockstep_zenoh_normal_prio", False),
+                   "lockstep_zenoh_fifo": ("lockstep_zenoh", False),
+                   "lockstep_zenoh_telemetry": ("lockstep_zenoh_telemetry", True),
+                   "lockstep_zenoh_telemetry_fifo": ("lockstep_zenoh_telemetry", False),
+                   "lockstep_zenoh_nofast": ("lockstep_zenoh_normal_prio", False),
+                   "lockstep_zenoh_untagged": ("lockstep_zenoh_untagged", True),
+                   "lockstep_zenoh_nolane": ("lockstep_zenoh_nolane", True),
+                   "lockstep_zenoh_callback": ("lockstep_zenoh_callback", True)}
+
+
+def baseline_phase(ph: str, mode: str, extra: dict, timeout: float, base_dir: Path, rev: str, cache: dict) -> dict:
+    """Phase `ph` with the code of revision `rev` (unpacked in `base_dir`). `make_run` clones `rev` itself;
+    a baseline bench without the priority rows runs its matching phase (LEGACY_BASELINE), once for all
+    rows that share it."""
+    if ph == "make_run":
+        return run_phase_subprocess(ph, mode, dict(extra, revision=rev), timeout)
+    legacy = '"lockstep_zenoh_fifo"' not in (base_dir / "tools" / "bench.py").read_text()
+    name, normal_only = LEGACY_BASELINE.get(ph, (ph, False)) if legacy else (ph, False)
+    key = (name, normal_only)
+    if key not in cache:
+        cache[key] = run_phase_subprocess(name, mode, extra, timeout, root=base_dir, normal_only=normal_only)
+        if normal_only:
+            cache[key]["run_as"] = "CAP_SYS_NICE dropped: its SCHED_FIFO request refused, normal priority"
+    return cache[key]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smoke check, < 2 min")
@@ -1248,6 +1441,8 @@ def main(argv=None) -> int:
         cfg.update(json.loads(args.extra))
 
     if args.phase:                                 # child: one phase
+        from rt.timing.realtime import SINGLE_THREAD_MATH
+        os.environ.update(SINGLE_THREAD_MATH)      # numpy without a thread pool, as the nodes of `beips run`
         res = PHASE_FN[args.phase](cfg)
         Path(args.out).write_text(json.dumps(res, indent=1, default=float))
         return 0
@@ -1267,6 +1462,7 @@ def main(argv=None) -> int:
         base_dir = checkout(args.against, Path(tempfile.mkdtemp(prefix="bench_against_")))
     R: dict = {}
     B: dict = {}
+    base_cache: dict = {}
     extra_common = {"budget": cfg["budget"]} if args.budget is not None else {}
     for ph in phases:
         print(f"  {ph} ...", end="", flush=True)
@@ -1284,7 +1480,7 @@ def main(argv=None) -> int:
               flush=True)
         if base_dir is not None:
             print(f"  {ph} ({args.against}) ...", end="", flush=True)
-            B[ph] = run_phase_subprocess(ph, mode, extra, timeout, root=base_dir)
+            B[ph] = baseline_phase(ph, mode, extra, timeout, base_dir, args.against, base_cache)
             print(f" {B[ph].get('phase_wall_s', 0):.1f} s" + (f"  [{B[ph]['error']}]" if "error" in B[ph] else ""),
                   flush=True)
     info["loadavg_end"] = os.getloadavg()
@@ -1296,7 +1492,7 @@ def main(argv=None) -> int:
     print()
     against = None
     if base_dir is not None:
-        against = before_after(rows, build_rows(B), args.against)
+        against = before_after(rows, build_rows(B), args.against)     # the same rows from its results
         print(f"before/after: this checkout vs {args.against}, phase by phase in the same run")
         print(against)
         print()
