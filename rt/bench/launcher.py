@@ -272,6 +272,10 @@ class Launcher:
 
 def run(cfg: RunConfig, echo=print) -> int:
     from rt.summary.render import format_summary
+    if cfg.fmu:                 # every --fmu checked before any process starts (ConfigError: exit 2)
+        from rt.fmi.importer import check_nodes
+        for line in check_nodes(cfg.fmu_nodes()):
+            echo(f"[launcher] {line}")
     la = Launcher(cfg, echo=echo)
     echo(f"[launcher] profile {cfg.profile}, {cfg.mode}, bus {cfg.bus or 'zenoh (loopback, private port)'}, "
          f"record {la.record}")

@@ -39,19 +39,35 @@ def run(args) -> int:
         if not cfg.quiet:
             print(text, file=sys.stderr, flush=True)
 
+    make_node = None
     try:
         if cfg.kind == "fmu":
-            from rt.fmi.importer import FmuAdapter
-            adapter = FmuAdapter(cfg.fmu, cfg.node, mapping=cfg.map)
+            adapter, make_node = _fmu_node(cfg)
         else:
             adapter = cfg.spec.make_adapter(cfg.params)
     except (ValueError, FileNotFoundError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
-    rc = run_at_priority("beips ctrl", cfg.rt_priority, lambda rt: _run(cfg, adapter, say, rt), say=say)
+    rc = run_at_priority("beips ctrl", cfg.rt_priority, lambda rt: _run(cfg, adapter, say, rt, make_node), say=say)
     if cfg.kind == "fmu":
         _leave_without_library_destructors(rc)
     return rc
+
+
+def _fmu_node(cfg):
+    """(adapter, node factory or None) of `beips ctrl fmu`: a signal-level FMU behind an FmuAdapter, or an
+    FMU with an FMI-LS-BUS CAN terminal behind an LsBusNode (rt/fmi/lsbus_node.py). FmuError: exit 2."""
+    from rt.fmi.importer import FmuAdapter, check
+    plan = check(cfg.fmu, cfg.node, cfg.map)
+    if not plan.lsbus:
+        return FmuAdapter(cfg.fmu, cfg.node, mapping=cfg.map, plan=plan), None
+    import logging
+
+    from rt.fmi.lsbus_node import LsBusFmu, LsBusNode
+    for w in plan.warnings:
+        logging.getLogger("rt.fmi.importer").warning(w)
+    fmu = LsBusFmu(plan, faults=cfg.faults)
+    return fmu, lambda _adapter, bus, **kw: LsBusNode(fmu, bus, **kw)
 
 
 def _leave_without_library_destructors(rc: int) -> None:
@@ -72,7 +88,7 @@ def _leave_without_library_destructors(rc: int) -> None:
     os._exit(rc)
 
 
-def _run(cfg, adapter, say, rt) -> int:
+def _run(cfg, adapter, say, rt, make_node=None) -> int:
     import json
     import os
     import signal
@@ -86,7 +102,7 @@ def _run(cfg, adapter, say, rt) -> int:
     except (BusURLError, BusOpenError, OSError) as exc:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
-    node = ControllerNode(adapter, bus, ack_in_realtime=cfg.ack, plausibility=cfg.plausibility)
+    node = (make_node or ControllerNode)(adapter, bus, ack_in_realtime=cfg.ack, plausibility=cfg.plausibility)
 
     signalled = []
 
@@ -125,6 +141,8 @@ def _run(cfg, adapter, say, rt) -> int:
         if hasattr(adapter, "close"):      # an FMU: terminate and free its instance
             adapter.close()
     summary = node.summary()
+    if hasattr(adapter, "summary") and "lsbus" not in summary:      # an FMU: its steps, terminate, inputs left
+        summary["fmu"] = adapter.summary()
     summary["reason"] = reason
     summary["sched"] = rt.sched_label()
     print(json.dumps(summary), flush=True)

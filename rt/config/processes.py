@@ -250,6 +250,7 @@ class CtrlConfig:
     fmu: str | None = None                 # kind fmu: the co-simulation FMU (rt/fmi/importer.py)
     node: str | None = None                # kind fmu: the controller node it plays (DRV1_CTRL, ...)
     map: str | None = None                 # kind fmu: signal <-> FMU variable map (TOML)
+    faults: str | None = None              # kind fmu, an LS-BUS FMU: the run's fault scenario (bus notifications)
 
     # ------------------------------------------------------------------ the command line
     @staticmethod
@@ -288,7 +289,11 @@ class CtrlConfig:
                             help="kind fmu: the controller node it plays: CONV_CTRL, CHG_CTRL, DRV1_CTRL, DRV2_CTRL")
         parser.add_argument("--map", default=None, metavar="MAP.toml",
                             help="kind fmu: [inputs] FMU input = \"Message.Signal\", [outputs] \"Message.Signal\" = "
-                                 "FMU output or a constant (default: by name)")
+                                 "FMU output or a constant, [parameters] and [constants] NAME = value (default: by "
+                                 "name; docs/fmi.md)")
+        parser.add_argument("--faults", default=None, metavar="FILE",
+                            help="kind fmu with an FMI-LS-BUS CAN terminal: the run's fault scenario; the bus faults on "
+                                 "the frames the FMU sends become its Bus Error operations (docs/fmi.md)")
         parser.add_argument("--no-plausibility", action="store_true",
                             help="do not check inputs against the physical plausibility rules of "
                                  "rt/nodes/ctrl/plausibility.toml (rate limits, redundant signals, stuck values)")
@@ -296,7 +301,7 @@ class CtrlConfig:
     _OPTIONS = (("drive", "--drive"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
                 ("timeout", "--timeout"), ("start_timeout", "--start-timeout"), ("duration", "--duration"),
                 ("params", "--params"), ("wait_peers", "--wait-peers"), ("rt_priority", "--rt-priority"),
-                ("fmu", "--fmu"), ("node", "--node"), ("map", "--map"))
+                ("fmu", "--fmu"), ("node", "--node"), ("map", "--map"), ("faults", "--faults"))
     _FLAGS = (("ack", "--no-ack", False), ("quiet", "--quiet", True), ("plausibility", "--no-plausibility", False))
 
     @classmethod
@@ -335,8 +340,8 @@ class CtrlConfig:
                 raise ConfigError(f"ctrl fmu needs --fmu FILE.fmu and --node, one of {', '.join(CONTROLLER_NODES)}")
         else:
             _ = self.spec                               # a known kind and drive
-            if self.fmu or self.node or self.map:
-                raise ConfigError("--fmu, --node and --map are for `beips ctrl fmu`")
+            if self.fmu or self.node or self.map or self.faults:
+                raise ConfigError("--fmu, --node, --map and --faults are for `beips ctrl fmu`")
         check_choices(self, self._OPTIONS, command_parser(self.add_arguments))
         check_number(self.speed, "--speed", 0.0, 1000.0, lo_open=True)
         check_number(self.timeout, "--timeout", 0.0, lo_open=True, unit="s")
@@ -487,7 +492,8 @@ class RunConfig:
         opts = dict(bus=bus, mode=self.mode, speed=self.speed, quiet=True, rt_priority=self.rt_priority)
         fmu = self.fmu_nodes().get(spec.node)
         if fmu is not None:
-            return CtrlConfig(kind="fmu", fmu=fmu[0], node=spec.node, map=fmu[1], **opts)
+            faults = str(Path(self.faults).resolve()) if self.faults else None
+            return CtrlConfig(kind="fmu", fmu=fmu[0], node=spec.node, map=fmu[1], faults=faults, **opts)
         return CtrlConfig.for_spec(spec, **opts, **({"params": self.params} if self.params else {}))
 
 
