@@ -54,7 +54,8 @@ def _scalar(typ: str, v, name: str):
         return bool(v.lower() in ("true", "1") if isinstance(v, str) else v)
     if typ in INT_RANGE:
         lo, hi = INT_RANGE[typ]
-        return int(min(max(round(float(v)), lo), hi))
+        n = int(v) if isinstance(v, int) else int(round(float(v)))     # exact for 64-bit integers
+        return min(max(n, lo), hi)
     if typ == "String":
         return str(v)
     if typ == "Binary":
@@ -112,6 +113,8 @@ class Instance:
     def get(self, var: Variable):
         fn = self._call("get", var)
         vals = fn([var.vr]) if var.type == "Clock" else fn([var.vr], var.size) if self.v3 else fn([var.vr])
+        if var.type == "String":                   # fmpy's FMI 2.0 getString gives bytes
+            vals = [x.decode("utf-8", "replace") if isinstance(x, bytes) else x for x in vals]
         return list(vals) if var.is_array else vals[0]
 
     # -- life cycle -------------------------------------------------------------------------------------
@@ -179,6 +182,11 @@ class Instance:
             if not ended:
                 raise
             self.terminated = r.terminated = True
+            try:
+                from fmpy.fmi2 import fmi2LastSuccessfulTime
+                self.t = r.time = float(self._slave.getRealStatus(fmi2LastSuccessfulTime))
+            except Exception:   # noqa: BLE001 - optional in FMI 2.0
+                pass
             return r
         self.t += h
         r.time = self.t
