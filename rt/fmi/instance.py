@@ -50,7 +50,7 @@ def coerce(var: Variable, value):
 def _scalar(typ: str, v, name: str):
     if typ in FLOAT_TYPES:
         return float(v)
-    if typ == "Boolean":
+    if typ in ("Boolean", "Clock"):
         return bool(v.lower() in ("true", "1") if isinstance(v, str) else v)
     if typ in INT_RANGE:
         lo, hi = INT_RANGE[typ]

@@ -142,10 +142,13 @@ def _size(v, by_vr: dict) -> int:
 
 
 def _variables(md, root: ET.Element | None) -> dict[str, Variable]:
-    mimes = {}
-    if root is not None:
+    mimes, intervals = {}, {}
+    if root is not None:                  # what fmpy does not read: MIME types, clock intervals
         for el in root.iter("Binary"):
             mimes[el.get("name")] = el.get("mimeType", "")
+        for el in root.iter("Clock"):
+            if el.get("intervalDecimal") not in (None, ""):
+                intervals[el.get("name")] = float(el.get("intervalDecimal"))
     raw_by_vr = {v.valueReference: v for v in md.modelVariables}
     out = {}
     for v in md.modelVariables:
@@ -154,10 +157,8 @@ def _variables(md, root: ET.Element | None) -> dict[str, Variable]:
         out[v.name] = Variable(
             v.name, str(v.causality or "local"), str(v.variability or ""), str(v.type), _unit(v), v.start,
             int(v.valueReference), str(v.description or ""), _size(v, raw_by_vr), items,
-            tuple(int(c) for c in (getattr(v, "clocks", None) or ()) if c is not None and not hasattr(c, "name"))
-            or tuple(int(c.valueReference) for c in (getattr(v, "clocks", None) or ()) if hasattr(c, "valueReference")),
-            mimes.get(v.name, ""), str(getattr(v, "intervalVariability", "") or ""),
-            None if getattr(v, "intervalDecimal", None) in (None, "") else float(v.intervalDecimal))
+            tuple(int(getattr(c, "valueReference", c)) for c in (getattr(v, "clocks", None) or ()) if c is not None),
+            mimes.get(v.name, ""), str(getattr(v, "intervalVariability", "") or ""), intervals.get(v.name))
     return out
 
 
