@@ -103,18 +103,7 @@ def _run(cfg, adapter, say, rt, make_node=None) -> int:
         print(f"beips ctrl: {exc}", file=sys.stderr)
         return 2
     node = (make_node or ControllerNode)(adapter, bus, ack_in_realtime=cfg.ack, plausibility=cfg.plausibility)
-
-    signalled = []
-
-    def _on_signal(signum, frame):  # noqa: ARG001
-        # a second signal (e.g. SIGTERM from the launcher and PR_SET_PDEATHSIG) arriving while the first
-        # handler holds the Event's lock would deadlock the process in Event.set: handle only the first
-        if signalled:
-            return
-        signalled.append(signum)
-        node.stop()
-
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    old = _stop_on_signals(node)
     rc = 0
     try:
         if cfg.wait_peers > 0 and hasattr(bus, "wait_for_peers"):
@@ -153,6 +142,21 @@ def _run(cfg, adapter, say, rt, make_node=None) -> int:
               flush=True)
         os._exit(rc)
     return rc
+
+
+def _stop_on_signals(node) -> dict:
+    """SIGTERM/SIGINT stop the node; the handlers they replace (to put back)."""
+    import signal
+    signalled = []
+
+    def _on_signal(signum, frame):  # noqa: ARG001
+        # a second signal (e.g. SIGTERM from the launcher and PR_SET_PDEATHSIG) arriving while the first
+        # handler holds the Event's lock would deadlock the process in Event.set: handle only the first
+        if signalled:
+            return
+        signalled.append(signum)
+        node.stop()
+    return {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
 
 
 def _shutdown_within(bus, timeout_s: float) -> bool:

@@ -12,14 +12,14 @@ little-endian. The variables are rt/fmi/plant_model.py's table, by position.
 Status 0 is OK (the text, if any, a warning), 1 an error (the text says why, one line). With the
 built-in controllers (the FMU's parameter builtin_controllers) the plant process steps the bench's own
 four controller adapters at their DBC periods, fed from the plant's outputs, as `beips sim` and the
-lockstep bench do; a command signal the host has set overrides the controller's. The host's steps
+lockstep bench do; a command signal the host has set overrides the controller's, and a controller
+whose command frames come in over the bus terminal is left to that sender. The host's steps
 need not be multiples of the plant step: the plant takes the whole plant steps that fit in the time the
 host has reached (the FMU declares fixedInternalStepSize = the plant step). Nothing but the protocol is
 written on stdout: diagnostics go to stderr.
 """
 from __future__ import annotations
 
-import json
 import os
 import struct
 import sys
@@ -68,6 +68,7 @@ class Server:
         self.ignored_ops = 0
         self.adapters = None
         self.k = 0
+        self.bus_ids: set[int] = set()         # frame ids that came over the bus terminal
 
     def _controllers(self, given_names: set) -> None:
         """One plant step's due controllers: their commands from the plant's outputs (rt.contract)."""
@@ -83,8 +84,9 @@ class Server:
             latest.setdefault(msg, {})[sig] = v
         for a in self.adapters:
             period = lockstep.controller_period_ms(a.node)
-            if not lockstep.due(self.k, self.dt * 1000.0, period):
-                continue
+            if not lockstep.due(self.k, self.dt * 1000.0, period) or any(
+                    db.get_message_by_name(m).frame_id in self.bus_ids for m in a.commands):
+                continue                       # not due, or a controller on the bus terminal plays it
             for msg, sigs in a.compute(period / 1000.0, latest).items():
                 for sig, v in sigs.items():
                     if f"{msg}.{sig}" not in given_names:
@@ -108,6 +110,7 @@ class Server:
             frames = [can.Message(arbitration_id=o.id, data=o.data, is_extended_id=o.ide, check=False)
                       for o in ops if o.code == lsbus.OP_CAN_TRANSMIT]
             self.ignored_ops += len(ops) - len(frames)
+            self.bus_ids.update(f.arbitration_id for f in frames)
             core.receive(frames)
         self.t_host += h
         n = int((self.t_host - core.t) / self.dt + 1e-6)

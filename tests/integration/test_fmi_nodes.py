@@ -21,6 +21,7 @@ import dbc
 pytest.importorskip("fmpy", reason="the fmi extra (pip install -e '.[fmi]')")
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests" / "fmi"))
+sys.path.insert(0, str(REPO / "tests"))
 import build  # noqa: E402  (tests/fmi/build.py)
 
 LAW_MAP = build.OWN / "DriveLaw" / "map.toml"
@@ -105,3 +106,34 @@ def test_fmi1_and_model_exchange_are_refused_before_any_process_starts(law_fmu, 
         # nothing started, nothing written (the option check makes the record directory, as for any run)
         assert not any(rec.iterdir()) and "PLANT" not in r.stdout, (r.stdout, list(rec.iterdir()))
         assert time.monotonic() - t0 < 60
+
+
+@pytest.mark.slow
+def test_an_lsbus_fmu_node_in_the_bench_with_the_runs_faults(short_profile, tmp_path):
+    """`beips run --fmu DRV1_CTRL=DriveBus3.fmu --faults F`: the FMU's frames are on the bench bus byte for
+    byte as it built them (its counter from 0 in steps of one, its CRC), until the run's fault on Drv1_Cmd
+    turns it error-passive and then bus-off (the launcher gives the node the run's scenario)."""
+    from helpers_frames import crc8_j1850
+    fmu = build.build("DriveBus", 3, tmp_path)
+    (tmp_path / "map.toml").write_text("[parameters]\nkp = 2.5\n")
+    # `stop` on Drv1_Cmd: its frames lost from 1.5 s (a bus_off of the node would drop its acknowledges too,
+    # and a lockstep plant waits for those)
+    (tmp_path / "faults.toml").write_text('[[event]]\nt = 1.5\nkind = "stop"\nmessage = "Drv1_Cmd"\n')
+    rec = tmp_path / "rec"
+    r = _beips("run", "--profile", str(short_profile), "--record", str(rec), "--no-telemetry", "--no-progress",
+               "--until", "3", "--log-epoch", "0", "--faults", str(tmp_path / "faults.toml"),
+               "--fmu", f"DRV1_CTRL={fmu}", "--fmu-map", f"DRV1_CTRL={tmp_path / 'map.toml'}")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "LS-BUS CAN frames" in r.stdout
+    node = [json.loads(ln) for ln in (rec / "drv1_ctrl.log").read_text().splitlines() if ln.startswith("{")][-1]
+    changes = node["lsbus"]["status_changes"]
+    assert [s for _, s in changes] == ["error-passive", "bus-off"], node["lsbus"]
+    assert changes[0][0] == pytest.approx(1.66, abs=0.011) and changes[1][0] == pytest.approx(1.82, abs=0.011)
+    cmd_id = HIL.get_message_by_name("Drv1_Cmd").frame_id
+    cmds = [m for m in can.LogReader(str(rec / "can.log")) if m.arbitration_id == cmd_id and not m.is_extended_id]
+    assert len(cmds) == 150 and max(m.timestamp for m in cmds) < 1.5      # none on the bus from the fault on
+    for k, m in enumerate(cmds):
+        d = bytes(m.data)
+        assert d[4] & 0x0F == k % 16 and d[5] == crc8_j1850(d[:5]), (k, d.hex())
+    s = json.loads((rec / "summary.json").read_text())
+    assert s["faults"]["command_timeouts"] > 0, s["faults"]

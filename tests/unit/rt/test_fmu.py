@@ -105,12 +105,13 @@ def test_the_fmu_charge_controller_gives_the_built_in_charge(charge_fmu, tmp_pat
     assert got == want and charged_fmu == charged
 
 
+@pytest.mark.subprocess
 def test_fmu_info_lists_the_variables(fmu):
     r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "info", str(fmu)], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert "FMI 2.0, co-simulation" in r.stdout
-    for line in ("input     Real     speed_ref_rpm", "output    Integer  Mode"):
+    for line in ("input     Real        speed_ref_rpm", "output    Integer     Mode"):
         assert line in r.stdout, r.stdout
 
 
@@ -125,19 +126,21 @@ def _edited(fmu: Path, tmp_path: Path, old: str, new: str) -> Path:
     return out
 
 
-def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
-    with pytest.raises(FmuError, match=r"input\(s\) speed_ref_rpm, speed_rpm, v_dc, torque_nm not fed"):
-        FmuAdapter(fmu, "DRV1_CTRL")                              # no map: its input names are no signals
+def test_an_input_nobody_feeds_keeps_its_start_and_a_bad_map_is_refused(fmu, tmp_path):
+    from rt.fmi.importer import check
+    plan = check(fmu, "DRV1_CTRL")                    # no map: its input names are no signals
+    assert [v.name for v in plan.unfed] == ["speed_ref_rpm", "speed_rpm", "v_dc", "torque_nm"]
+    assert "keep their start values" in plan.warnings[0]
     with pytest.raises(FmuError, match="Drv1_Status.Sped"):
         FmuAdapter(fmu, "DRV1_CTRL", mapping={"inputs": {"speed_ref_rpm": "Helm_Cmd.Drv1SpeedRef",
                                                          "speed_rpm": "Drv1_Status.Sped", "v_dc": "DcBus_Status.Vdc"}})
     with pytest.raises(FmuError, match=r"Conv_Cmd\.VdcRef.* set by no FMU output"):
         FmuAdapter(fmu, "CONV_CTRL", mapping={"inputs": {"speed_ref_rpm": "DcBus_Status.Vdc",
                                                          "speed_rpm": "DcBus_Status.Vdc", "v_dc": "DcBus_Status.Vdc"}})
+    # a defaultExperiment stepSize is a suggestion: an FMU that suggests 3 ms still plays a 10 ms node
     step = _edited(fmu, tmp_path, "<ModelVariables>",
                    '<DefaultExperiment startTime="0" stepSize="0.003"/>\n\t<ModelVariables>')
-    with pytest.raises(FmuError, match=r"step size 0.003 s does not divide the node period 0.01 s"):
-        FmuAdapter(step, "DRV1_CTRL", mapping=MAP)
+    assert check(step, "DRV1_CTRL", MAP).warnings == []
     me = _edited(fmu, tmp_path, r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="DriveSpeed"/>')
     with pytest.raises(FmuError, match="model-exchange-only"):
         FmuAdapter(me, "DRV1_CTRL", mapping=MAP)
@@ -146,6 +149,10 @@ def test_what_cannot_play_a_node_is_refused_with_one_line(fmu, tmp_path):
         FmuAdapter(v1, "DRV1_CTRL", mapping=MAP)
     with pytest.raises(FmuError, match="no such FMU file"):
         FmuAdapter(tmp_path / "none.fmu", "DRV1_CTRL")
-    r = subprocess.run([sys.executable, "-m", "rt.cli", "ctrl", "fmu", "--fmu", str(fmu), "--node", "DRV1_CTRL",
+
+
+@pytest.mark.subprocess
+def test_ctrl_fmu_refuses_with_one_line(fmu):
+    r = subprocess.run([sys.executable, "-m", "rt.cli", "ctrl", "fmu", "--fmu", str(fmu), "--node", "CONV_CTRL",
                         "--mode", "lockstep", "--bus", "virtual:fmu-refused"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "not fed" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert r.returncode == 2 and "set by no FMU output" in r.stderr and "Traceback" not in r.stderr, r.stderr

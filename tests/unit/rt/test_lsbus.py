@@ -154,3 +154,75 @@ def test_an_lsbus_fmu_without_event_mode_is_refused(drive_bus, tmp_path):
         check(out, "DRV1_CTRL")
     with pytest.raises(FmuError, match=r"takes \[parameters\] only"):
         check(drive_bus, "DRV1_CTRL", {"inputs": {"x": "Drv1_Status.Speed"}})
+
+
+def _fmi3(path: Path, name: str):
+    """An FMI 3.0 co-simulation instance in Event Mode, through fmpy directly (not the bench's importer)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    md = read_model_description(str(path))
+    s = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name)
+    s.instantiate(eventModeUsed=True)
+    return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+@pytest.mark.subprocess
+def test_the_exported_plant_hosts_an_lsbus_drive_over_its_bus_terminal(drive_bus, tmp_path):
+    """The plant FMU (FMI 3.0, its LS-BUS CAN terminal) and DriveBus connected directly, as an FMI 3.0
+    importer connects two Network FMUs: Tx_Data -> Rx_Data both ways at each 10 ms tick of their Tx clocks.
+    The plant's frames arrive at their DBC cycles with CRCs an independent decoder accepts; the drive's
+    commands act on the plant (its other controllers are the built-in ones: builtin_controllers)."""
+    import subprocess
+    import cantools
+
+    import dbc
+    out = tmp_path / "plant3.fmu"
+    r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "export", "--out", str(out), "--soc0", "0.8"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    hil = cantools.database.load_file(str(dbc.HIL))
+    plant, pv = _fmi3(out, "plant")
+    drive, dv = _fmi3(drive_bus, "drive")
+    plant.setBoolean([pv["builtin_controllers"]], [True])
+    drive.setFloat64([dv["kp"]], [KP])
+    for s in (plant, drive):
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+    seen: dict[int, int] = {}
+    cmds, t = [], 0.0
+    try:
+        for k in range(300):
+            plant.setClock([pv["CAN.Tx_Clock"]], [True])
+            ptx = plant.getBinary([pv["CAN.Tx_Data"]])[0] or b""
+            for op in lsbus.parse(ptx):
+                seen[op.id] = seen.get(op.id, 0) + 1
+            drive.setBinary([dv["CAN.Rx_Data"]], [ptx])
+            drive.setClock([dv["CAN.Rx_Clock"], dv["CAN.Tx_Clock"]], [True, True])
+            dtx = drive.getBinary([dv["CAN.Tx_Data"]])[0] or b""
+            ops = lsbus.parse(dtx)
+            if ops:
+                cmds.append((k, hil.get_message_by_name("Drv1_Cmd").decode(ops[0].data, decode_choices=False)))
+                plant.setBinary([pv["CAN.Rx_Data"]], [dtx])
+                plant.setClock([pv["CAN.Rx_Clock"]], [True])
+            for s in (plant, drive):
+                s.updateDiscreteStates()
+                s.enterStepMode()
+                s.doStep(currentCommunicationPoint=t, communicationStepSize=0.01)
+                s.enterEventMode()
+            t += 0.01
+        names = ("Plant_Faults.CrcErrors", "Plant_Faults.CounterErrors", "Plant_Faults.Timeouts", "Drv1_Status.Iq",
+                 "Energy.transit_kWh")
+        got = dict(zip(names, plant.getFloat64([pv[n] for n in names])))
+        crc_bad = drive.getUInt32([dv["n_crc_bad"]])[0]
+    finally:
+        for s in (plant, drive):
+            s.terminate()
+            s.freeInstance()
+    ids = {n: hil.get_message_by_name(n).frame_id for n in ("Drv1_Status", "Batt_Status", "Batt_Limits", "Helm_Cmd")}
+    assert (seen[ids["Drv1_Status"]], seen[ids["Batt_Status"]], seen[ids["Batt_Limits"]]) == (300, 150, 30)  # 10/20/100 ms
+    assert crc_bad == 0 and seen[ids["Helm_Cmd"]] == 30
+    assert got["Plant_Faults.CrcErrors"] == got["Plant_Faults.CounterErrors"] == got["Plant_Faults.Timeouts"] == 0, got
+    assert len(cmds) == 300 and all(c["Enable"] == 1 for _, c in cmds[1:])
+    assert got["Drv1_Status.Iq"] == pytest.approx(cmds[-2][1]["IqRef"], abs=15.0)     # the current loop followed
+    assert got["Energy.transit_kWh"] > 0.0
