@@ -135,14 +135,15 @@ def test_drive_law_every_type_units_parameters_constants(fmus):
         a.close()
 
 
-def test_a_reference_fmu_plays_a_node_in_the_lockstep_bench(fmus):
-    """Stair (FMI 3.0) as drive 1: IqRef = its counter, the rest constants. Through the node the plant gets
-    1 A, 2 A, ... one per second, then - after Stair ends the simulation at 9 s - the drive's safe output."""
+@pytest.mark.parametrize("key", ["Stair3", "Stair2"])
+def test_a_reference_fmu_plays_a_node_in_the_lockstep_bench(fmus, key):
+    """Stair (FMI 3.0 and 2.0) as drive 1: IqRef = its counter, the rest constants. Through the node the plant
+    gets 1 A, 2 A, ... one per second, then - after Stair ends the simulation at 9 s - the drive's safe output."""
     from rt.bench.inprocess import InProcessBench
     from rt.nodes.ctrl.node import ControllerNode
     mapping = {"outputs": {"Drv1_Cmd.IqRef": "counter", "Drv1_Cmd.IdRef": 0, "Drv1_Cmd.Enable": 1,
                            "Drv1_Cmd.Mode": 2}}
-    a = FmuAdapter(fmus["Stair3"], "DRV1_CTRL", mapping=mapping)
+    a = FmuAdapter(fmus[key], "DRV1_CTRL", mapping=mapping)
     rig = InProcessBench(profile="LP1", soc0=0.8)
     _, b = rig.ctrls["DRV1_CTRL"]
     rig.ctrls["DRV1_CTRL"] = (ControllerNode(a, b, plausibility=False), b)
