@@ -120,7 +120,17 @@ class Instance:
     # -- life cycle -------------------------------------------------------------------------------------
     def initialize(self, parameters: dict | None = None, start_time: float = 0.0) -> None:
         """Set the parameters (Variable -> value), then Initialization Mode at `start_time` and out of it;
-        FMI 3.0 without Event Mode then is in Step Mode (with it: in Event Mode, `enter_step_mode`)."""
+        FMI 3.0 without Event Mode then is in Step Mode (with it: in Event Mode, `enter_step_mode`).
+        FmuError (one line) if the FMU refuses."""
+        try:
+            self._initialize(parameters, start_time)
+        except FmuError:
+            raise
+        except Exception as exc:        # noqa: BLE001 - an FMI call that failed: its status, one line
+            raise FmuError(f"{self.fmu.path.name}: initialization failed ({(str(exc).splitlines() or [type(exc).__name__])[0]}; "
+                           f"the FMU's log above says why)") from None
+
+    def _initialize(self, parameters: dict | None, start_time: float) -> None:
         s = self._slave
         for var, value in (parameters or {}).items():
             self.set(var, value)

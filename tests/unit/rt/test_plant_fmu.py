@@ -1,7 +1,7 @@
 """The native plant FMU (`beips fmu export`, rt/fmi/export.py) as other tools load it: fmpy's validator
 accepts both versions; a C host (tests/fmi/c/host/plant_host.c: dlopen, no Python, no FMI library) runs
-60 s of LP1 with the plant's built-in controllers and its per-phase energies match `beips sim`'s within
-0.5 %; fmpy simulates it with its default options, or says in its log why it cannot; a co-simulation master
+60 s of LP1 (transit, manoeuvring, berth) with the plant's built-in controllers and its per-phase energies
+match `beips sim`'s within 0.5 %; fmpy simulates it with its default options, or says in its log why it cannot; a co-simulation master
 here steps it with the bench's four controllers on the short LP1 excerpt (transit, manoeuvring, berth
 charge) within 0.5 % of `beips sim`. Validation: the reference is the offline runner, another path through
 the plant with no FMU, no process and no protocol in it."""
@@ -39,8 +39,9 @@ def _export(out: Path, profile, fmi: int) -> Path:
 
 @pytest.fixture(scope="module")
 def lp1_60(tmp_path_factory) -> Path:
+    """60 s of LP1 with each phase in it: 21 s of transit, the last 27 s of manoeuvring, 13 s at berth."""
     from conftest import write_short_profile
-    return write_short_profile(tmp_path_factory.mktemp("prof") / "lp1_60.csv", segments=((0.0, 60.0),))
+    return write_short_profile(tmp_path_factory.mktemp("prof") / "lp1_60.csv", segments=((0.0, 20.0), (1580.0, 1619.0)))
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,11 @@ def fmus(tmp_path_factory, lp1_60) -> dict:
 
 @pytest.fixture(scope="module")
 def offline_60(lp1_60) -> dict:
-    return OfflineSim(str(lp1_60), dt=DT, soc0=SOC0).run(progress=False).summary["energy_kwh"]
+    """`beips sim`'s motor shaft energy per phase, unrounded (the summary's definition)."""
+    from rt.summary.accounting import J_PER_KWH
+    sim = OfflineSim(str(lp1_60), dt=DT, soc0=SOC0)
+    sim.run(progress=False)
+    return {p: sum(sim.acc.motor_shaft[p]) / J_PER_KWH for p in ("transit", "manoeuvring", "berth")}
 
 
 def _energy_vrs(md) -> dict[str, int]:
@@ -118,9 +123,9 @@ def test_a_c_host_runs_60_s_of_lp1_like_beips_sim(fmus, offline_60, tmp_path):
         got = dict(line.split() for line in r.stdout.splitlines())
         assert got["steps"] == "6000"
         energy = {ph: float(got[str(vrs[ph])]) for ph in ("transit", "manoeuvring", "berth")}
-        assert offline_60["transit"] > 1.0
         for ph, want in offline_60.items():
-            assert energy[ph] == pytest.approx(want, rel=0.005, abs=1e-9), (v, ph, energy, offline_60)
+            assert want > 0.2
+            assert energy[ph] == pytest.approx(want, rel=0.005), (v, ph, energy, offline_60)
         assert not _serving(str(unz)), "the plant process outlived fmi*Terminate"
         print(f"FMI {v}: 60 s of LP1 in {time.monotonic() - t0:.1f} s wall")
 
@@ -195,8 +200,9 @@ def _co_simulate(path: Path, seconds: float) -> dict:
     return {k.split(".")[1]: v for k, v in energies.items() if k.startswith("Energy.")}
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_the_plant_fmu_reproduces_the_offline_energies(short_profile, tmp_path):
+    """The bench's controllers stepped here through fmpy, 36,000 steps (minutes)."""
     from plant.profiles import load_profile
     path = _export(tmp_path / "short.fmu", short_profile, 2)
     seconds = load_profile(str(short_profile)).duration
