@@ -185,3 +185,14 @@ def test_what_cannot_play_a_node_is_refused_with_one_line(fmus, tmp_path):
     ok = check(law, "DRV1_CTRL", {"inputs": {"speed": "Drv1_Status.Speed"}, "outputs": {
         "Drv1_Cmd.IdRef": 0, "Drv1_Cmd.IqRef": "iq_ref", "Drv1_Cmd.Enable": "enable", "Drv1_Cmd.Mode": "mode"}})
     assert {v.name for v in ok.unfed} >= {"speed_ref", "v_dc", "enable_req"}       # start values, one warning
+
+
+def test_fmu_info_shows_fmi3_types_arrays_and_steps(fmus):
+    import subprocess
+    r = subprocess.run([sys.executable, "-m", "rt.cli", "fmu", "info", str(fmus["DriveLaw3"])], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "FMI 3.0, co-simulation, fixed internal step 0.005 s, suggested step 0.1 s" in r.stdout
+    for line in ("parameter Float64     gains[2]", "input     Float32     speed ", "output    Enumeration mode",
+                 "input     Binary      blob"):
+        assert line in r.stdout, r.stdout

@@ -226,3 +226,46 @@ def test_the_exported_plant_hosts_an_lsbus_drive_over_its_bus_terminal(drive_bus
     assert len(cmds) == 300 and all(c["Enable"] == 1 for _, c in cmds[1:])
     assert got["Drv1_Status.Iq"] == pytest.approx(cmds[-2][1]["IqRef"], abs=15.0)     # the current loop followed
     assert got["Energy.transit_kWh"] > 0.0
+
+
+@pytest.mark.subprocess
+def test_a_tx_clock_faster_than_the_node_ticks_between_its_steps(drive_bus, tmp_path):
+    """DriveBus with its Tx_Clock at 5 ms under a 10 ms node: the tick between two steps is an event of its
+    own (the FMU takes variable steps); its frame goes out with the next step, in order."""
+    import re
+    import zipfile
+
+    from rt.fmi.lsbus_node import LsBusFmu
+    fast = tmp_path / "fast.fmu"
+    with zipfile.ZipFile(drive_bus) as zin, zipfile.ZipFile(fast, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(r'intervalDecimal="0.01"', 'intervalDecimal="0.005"', data.decode()).encode()
+            zout.writestr(item, data)
+    fmu = LsBusFmu(check(fast, "DRV1_CTRL"))
+    try:
+        rx = lsbus.transmit(0x040, bytes(8)) + lsbus.transmit(0x060, _helm(100))
+        out = [fmu.exchange(0.0, rx)]
+        for k in range(1, 4):
+            out.append(fmu.advance((k - 1) * 0.01, k * 0.01) + fmu.exchange(k * 0.01, b""))
+    finally:
+        fmu.close()
+    assert [len(o) for o in out] == [1, 2, 2, 2]                     # 0 | 5, 10 ms | 15, 20 ms | 25, 30 ms
+    counters = [bytes(m.data)[4] & 0x0F for o in out for m in o]
+    assert counters == list(range(7)) and fmu.stats.tx_ticks == 7
+
+
+@pytest.mark.subprocess
+def test_the_run_gives_its_fault_scenario_to_an_fmu_node(drive_bus, tmp_path):
+    from rt.base.check import ConfigError
+    from rt.config.processes import CtrlConfig, RunConfig
+    from rt.contract import registry
+    faults = tmp_path / "f.toml"
+    faults.write_text('[[event]]\nt = 1.0\nkind = "stop"\nmessage = "Drv1_Cmd"\n')
+    run = RunConfig(fmu=(f"DRV1_CTRL={drive_bus}",), faults=str(faults))
+    c = run.ctrl_config(registry.by_node("DRV1_CTRL"), "virtual:x")
+    assert c.kind == "fmu" and c.faults == str(faults.resolve()) and "--faults" in c.to_argv()
+    assert run.ctrl_config(registry.by_node("DRV2_CTRL"), "virtual:x").kind == "drive"      # built-in: no faults
+    with pytest.raises(ConfigError, match="are for `beips ctrl fmu`"):
+        CtrlConfig(kind="drive", faults=str(faults)).validate()
