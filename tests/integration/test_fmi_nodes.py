@@ -45,6 +45,7 @@ def _decode(m: can.Message, name: str) -> dict:
     return HIL.get_message_by_name(name).decode(bytes(m.data), decode_choices=False)
 
 
+@pytest.mark.slow
 def test_drive_law_fmu_drives_propeller_1_by_its_law(law_fmu, short_profile, tmp_path):
     rec = tmp_path / "rec"
     r = _beips("run", "--profile", str(short_profile), "--record", str(rec), "--no-telemetry", "--no-progress",
