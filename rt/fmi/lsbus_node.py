@@ -87,20 +87,29 @@ class LsBusFmu:
         self.inst.initialize(params)
         tx = self.term.tx_clock
         self._tx_input = tx.causality == "input"
-        self._next_tick: float | None = 0.0 if self._tx_input else None
+        # periodic input Tx clocks (constant, fixed, tunable) tick from t = 0 at their interval (at every
+        # node step while it is unknown); aperiodic ones (countdown, changing) only when the FMU announced one
+        self._periodic = tx.interval_variability not in ("countdown", "changing")
+        self._next_tick: float | None = 0.0 if self._tx_input and self._periodic else None
         self._in_event = True                    # FMI 3.0 CS with Event Mode: in Event Mode after initialization
 
     # -- the Tx clock -----------------------------------------------------------------------------------
     def _schedule(self, t: float) -> None:
-        """The next tick of an input Tx clock after a tick at `t`."""
+        """The next tick of an input Tx clock, asked at an event at `t` (after a tick, or - aperiodic -
+        while none is announced)."""
         tx = self.term.tx_clock
         h = tx.interval if tx.interval_variability == "constant" else None
         if h is None:
             try:
                 h = self.inst.interval(tx)
-            except Exception:   # noqa: BLE001 - no interval call: tick at every node step
+            except Exception:   # noqa: BLE001 - no interval call: periodic: every node step; aperiodic: none
                 h = None
         self._next_tick = t + h if h and h > 0 else None
+
+    def _due(self, t: float) -> bool:
+        if self._next_tick is None:
+            return self._periodic
+        return self._next_tick <= t + _EPS
 
     # -- one exchange ------------------------------------------------------------------------------------
     def exchange(self, t: float, rx_ops: bytes) -> list[can.Message]:
@@ -116,11 +125,11 @@ class LsBusFmu:
             inst.set(term.rx_clock, True)
         tick = True
         if self._tx_input:
-            tick = self._next_tick is None or self._next_tick <= t + _EPS
+            tick = self._due(t)
             if tick:
                 inst.set(term.tx_clock, True)
         frames = self._read_tx(t) if tick or not self._tx_input else []
-        if self._tx_input and tick:
+        if self._tx_input and (tick or (not self._periodic and self._next_tick is None)):
             self._schedule(t)
         ended, _ = inst.update_discrete_states()
         inst.enter_step_mode()
