@@ -130,6 +130,32 @@ def test_a_c_host_runs_60_s_of_lp1_like_beips_sim(fmus, offline_60, tmp_path):
         print(f"FMI {v}: 60 s of LP1 in {time.monotonic() - t0:.1f} s wall")
 
 
+def test_no_plant_process_outlives_a_killed_host(fmus, tmp_path):
+    """The host dies mid-run (SIGKILL: no fmi*Terminate, no freeInstance): its plant process ends too."""
+    import signal
+
+    from fmpy import extract
+    host = _host(tmp_path)
+    unz = Path(extract(str(fmus[3]), str(tmp_path / "killed")))
+    p = subprocess.Popen([str(host), str(unz), "3", "60", str(DT), str(BUILTIN_VR), "1"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not _serving(str(unz)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _serving(str(unz)), "the plant process never started"
+        time.sleep(1.0)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        deadline = time.monotonic() + 20
+        while _serving(str(unz)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _serving(str(unz)), "an orphaned plant process"
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
 def test_fmpy_simulates_it_with_default_options_or_says_why(fmus, tmp_path):
     from fmpy import simulate_fmu
     for v, path in fmus.items():
