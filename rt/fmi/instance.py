@@ -222,12 +222,14 @@ class Instance:
     def enter_step_mode(self) -> None:
         self._slave.enterStepMode()
 
-    def interval(self, clock: Variable) -> float | None:
-        """The interval of a time-based clock (fmi3GetIntervalDecimal), None if not yet known."""
+    def interval(self, clock: Variable) -> tuple[float | None, int]:
+        """(interval, qualifier) of a time-based clock (fmi3GetIntervalDecimal): qualifier 0 not yet known
+        (interval None), 1 unchanged (the value is not given), 2 changed."""
         from ctypes import c_double, c_int, c_uint32
         vrs, vals, quals = (c_uint32 * 1)(clock.vr), (c_double * 1)(), (c_int * 1)()
         self._slave.getIntervalDecimal(vrs, vals, quals)
-        return None if quals[0] == 0 else float(vals[0])      # fmi3IntervalNotYetKnown = 0
+        q = int(quals[0])
+        return (float(vals[0]) if q == 2 else None), q
 
     def close(self) -> None:
         s, self._slave = self._slave, None

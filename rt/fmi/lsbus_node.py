@@ -92,6 +92,7 @@ class LsBusFmu:
         self._periodic = tx.interval_variability not in ("countdown", "changing")
         self._next_tick: float | None = 0.0 if self._tx_input and self._periodic else None
         self._in_event = True                    # FMI 3.0 CS with Event Mode: in Event Mode after initialization
+        self._interval: float | None = tx.interval
 
     # -- the Tx clock -----------------------------------------------------------------------------------
     def _schedule(self, t: float) -> None:
@@ -101,9 +102,16 @@ class LsBusFmu:
         h = tx.interval if tx.interval_variability == "constant" else None
         if h is None:
             try:
-                h = self.inst.interval(tx)
+                h, q = self.inst.interval(tx)
             except Exception:   # noqa: BLE001 - no interval call: periodic: every node step; aperiodic: none
-                h = None
+                h, q = None, 0
+            if q == 1 and self._periodic:        # unchanged: the interval it had
+                h = self._interval
+            elif q == 1:                         # aperiodic, unchanged: a tick still ahead stays, one past is gone
+                if self._next_tick is not None and self._next_tick <= t + _EPS:
+                    self._next_tick = None
+                return
+        self._interval = h
         self._next_tick = t + h if h and h > 0 else None
 
     def _due(self, t: float) -> bool:
