@@ -137,9 +137,9 @@ class LsBusFmu:
             if tick:
                 inst.set(term.tx_clock, True)
         frames = self._read_tx(t) if tick or not self._tx_input else []
-        if self._tx_input and (tick or (not self._periodic and self._next_tick is None)):
-            self._schedule(t)
         ended, _ = inst.update_discrete_states()
+        if self._tx_input and (tick or (not self._periodic and self._next_tick is None)):
+            self._schedule(t)                    # after the FMU handled the tick: what it announces next
         inst.enter_step_mode()
         self._in_event = False
         if ended:

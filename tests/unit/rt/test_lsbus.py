@@ -269,3 +269,33 @@ def test_the_run_gives_its_fault_scenario_to_an_fmu_node(drive_bus, tmp_path):
     assert run.ctrl_config(registry.by_node("DRV2_CTRL"), "virtual:x").kind == "drive"      # built-in: no faults
     with pytest.raises(ConfigError, match="are for `beips ctrl fmu`"):
         CtrlConfig(kind="drive", faults=str(faults)).validate()
+
+
+@pytest.mark.subprocess
+def test_a_countdown_tx_clock_ticks_where_the_fmu_announces(drive_bus, tmp_path):
+    """The same FMU with its Tx_Clock declared a countdown clock: the node asks for the interval after each
+    tick (fmi3GetIntervalDecimal: 10 ms, changed) and ticks there - the frames of the periodic clock."""
+    import re
+    import zipfile
+
+    from rt.fmi.lsbus_node import LsBusFmu
+    cd = tmp_path / "countdown.fmu"
+    with zipfile.ZipFile(drive_bus) as zin, zipfile.ZipFile(cd, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(r'intervalVariability="constant"\s*intervalDecimal="0.01"', 'intervalVariability="countdown"',
+                              data.decode()).encode()
+            zout.writestr(item, data)
+    plan = check(cd, "DRV1_CTRL")
+    assert plan.fmu.bus_terminals[0].tx_clock.interval_variability == "countdown"
+    fmu = LsBusFmu(plan)
+    try:
+        rx = lsbus.transmit(0x040, bytes(8)) + lsbus.transmit(0x060, _helm(100))
+        out = [fmu.exchange(0.0, rx)]                  # no tick announced yet at t = 0
+        for k in range(1, 5):
+            out.append(fmu.advance((k - 1) * 0.01, k * 0.01) + fmu.exchange(k * 0.01, b""))
+    finally:
+        fmu.close()
+    assert [len(o) for o in out] == [0, 1, 1, 1, 1], out
+    assert [bytes(m.data)[4] & 0x0F for o in out for m in o] == [0, 1, 2, 3]

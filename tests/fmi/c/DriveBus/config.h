@@ -6,7 +6,9 @@
      Enable = 1 and Mode = CURRENT once both frames were received (before: 0, STANDBY).
    It keeps CAN fault confinement counters from the bus notifications (Bus Error: +8 as the sender, +8 /
    +1 as a receiver detecting first / later; Confirm: -1), reports its node state with Status operations
-   (error-active < 128 <= error-passive < 256 <= bus-off) and sends nothing when bus-off. */
+   (error-active < 128 <= error-passive < 256 <= bus-off) and sends nothing when bus-off. Its Tx_Clock is
+   periodic (10 ms) in FMI3.xml; a model description that makes it a countdown clock gets the same 10 ms
+   announced through fmi3GetIntervalDecimal after each tick. */
 #ifndef config_h
 #define config_h
 
@@ -21,6 +23,7 @@
 #define EVENT_UPDATE
 #define ACTIVATE_CLOCK
 #define GET_CLOCK
+#define GET_INTERVAL
 #define GET_INT32
 #define GET_UINT32
 #define GET_BOOLEAN
@@ -42,6 +45,7 @@ typedef struct {
     uint8_t rx[BUF_MAX]; size_t rx_len; bool rx_pending;
     uint8_t tx[BUF_MAX]; size_t tx_len;
     bool tx_tick, tx_built, bus_notifications;
+    bool announce;                 /* a countdown Tx_Clock (if the model description says so): say 10 ms */
     double kp, i_max;
     double speed_ref, speed; bool have_ref, have_speed;
     uint8_t counter;

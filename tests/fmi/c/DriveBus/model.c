@@ -32,6 +32,7 @@ Status setStartValues(ModelInstance *comp) {
     M(kp) = 2.0;
     M(i_max) = 1200.0;
     M(node_state) = FMI3_LS_BUS_CAN_STATUS_PARAM_STATUS_KIND_ERROR_ACTIVE;
+    M(announce) = true;
     return OK;
 }
 
@@ -121,9 +122,17 @@ Status getClock(ModelInstance *comp, ValueReference vr, bool *value) {
     return Error;
 }
 
+Status getInterval(ModelInstance *comp, ValueReference vr, double *interval, int *qualifier) {
+    if (vr != vr_tx_clock) { logError(comp, "Get Interval is not allowed for value reference %u.", vr); return Error; }
+    *interval = 0.01;
+    *qualifier = M(announce) ? 2 : 1;            /* fmi3IntervalChanged : fmi3IntervalUnchanged */
+    M(announce) = false;
+    return OK;
+}
+
 Status eventUpdate(ModelInstance *comp) {
     process_rx(comp);
-    if (M(tx_tick)) { M(tx_len) = 0; M(tx_tick) = false; M(tx_built) = false; }   /* Tx_Data was read */
+    if (M(tx_tick)) { M(tx_len) = 0; M(tx_tick) = false; M(tx_built) = false; M(announce) = true; }   /* read */
     comp->newDiscreteStatesNeeded = false;
     comp->terminateSimulation = false;
     comp->nextEventTimeDefined = false;
