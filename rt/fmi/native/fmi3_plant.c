@@ -24,6 +24,7 @@ typedef struct {
     char name[256];
     int event_mode, terminated, tx_active;
     int bus_notifications;
+    int announce;                            /* the next Tx tick not yet told (interval queries) */
     double t;
     uint8_t *view; size_t view_len;          /* what the host read as Tx_Data in this event */
 } Inst;
@@ -65,6 +66,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     while (n > 1 && dir[n - 1] == '/') dir[--n] = 0;
     if (plant_start(&I->link, dir, say3, I) != 0) { free(I); return NULL; }
     I->event_mode = eventModeUsed != 0;
+    I->announce = 1;
     I->link.want_tx = I->event_mode;          /* without Event Mode there is no Tx clock to read frames at */
     return I;
 }
@@ -216,7 +218,8 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[],
     for (size_t i = 0; i < nvr; i++) {
         if (vr[i] != VR_TX_CLOCK) return fail(I, "get interval", vr[i]);
         iv[i] = I->link.dt;
-        q[i] = fmi3IntervalUnchanged;
+        q[i] = I->announce ? fmi3IntervalChanged : fmi3IntervalUnchanged;   /* a countdown reading: next tick in dt */
+        I->announce = 0;
     }
     return fmi3OK;
 }
@@ -224,7 +227,7 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[],
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *need, fmi3Boolean *term, fmi3Boolean *nom,
                                     fmi3Boolean *val, fmi3Boolean *nextDef, fmi3Float64 *next) {
     Inst *I = c;
-    if (I->tx_active) I->link.tx_len = 0;     /* the frames of this tick were read: transmitted */
+    if (I->tx_active) { I->link.tx_len = 0; I->announce = 1; }   /* the frames of this tick were read: sent */
     I->tx_active = 0;
     if (need) *need = fmi3False;
     if (term) *term = fmi3False;
