@@ -1,5 +1,5 @@
-"""FMUs nobody here wrote the importer for: the Modelica Association's Reference FMUs (Feedthrough, Stair,
-Dahlquist; FMI 2.0 and 3.0, built from their vendored C sources) and the suite's own DriveLaw (a C FMI 3.0
+"""FMUs nobody here wrote the importer for: the Modelica Association's Reference FMUs (Feedthrough, Stair;
+FMI 2.0 and 3.0, built from their vendored C sources) and the suite's own DriveLaw (a C FMI 3.0
 controller with a variable of every FMI 3.0 type, tests/fmi/c/DriveLaw). Validation, not calibration:
 the expected values are the Reference FMUs' documented semantics (Feedthrough: every output equals its
 input; Stair: a counter that counts the seconds and ends the simulation at 10) and DriveLaw's law
