@@ -73,16 +73,45 @@ TELEMETRY_NICE = 10
 TELEMETRY_JOIN_S = 120.0    # how long the plant waits for it to subscribe to the log stream (Rerun import)
 
 
+INCOMPLETE = "incomplete"       # the `exit` of the summary written at the start (rt/cli/plant.py: the same)
+SIZE_CHECK_S = 1.0              # how often the record's size is measured against --max-record-mb
+
+
 class Launcher:
     def __init__(self, cfg: RunConfig, echo=print):
         self.cfg = cfg
         self.echo = echo
         self.sup = Supervisor(echo=echo, stop_timeout_s=60.0)
         self.record = Path(cfg.record or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{cfg.profile}")
-        self.record.mkdir(parents=True, exist_ok=True)
+        self.summary_file = None        # summary.json, written at the start with its room (ReservedFile)
         self._stop = False
         self._stopping = False
         self.died: list[str] = []
+        self.stop_reason: str | None = None     # why the launcher ended the run (a dead node, the size cap)
+
+    def prepare_record(self) -> None:
+        """The record directory: refused if it holds a previous record (cleared with --overwrite), then
+        summary.json written at once - saying the run has not finished, which stays true if the launcher is
+        killed - with the room its final content needs on a full disk. ConfigError (exit 2) if it cannot."""
+        import os
+
+        from rt.base.check import ConfigError
+        from rt.base.storage import ReservedFile, StorageError, prepare_record_dir
+        cfg = self.cfg
+        prepare_record_dir(self.record, overwrite=cfg.overwrite)
+        placeholder = {"exit": INCOMPLETE, "exit_detail": (
+            "the run has not finished writing its record: it is still running, or the launcher was killed (then "
+            "plant_summary.json and the CAN log tell how far it got)"), "profile": cfg.profile,
+            "launcher_pid": os.getpid(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "record": {"dir": str(self.record)}}
+        try:
+            self.summary_file = ReservedFile(self.record / "summary.json", placeholder)
+            if cfg.config_file:          # the record says how the run was configured
+                import shutil
+                shutil.copyfile(cfg.config_file, self.record / "run_config.toml")
+        except (StorageError, OSError) as exc:
+            raise ConfigError(f"--record {self.record}: cannot write there: {StorageError.of(self.record, exc)}") \
+                from None
 
     def _on_signal(self, signum, frame):
         if self._stopping:     # a second Ctrl-C / SIGTERM while the nodes finish: tell them to hurry
@@ -91,9 +120,8 @@ class Launcher:
 
     def start(self) -> None:
         cfg = self.cfg
-        if cfg.config_file:          # the record says how the run was configured
-            import shutil
-            shutil.copyfile(cfg.config_file, self.record / "run_config.toml")
+        if self.summary_file is None:
+            self.prepare_record()
         plant_url, node_url = bus_urls(cfg.bus)
         self.plant_url, self.node_url = plant_url, node_url
         logs = self.record
@@ -168,10 +196,12 @@ class Launcher:
     def write_pids(self) -> None:
         """pids.json in the record directory: the plant's process-fault hook (`beips fault inject kill`)
         reads it to kill a controller (rt/control/server.py)."""
+        from rt.base.storage import StorageError, write_json
         pids = {p.name: p.popen.pid for p in self.sup.procs.values() if p.popen is not None}
-        tmp = self.record / "pids.json.tmp"
-        tmp.write_text(json.dumps(pids))
-        tmp.replace(self.record / "pids.json")
+        try:
+            write_json(self.record / "pids.json", pids)
+        except StorageError as exc:         # the kill hook then finds no (new) pid: said, the run goes on
+            self.echo(f"[launcher] {exc}")
 
     def supervise(self) -> int:
         old_int = signal.signal(signal.SIGINT, self._on_signal)
@@ -202,11 +232,11 @@ class Launcher:
                             # wait out its acknowledge timeout (its summary then says "stopped")
                             rc = 1
                             self.echo(f"[launcher] stopping the run: {p.name} is gone (--restart restarts it)")
-                            plant = self.sup.procs.get("PLANT")
-                            if plant is not None and plant.popen is not None and plant.popen.poll() is None:
-                                plant.popen.send_signal(signal.SIGTERM)
+                            self._stop_plant(f"{p.name} died: {describe_exit(p.returncode)}")
                 if plant_done:
                     break
+                if self._over_size():
+                    rc = 1
                 time.sleep(0.2)
         finally:
             self._stopping = True
@@ -223,6 +253,28 @@ class Launcher:
             rc = rc or 130
         return rc
 
+    def _stop_plant(self, reason: str) -> None:
+        """End the run now: SIGTERM to the plant (it writes its summary, "stopped"); `reason` goes into the
+        summary's exit_detail."""
+        self.stop_reason = self.stop_reason or reason
+        plant = self.sup.procs.get("PLANT")
+        if plant is not None and plant.popen is not None and plant.popen.poll() is None:
+            plant.popen.send_signal(signal.SIGTERM)
+
+    def _over_size(self) -> bool:
+        """--max-record-mb: measured every SIZE_CHECK_S; past it the run is stopped (once)."""
+        cap = self.cfg.max_record_mb
+        now = time.monotonic()
+        if cap is None or self.stop_reason or now < getattr(self, "_size_at", 0.0):
+            return False
+        self._size_at = now + SIZE_CHECK_S
+        mb = record_mb(self.record)
+        if mb < cap:
+            return False
+        self.echo(f"[launcher] stopping the run: the record is {mb:.1f} MB, --max-record-mb {cap:g}")
+        self._stop_plant(f"the record reached {mb:.1f} MB (--max-record-mb {cap:g})")
+        return True
+
     def _say_telemetry_compacts(self) -> None:
         rrd = self.record / "telemetry.rrd"
         if "TELEMETRY" in self.sup.procs and self.sup.alive("TELEMETRY") and rrd.exists():
@@ -231,24 +283,57 @@ class Launcher:
                       f"exits, allowing up to {optimize_budget_s(str(rrd)):.0f} s (Ctrl-C: skip, keeping the "
                       f"unoptimized file)")
 
-    def write_summary(self, rc: int) -> dict | None:
-        from rt.summary.render import write_summary
-        ps = self.record / "plant_summary.json"
+    def _plant_summary(self) -> dict | None:
+        """plant_summary.json, or None if the plant wrote none (its placeholder is still there, or nothing)."""
+        try:
+            s = json.loads((self.record / "plant_summary.json").read_text())
+        except (OSError, ValueError):
+            return None
+        return s if isinstance(s, dict) and s.get("exit") != INCOMPLETE else None
+
+    def _crash_summary(self, plant) -> dict:
+        """The summary of a plant that wrote none (killed, crashed): what the CAN log shows."""
+        from rt.bench.crashlog import crash_figures
+        how = "never started" if plant is None else describe_exit(plant.returncode)
+        s = {"profile": self.cfg.profile, "exit": f"plant died: {how}", "faults": {},
+             "partial": "the plant wrote no summary: its accounting is lost"}
+        log = crash_figures(self.record)
+        if log is not None:
+            s["from_can_log"] = log
+            s["partial"] += (f"; from {log['log']}: sim time {log['sim_time_s']} s, battery "
+                             f"{log['battery_energy_kwh']} kWh, SOC {log['soc_first']} -> {log['soc_last']}")
+        return s
+
+    def _mend_record(self, plant_clean: bool) -> None:
+        """What a killed node left half-written: the CAN logs' torn tails (python-can then reads them to the
+        end) and a telemetry.rrd without its footer (compacted here, so that `rerun rrd verify` passes)."""
+        from rt.bus.recorder import trim_torn_tail
+        if not plant_clean:
+            cut = trim_torn_tail(self.record)
+            if cut:
+                self.echo(f"[launcher] cut the half-written last record of {', '.join(cut)} (the plant was killed)")
+        tel = self.sup.procs.get("TELEMETRY")
+        rrd = self.record / "telemetry.rrd"
+        if tel is not None and tel.returncode not in (0, None) and rrd.exists():
+            from rt.telemetry.sinks import optimize_rrd
+            self.echo(f"[launcher] TELEMETRY ended with {describe_exit(tel.returncode)}: compacting {rrd}")
+            try:
+                optimize_rrd(str(rrd))
+            except Exception as exc:  # noqa: BLE001 - the unoptimized file stays readable
+                self.echo(f"[launcher] compaction failed ({exc}); {rrd} is kept as it is "
+                          f"(`rerun rrd verify --check-footers false` reads it)")
+
+    def write_summary(self, rc: int) -> dict:
+        """summary.json: the plant's summary (or what the CAN log shows of a plant that wrote none) with the
+        processes, the launcher's exit status and the record's files. Kept in memory and returned; written
+        into the room reserved at the start (rt/base/storage.py), else said in one line."""
         plant = self.sup.procs.get("PLANT")
-        if ps.exists():
-            s = json.loads(ps.read_text())
-        else:
-            # the plant wrote nothing (killed, crashed): the record still says what happened
-            if plant is None or plant.returncode in (0, None):
-                return None
-            from rt.bench.crashlog import crash_figures
-            s = {"profile": self.cfg.profile, "exit": f"plant died: {describe_exit(plant.returncode)}",
-                 "faults": {}, "partial": "the plant wrote no summary: its accounting is lost"}
-            log = crash_figures(self.record)
-            if log is not None:
-                s["from_can_log"] = log
-                s["partial"] += (f"; from {log['log']}: sim time {log['sim_time_s']} s, battery "
-                                 f"{log['battery_energy_kwh']} kWh, SOC {log['soc_first']} -> {log['soc_last']}")
+        ps = self._plant_summary()
+        self._mend_record(plant_clean=ps is not None and plant is not None and plant.returncode is not None
+                          and plant.returncode >= 0)
+        s = ps if ps is not None else self._crash_summary(plant)
+        if self.stop_reason and s.get("exit") == "stopped":
+            s["exit_detail"] = self.stop_reason
         s["processes"] = {p.name: {"exit": None if p.returncode is None else describe_exit(p.returncode),
                                    "restarts": p.restarts} for p in self.sup.procs.values()}
         s["launcher_exit_status"] = rc
@@ -261,31 +346,62 @@ class Launcher:
                                      f"left to an external ECU while the bench ran at SCHED_FIFO priority "
                                      f"{self.cfg.rt_priority}: an ECU at normal priority gets only the CPU the "
                                      f"bench leaves - run it with `chrt -f {self.cfg.rt_priority}` (docs/ecu.md)")
-        s["record"] = {"dir": str(self.record), "can_blf": "can.blf", "can_log": "can.log"}
-        if self.cfg.config_file:
-            s["record"]["run_config"] = "run_config.toml"
-        if "TELEMETRY" in self.sup.procs and (self.record / "telemetry.rrd").exists():
-            s["record"]["telemetry_rrd"] = "telemetry.rrd"
-        write_summary(s, self.record)
+        s["record"] = {**(s.get("record") or {}), "dir": str(self.record), "files": record_files(self.record)}
+        self._write(s)
         return s
+
+    def _write(self, s: dict) -> None:
+        from rt.base.storage import StorageError
+        try:
+            if self.summary_file is None:
+                raise StorageError(self.record / "summary.json", None, "not reserved (the run did not start)")
+            self.summary_file.write_json(s)
+            if "summary.json" not in s["record"]["files"]:
+                s["record"]["files"] = record_files(self.record)
+        except StorageError as exc:
+            self.echo(f"[launcher] the summary could not be written: {exc}; it follows as JSON")
+            self.echo(json.dumps(s, default=str))
+
+
+def record_files(record: Path) -> list[str]:
+    """The files of a record directory, sorted."""
+    try:
+        return sorted(e.name for e in record.iterdir() if e.is_file())
+    except OSError:
+        return []
+
+
+def record_mb(record: Path) -> float:
+    """The size of the files in a record directory [MB]."""
+    import os
+    total = 0
+    try:
+        with os.scandir(record) as it:
+            for e in it:
+                try:
+                    if e.is_file(follow_symlinks=False):
+                        total += e.stat(follow_symlinks=False).st_size
+                except OSError:
+                    pass
+    except OSError:
+        return 0.0
+    return total / 1e6
 
 
 def run(cfg: RunConfig, echo=print) -> int:
     from rt.summary.render import format_summary
     la = Launcher(cfg, echo=echo)
+    la.prepare_record()         # ConfigError before anything starts: a previous record, an unwritable directory
     echo(f"[launcher] profile {cfg.profile}, {cfg.mode}, bus {cfg.bus or 'zenoh (loopback, private port)'}, "
          f"record {la.record}")
     la.start()
     rc = la.supervise()
     s = la.write_summary(rc)
-    if s is not None and "energy_kwh" not in s:
-        echo(f"[launcher] {s['exit']}; record: {la.record}/summary.json ({s['partial']})")
-        rc = rc or 1
-    elif s is not None:
+    if "energy_kwh" in s:
         echo(format_summary(s))
-        files = ", ".join(v for k, v in s["record"].items() if k != "dir")
-        echo(f"[launcher] record: {la.record}/summary.json, {files}")
-    else:
-        echo("[launcher] no plant summary was written")
+    if s.get("exit") != "completed":
+        why = s.get("exit_detail") or s.get("partial")
+        echo(f"[launcher] the run ended: {s.get('exit')}" + (f" ({why})" if why else ""))
         rc = rc or 1
+    echo(f"[launcher] record {la.record}: {', '.join(s['record']['files'])}")
     return rc

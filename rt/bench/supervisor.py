@@ -151,8 +151,19 @@ class Supervisor:
                 p.returncode = p.popen.wait()
         for p in self.procs.values():
             if p._log_file:
-                p._log_file.close()
-                p._log_file = None
+                self._close_log(p)
+
+    def _close_log(self, p: Proc) -> None:
+        """Close a node's log; one whose directory was deleted during the run is put back first."""
+        from rt.base.storage import restore_vanished
+        f, p._log_file = p._log_file, None
+        try:
+            f.flush()
+            if restore_vanished(f.fileno(), p.log_path):
+                self.echo(f"[launcher] {p.log_path} was deleted during the run: put back")
+            f.close()
+        except OSError as exc:               # a full disk: what it could not take is lost, said once
+            self.echo(f"[launcher] {p.log_path}: {exc.strerror or exc}")
 
     def _stop_timeout(self, p: Proc) -> float:
         t = p.stop_timeout_s
@@ -165,9 +176,10 @@ class Supervisor:
 
 
 def describe_exit(rc: int) -> str:
+    from rt.base.storage import EXIT_STORAGE
     if rc < 0:
         try:
             return f"killed by {signal.Signals(-rc).name}"
         except ValueError:
             return f"killed by signal {-rc}"
-    return f"exit status {rc}"
+    return f"exit status {rc}" + (" (its record could not be written)" if rc == EXIT_STORAGE else "")

@@ -131,6 +131,30 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        from rt.base.storage import STORAGE_ERRNOS, StorageError
+        if exc.errno not in STORAGE_ERRNOS:
+            raise
+        return _storage_failed(args.command, StorageError.of(exc.filename or "a file it writes", exc))
+
+
+def _storage_failed(command: str, exc) -> int:
+    """A command whose output could not be written (a full disk, a file-size limit): one line where it can
+    still be said, no traceback, and the standard streams quietened so that the interpreter's exit does not
+    fail on them again. Exit status rt.base.storage.EXIT_STORAGE."""
+    import os
+
+    from rt.base.storage import EXIT_STORAGE
+    try:
+        print(f"beips {command}: storage error: {exc}", file=sys.stderr, flush=True)
+    except OSError:
+        pass
+    for name in ("stdout", "stderr"):
+        try:
+            getattr(sys, name).flush()
+        except (OSError, ValueError):
+            setattr(sys, name, open(os.devnull, "w"))  # noqa: SIM115 - lives until the process ends
+    return EXIT_STORAGE
 
 
 if __name__ == "__main__":

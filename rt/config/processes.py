@@ -57,6 +57,7 @@ class PlantNodeConfig:
     drive_ramp_a_per_s: float = 2000.0     # current-reference ramp to zero in the drive safe state
     record_dir: str | None = None
     record_formats: tuple = ("blf", "log")  # rt/bus/recorder.py FORMATS: blf, log, asc, mf4
+    overwrite: bool = False                # `beips plant --record`: clear a previous record there first
     overrun_policy: str = "continue"
     progress: bool = True
     join_timeout_s: float = 60.0           # lockstep: time for the controllers to join before the first step
@@ -121,7 +122,10 @@ class PlantNodeConfig:
         p.add_argument("--overrun", choices=("continue", "skip", "halt"), default="continue",
                        help="realtime overrun policy (default continue)")
         p.add_argument("--record", default=None, metavar="DIR",
-                       help="write can.blf, can.log and plant_summary.json into DIR")
+                       help="write can.blf, can.log and plant_summary.json into DIR (refused if DIR holds a "
+                            "previous record, unless --overwrite)")
+        p.add_argument("--overwrite", action="store_true",
+                       help="with --record: remove a previous record's files from DIR first")
         p.add_argument("--formats", default="blf,log", metavar="LIST",
                        help="CAN log formats with --record, comma-separated: blf, log (candump), asc, mf4 (ASAM "
                             "MDF4, needs the mdf extra); default blf,log")
@@ -146,7 +150,7 @@ class PlantNodeConfig:
                 ("overrun_policy", "--overrun"),
                 ("record_dir", "--record"), ("rt_priority", "--rt-priority"), ("gc", "--gc"))
     _FLAGS = (("lock_memory", "--mlock", True), ("progress", "--no-progress", False),
-              ("print_summary", "--no-summary", False))
+              ("print_summary", "--no-summary", False), ("overwrite", "--overwrite", True))
     _IN_PROCESS_ONLY = ("timeout_cycles", "startup_grace_s", "conv_trip_s", "drive_ramp_a_per_s", "resend_s",
                         "control", "az_stuck_s", "az_stuck_deg")
     _DYNAMICS = {"prescribed": False, "1dof": True}      # dynamics -> --vessel-dynamics
@@ -208,9 +212,10 @@ class PlantNodeConfig:
         check_profile(self.profile)
         check_params_on_can(self.params)
         if self.faults:
-            from rt.faults.spec import FaultSpecError, load_scenario
+            from rt.faults.spec import FaultSpecError, check_scenario_strings, load_scenario
             try:
-                load_scenario(self.faults)
+                events = load_scenario(self.faults)
+                check_scenario_strings(events, int(check_params(self.params).battery.n_parallel), self.faults)
             except FaultSpecError as exc:
                 raise ConfigError(f"--faults {exc}") from None
         from rt.bus.recorder import check_formats
@@ -362,6 +367,8 @@ class RunConfig:
     rate: float | None = None
     external: tuple = ()
     record: str | None = None
+    overwrite: bool = False           # clear a previous record in `record` first (else it is refused)
+    max_record_mb: float | None = None  # stop the run when the record directory reaches this size
     until: float | None = None
     telemetry: bool = True
     restart: bool = False
@@ -391,7 +398,13 @@ class RunConfig:
                        help="leave these nodes to external ECUs: CONV_CTRL CHG_CTRL DRV1_CTRL DRV2_CTRL HELM")
         p.add_argument("--until", type=float, default=None, help="stop at this sim time [s]")
         p.add_argument("--record", default=None, metavar="DIR",
-                       help="record directory (default runs/<time>-<profile>)")
+                       help="record directory (default runs/<time>-<profile>); one that holds a previous "
+                            "record is refused unless --overwrite")
+        p.add_argument("--overwrite", action="store_true",
+                       help="clear the --record directory of a previous record first")
+        p.add_argument("--max-record-mb", type=float, default=None, metavar="MB",
+                       help="stop the run when the record directory reaches MB megabytes (the telemetry .rrd "
+                            "grows about 0.2 MB per sim second); the summary says so")
         p.add_argument("--no-telemetry", action="store_true", help="do not start the telemetry node")
         p.add_argument("--restart", action="store_true", help="restart a controller process that dies")
         p.add_argument("--ack-timeout", type=float, default=30.0,
@@ -426,9 +439,10 @@ class RunConfig:
     _OPTIONS = (("profile", "--profile"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
                 ("rate", "--rate"), ("until", "--until"), ("record", "--record"), ("ack_timeout", "--ack-timeout"),
                 ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"),
-                ("log_epoch", "--log-epoch"))
+                ("log_epoch", "--log-epoch"), ("max_record_mb", "--max-record-mb"))
     _FLAGS = (("telemetry", "--no-telemetry", False), ("restart", "--restart", True),
-              ("progress", "--no-progress", False), ("vessel_dynamics", "--vessel-dynamics", True))
+              ("progress", "--no-progress", False), ("vessel_dynamics", "--vessel-dynamics", True),
+              ("overwrite", "--overwrite", True))
 
     @classmethod
     def from_args(cls, args) -> "RunConfig":
@@ -445,6 +459,7 @@ class RunConfig:
         """Every check of the values, the plant's included; ConfigError (one line) on the first that fails."""
         check_choices(self, self._OPTIONS, command_parser(self.add_arguments))
         check_number(self.rate, "--rate", 1.0, 10000.0, unit="Hz")
+        check_number(self.max_record_mb, "--max-record-mb", 0.0, lo_open=True, unit="MB")
         self.fmu_nodes()
         if not 0 <= self.rt_priority <= 99:
             raise ConfigError(f"--rt-priority {self.rt_priority} outside 0..99")

@@ -26,15 +26,17 @@ from typing import Callable
 import can
 
 from rt.faults.spec import (BUS_KINDS, NEVER_DROPPED, PLANT_KINDS, SIGNAL_KINDS, Fault, FaultSpecError,
-                                  default_db, load_scenario, make_fault, validate)
+                            check_scenario_strings, check_strings_lost, default_db, load_scenario, make_fault, validate)
 
 
 class FaultInjector:
     """Holds faults and applies them (see the module docstring). Thread-safe for `submit` (control key)."""
 
-    def __init__(self, db=None, *, seed: int = 0):
+    def __init__(self, db=None, *, seed: int = 0, strings: Callable[[], int] | None = None):
         self.db = db or default_db()
         self.seed = seed
+        # the battery strings connected now (the plant's): a string_lost that would leave none is refused
+        self.strings = strings
         self.faults: list[Fault] = []
         self.log: list[tuple[float, str]] = []
         self.process_hook: Callable[[Fault], None] | None = None
@@ -61,14 +63,23 @@ class FaultInjector:
         if isinstance(fault, Fault):
             validate(f, self.db, "fault")
         with self._lock:
+            if self.strings is not None:
+                check_strings_lost(f, self.faults, self._pack_strings(), self.t, "fault")
             f.id = next(self._ids)
             self.faults.append(f)
         return f
 
+    def _pack_strings(self) -> int:
+        """The pack's parallel strings with none lost: those connected now plus those string faults took."""
+        return int(self.strings()) + sum(g._applied for g in self.faults if g.active)
+
     inject = add
 
     def load(self, path: str | Path) -> list[Fault]:
-        return [self.add(f) for f in load_scenario(path, self.db)]
+        faults = load_scenario(path, self.db)
+        if self.strings is not None:
+            check_scenario_strings(faults, self._pack_strings(), str(path))
+        return [self.add(f) for f in faults]
 
     def clear(self, fault_id: int | None = None) -> int:
         """End one fault (by id) or all (None); returns how many were ended."""
@@ -137,7 +148,14 @@ class FaultInjector:
 
     def _on_activate(self, f: Fault, plant) -> None:
         if f.kind == "string_lost" and plant is not None:
-            plant.lose_battery_strings(int(f.value or 1))
+            n, left = int(f.value or 1), int(plant.battery.np)
+            if n >= left:               # refused when added where the injector knows the pack; never a crash
+                f.refused = f"{n} string(s) lost would leave none of the {left} connected"
+                f.cleared, f.active = True, False
+                self.log.append((round(self.t, 4), f"#{f.id} string_lost refused: {f.refused}"))
+                return
+            plant.lose_battery_strings(n)
+            f._applied = n
         elif f.kind == "kill":
             if self.process_hook is None:
                 self.log.append((round(self.t, 4), f"#{f.id} kill {f.node}: no process hook here (ignored)"))
@@ -150,8 +168,9 @@ class FaultInjector:
             f.hits += 1
 
     def _on_deactivate(self, f: Fault, plant) -> None:
-        if f.kind == "string_lost" and plant is not None:
-            plant.lose_battery_strings(-int(f.value or 1))     # the strings are reconnected
+        if f.kind == "string_lost" and plant is not None and f._applied:
+            plant.lose_battery_strings(-f._applied)          # the strings are reconnected
+            f._applied = 0
 
     @property
     def active(self) -> list[Fault]:

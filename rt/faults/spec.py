@@ -49,6 +49,8 @@ class Fault:
     _rng: Any = field(default=None, repr=False)
     _frozen: int | None = field(default=None, repr=False)
     _fid: int | None = field(default=None, repr=False)
+    _applied: int = field(default=0, repr=False)      # string_lost: strings actually disconnected
+    refused: str | None = field(default=None, repr=False)   # why it was not applied (its effect impossible)
 
     def describe(self) -> str:
         parts = [self.kind] + [f"{k}={getattr(self, k)}" for k in ("message", "signal", "node", "index", "value")
@@ -60,6 +62,8 @@ class Fault:
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in FIELDS + ("id",)}
         d.update(active=self.active, t_on=self.t_on, t_off=self.t_off, hits=self.hits)
+        if self.refused:
+            d["refused"] = self.refused
         return d
 
 
@@ -134,6 +138,36 @@ def validate(f: Fault, db=None, where: str = "") -> Fault:
     if f.start is not None and f.start < 0:
         err("start", "must be >= 0")
     return f
+
+
+def _span(f: Fault, now: float) -> tuple[float, float]:
+    start = now if f.start is None else float(f.start)
+    return start, (math.inf if f.duration is None else start + float(f.duration))
+
+
+def check_strings_lost(f: Fault, others, n_strings: int, now: float = 0.0, where: str = "") -> None:
+    """FaultSpecError unless string fault `f`, together with the string faults `others` in force at any moment
+    of its span, leaves at least one of the pack's `n_strings` parallel strings connected (the plant has no
+    battery without one)."""
+    if f.kind != "string_lost":
+        return
+    lo, hi = _span(f, now)
+    spans = [(*_span(g, now), int(g.value or 1)) for g in others
+             if g is not f and g.kind == "string_lost" and not g.cleared and not g.refused]
+    n = int(f.value or 1)
+    for t in [lo] + [a for a, _, _ in spans if lo < a < hi]:
+        busy = sum(v for a, b, v in spans if a <= t < b)
+        if busy + n >= n_strings:
+            pre = f"{where}: " if where else ""
+            also = f", with {busy} lost then already," if busy else ""
+            raise FaultSpecError(f"{pre}field 'value': {n} string(s) lost at t = {t:g} s{also} would leave none "
+                                 f"of the pack's {n_strings} parallel strings: at least one must stay connected")
+
+
+def check_scenario_strings(faults: list, n_strings: int, where: str = "") -> None:
+    """check_strings_lost for every string fault of a scenario against the ones before it."""
+    for i, f in enumerate(faults):
+        check_strings_lost(f, faults[:i], n_strings, 0.0, f"{where}: event {i + 1}" if where else "")
 
 
 def make_fault(spec: dict, where: str = "", db=None) -> Fault:

@@ -151,8 +151,8 @@ class TelemetryNode:
 
 class EventTail:
     """New lines of a JSON-lines side file (rt/nodes/plant/live_params.py EVENTS_FILE) into /log/events at their
-    sim time. A file that does not exist yet is looked for again at the next flush; an unparsable line is
-    counted in `bad`."""
+    sim time (but the `clock` lines of a real-time run). A file that does not exist yet is looked for again at
+    the next flush; an unparsable line is counted in `bad`."""
 
     def __init__(self, path):
         self.path = Path(path)
@@ -176,6 +176,8 @@ class EventTail:
                 t = float(ev["t"])
             except (ValueError, KeyError, TypeError):
                 self.bad += 1
+                continue
+            if ev.get("kind") == "clock":     # a real-time run's sim time <-> wall time pair: not an event
                 continue
             lg.log_event_at(f"side:{self.lines}", "INFO", event_text(ev), t, time.time())
             self.lines += 1

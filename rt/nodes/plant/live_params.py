@@ -230,6 +230,7 @@ class LiveParams:
         self.sources = {k: (SCENARIO[k][1] if k in SCENARIO else params.source(k)) for k in LIVE}
         self.hotel_scale = self.values["hotel.load_scale"]
         self.pending: dict[str, float] = {}
+        self.event_errors = 0                   # side-file lines that could not be written
         self._lock = threading.Lock()
 
     @classmethod
@@ -330,4 +331,6 @@ class LiveParams:
             with open(self.events_path, "a", encoding="utf-8") as f:
                 f.write(line + "\n")
         except OSError as exc:
-            self.log.append(f"t={t:.2f} {EVENTS_FILE} not written: {exc.strerror}")
+            self.event_errors += 1
+            if self.event_errors == 1:          # a full disk: said once
+                self.log.append(f"t={t:.2f} {EVENTS_FILE} not written: {exc.strerror}")

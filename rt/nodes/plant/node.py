@@ -66,6 +66,8 @@ class PlantNode:
     bench too. State: step `k`, sim time `t`, `plant` (KlitsaPlant) and its inputs `inp`; collaborators
     `commands`, `monitors`, `frames` (the frame sinks), `acks` and `lanes`; counters `faults`, `fault_log`."""
 
+    _steps_per_s = 1            # real time: steps between two clock lines of the side file (set by run())
+
     def __init__(self, bus: can.BusABC, cfg: PlantNodeConfig, *, echo=print):
         self.bus = bus
         self.cfg = cfg
@@ -131,14 +133,16 @@ class PlantNode:
             self.enable_control()
 
     def _open_sinks(self, lock: bool):
-        """The listeners of `frames`: the CAN recorder (stamped with sim time in lockstep), the log
-        stream on buses that have one (zenoh: its `stream="log"` readers). The tap is set later."""
+        """The listeners of `frames`: the CAN recorder (one time base for every frame: epoch + sim time in
+        lockstep, the wall clock of each frame's moment in real time), the log stream on buses that have one
+        (zenoh: its `stream="log"` readers). The tap is set later. StorageError if the log cannot be made."""
         rec = log = None
         if self.cfg.record_dir:
             epoch = self.cfg.log_epoch if self.cfg.log_epoch is not None else float(int(time.time()))
-            rec = self.frames.add(CanRecorder(self.cfg.record_dir, canonical=lock,
-                                              clock=self.frames.sim_time if lock else None,
-                                              formats=self.cfg.record_formats, epoch=epoch if lock else 0.0))
+            frames = self.frames
+            rec = frames.add(CanRecorder(self.cfg.record_dir, canonical=lock,
+                                         clock=frames.sim_time if lock else (lambda: frames.wall),
+                                         formats=self.cfg.record_formats, epoch=epoch if lock else 0.0))
         publish = getattr(self.bus, "publish_log", None)
         if publish is not None:
             log = self.frames.add(LogStream(self.frames, publish,
@@ -178,7 +182,7 @@ class PlantNode:
         controller named in the record directory's pids.json."""
         if self.injector is None:
             from rt.faults import FaultInjector
-            self.injector = FaultInjector()
+            self.injector = FaultInjector(strings=lambda: self.plant.battery.np)   # string_lost leaves one
         if self.injector.process_hook is None and self.cfg.record_dir:
             from rt.faults import pidfile_killer
             self.injector.process_hook = pidfile_killer(Path(self.cfg.record_dir) / "pids.json")
@@ -364,6 +368,8 @@ class PlantNode:
         self.drain()
         self.apply_commands()
         self.physics_step()
+        if self.k % self._steps_per_s == 0:
+            self.live.event(self.t, {"kind": "clock"})   # real time: the side file pairs sim and wall time
         self.send_due(self.k)
         if self.logstream is not None:
             self.logstream.publish()
@@ -394,6 +400,9 @@ class PlantNode:
                         break
             else:
                 from rt.timing.loop import FixedStepLoop
+                self._steps_per_s = max(1, round(1.0 / self.dt))
+                if self.k == self._first_step:
+                    self.live.event(self.t, {"kind": "clock"})
                 self.send_due(self.k)
 
                 def until_fn():
