@@ -235,6 +235,23 @@ def restore_vanished(fd: int, path) -> bool:
         return False
 
 
+def restore_deleted(path) -> bool:
+    """If this process holds `path` open but the file lost its name (its directory deleted while it was
+    written, e.g. by a library's writer thread), write what it holds under `path` again. True if it did."""
+    want = f"{os.path.abspath(path)} (deleted)"
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return False
+    for fd in fds:
+        try:
+            if os.readlink(f"/proc/self/fd/{fd}") == want:
+                return restore_vanished(int(fd), path)
+        except (OSError, ValueError):
+            continue
+    return False
+
+
 def write_json(path, data: dict) -> None:
     """`data` as JSON to `path` through a temporary file (the old file stays whole if writing fails);
     StorageError naming the file."""

@@ -70,36 +70,27 @@ def run(args) -> int:
     return run_at_priority("beips telemetry", args.rt_priority, lambda rt: _run(args))
 
 
+class _Held:
+    """What a telemetry run holds, for its clean-up: the recording, its sinks, the node, the old handlers."""
+
+    def __init__(self, rec, old):
+        self.rec, self.old, self.sinks, self.node = rec, old, None, None
+
+
 def _run(args) -> int:
-    import json
     import os
     import signal
-    import sys
     import threading
-    import time
 
-    from rt.telemetry.sinks import analytics_off_env, has_display
+    from rt.telemetry.sinks import analytics_off_env
 
     os.environ.update(analytics_off_env())          # before rerun is imported
     # the footerless live .rrd is intended (optimized at exit): silence the SDK's warning about it
     os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
     import rerun  # noqa: F401
 
-    from rt.bus.urls import BusOpenError, BusURLError
-    from rt.telemetry.node import TelemetryNode
-    from rt.telemetry.sinks import new_recording, open_sinks
-
-    spawn = args.spawn
-    if not (args.save or args.spawn or args.connect or args.serve):
-        if has_display():
-            spawn = True
-        else:
-            print("beips telemetry: no sink given and no display: use --save FILE.rrd, --serve (web viewer "
-                  "on 127.0.0.1), --connect URL or --spawn", file=sys.stderr)
-            return 2
-
+    from rt.telemetry.sinks import new_recording
     stop = threading.Event()
-
     signalled = []
 
     def _on_signal(signum, _frame):
@@ -109,59 +100,100 @@ def _run(args) -> int:
         stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rec = new_recording(args.app_id, args.recording_id)
-    sinks = None
-    node = None
+    held = _Held(new_recording(args.app_id, args.recording_id), old)
+    rc = 0
     try:
-        try:
-            sinks = open_sinks(rec, save=args.save, spawn=spawn, connect=args.connect, serve=args.serve,
-                               web_port=args.web_port, grpc_port=args.grpc_port, viewer_port=args.viewer_port,
-                               server_memory_limit=args.server_memory_limit, write_footer=args.footer)
-        except (OSError, RuntimeError, TimeoutError) as exc:
-            print(f"beips telemetry: cannot open the Rerun sink: {exc}", file=sys.stderr)
-            return 1
-        for m in sinks.messages:
-            print(f"beips telemetry: {m}", file=sys.stderr, flush=True)
-        if not (sinks.save or sinks.grpc_url):
-            print("beips telemetry: no usable sink", file=sys.stderr)
-            return 2
-        try:
-            node = TelemetryNode(args.bus, rec, flush_hz=args.flush_hz, track_hz=args.track_hz,
-                                 events_file=args.events)
-        except (BusURLError, BusOpenError) as exc:
-            print(f"beips telemetry: {exc}", file=sys.stderr)
-            return 2
-        node.start()
-        print(f"beips telemetry: listening on {args.bus}" + (f", saving to {sinks.save}" if sinks.save else ""),
-              file=sys.stderr, flush=True)
-        end = None if args.duration is None else time.monotonic() + args.duration     # checked in run()
-        while not stop.is_set():
-            if end is not None and time.monotonic() >= end:
-                break
-            if node.error is not None or (node._thread is not None and not node._thread.is_alive()):
-                print(f"beips telemetry: listener died: {node.error!r}", file=sys.stderr)
-                break
-            stop.wait(0.2)
-        return 0
+        rc = _listen(args, held, stop)
     finally:
-        if node is not None:
-            # frames still queued (a reader that fell behind has up to the transport's buffers, ~10 MB, of
-            # the log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
-            st = node.stop(drain_s=120.0, quiet_s=0.5)
-            if args.stats:
-                print(json.dumps(st, indent=2))
-            print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
-                  f"undecodable, {st['rows']} rows, {st['flushes']} flushes", file=sys.stderr)
-        try:
-            rec.flush(timeout_sec=10.0)
-        finally:
-            rec.disconnect()
-            if sinks is not None:
-                sinks.close()
-            for s, h in old.items():
-                signal.signal(s, h)
-        if not args.no_optimize and sinks is not None and sinks.save:
-            _optimize(sinks.save)
+        end = _finish(args, held)
+    return rc or end
+
+
+def _listen(args, held: _Held, stop) -> int:
+    """Open the sinks and the node, and log until stopped (a signal, --duration, a dead listener); the
+    exit status."""
+    import sys
+    import time
+
+    from rt.bus.urls import BusOpenError, BusURLError
+    from rt.telemetry.node import TelemetryNode
+    from rt.telemetry.sinks import has_display, open_sinks
+    spawn = args.spawn
+    if not (args.save or args.spawn or args.connect or args.serve):
+        if not has_display():
+            print("beips telemetry: no sink given and no display: use --save FILE.rrd, --serve (web viewer "
+                  "on 127.0.0.1), --connect URL or --spawn", file=sys.stderr)
+            return 2
+        spawn = True
+    try:
+        held.sinks = sinks = open_sinks(held.rec, save=args.save, spawn=spawn, connect=args.connect,
+                                        serve=args.serve, web_port=args.web_port, grpc_port=args.grpc_port,
+                                        viewer_port=args.viewer_port, server_memory_limit=args.server_memory_limit,
+                                        write_footer=args.footer)
+    except (OSError, RuntimeError, TimeoutError) as exc:
+        print(f"beips telemetry: cannot open the Rerun sink: {exc}", file=sys.stderr)
+        return 1
+    for m in sinks.messages:
+        print(f"beips telemetry: {m}", file=sys.stderr, flush=True)
+    if not (sinks.save or sinks.grpc_url):
+        print("beips telemetry: no usable sink", file=sys.stderr)
+        return 2
+    try:
+        held.node = node = TelemetryNode(args.bus, held.rec, flush_hz=args.flush_hz, track_hz=args.track_hz,
+                                         events_file=args.events)
+    except (BusURLError, BusOpenError) as exc:
+        print(f"beips telemetry: {exc}", file=sys.stderr)
+        return 2
+    node.start()
+    print(f"beips telemetry: listening on {args.bus}" + (f", saving to {sinks.save}" if sinks.save else ""),
+          file=sys.stderr, flush=True)
+    end = None if args.duration is None else time.monotonic() + args.duration     # checked in run()
+    while not stop.is_set():
+        if end is not None and time.monotonic() >= end:
+            break
+        if node.error is not None or (node._thread is not None and not node._thread.is_alive()):
+            print(f"beips telemetry: listener died: {node.error!r}", file=sys.stderr)
+            break
+        stop.wait(0.2)
+    return 0
+
+
+def _finish(args, held: _Held) -> int:
+    """Stop the node (frames still queued are logged), close the recording - a .rrd deleted meanwhile is put
+    back, one that could not be written (a full disk) is said in one line - and compact it. The exit status
+    (rt.base.storage.EXIT_STORAGE if the recording could not be written)."""
+    import json
+    import signal
+    import sys
+
+    from rt.base.storage import EXIT_STORAGE, restore_deleted
+    rc = 0
+    if held.node is not None:
+        # frames still queued (a reader that fell behind has up to the transport's buffers, ~10 MB, of
+        # the log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
+        st = held.node.stop(drain_s=120.0, quiet_s=0.5)
+        if args.stats:
+            print(json.dumps(st, indent=2))
+        print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
+              f"undecodable, {st['rows']} rows, {st['flushes']} flushes", file=sys.stderr)
+    save = held.sinks.save if held.sinks is not None else None
+    try:
+        held.rec.flush(timeout_sec=10.0)
+    except RuntimeError as exc:      # the SDK's file writer stopped: the disk is full, a file-size limit
+        print(f"beips telemetry: {save or 'the recording'}: the writer stopped ({exc}: a full disk or a "
+              f"file-size limit); what it wrote before stays readable", file=sys.stderr)
+        rc = EXIT_STORAGE
+    finally:
+        if save and restore_deleted(save):
+            print(f"beips telemetry: {save} was deleted while recording: put back", file=sys.stderr)
+        held.rec.disconnect()
+        if held.sinks is not None:
+            held.sinks.close()
+        for s, h in held.old.items():
+            signal.signal(s, h)
+    if not args.no_optimize and save and rc == 0:
+        _optimize(save)
+    return rc
 
 
 def _optimize(path: str) -> None:

@@ -83,30 +83,66 @@ def optimize_budget_s(path: str) -> float:
 
 def optimize_rrd(path: str, timeout: float | None = None) -> None:
     """`rerun rrd optimize` in place: compact chunks and write a footer (manifest) for random access.
-    The result goes to `<path>.optimizing` and replaces `path` only when complete; on failure, timeout
-    (default optimize_budget_s) or interruption (KeyboardInterrupt, SystemExit) the child is killed,
-    the partial file removed and `path` left as it was."""
+    The compactor writes to its standard output, an unnamed file in the same directory (O_TMPFILE) that gets
+    its name only when complete: a failure, a timeout (default optimize_budget_s), an interruption
+    (KeyboardInterrupt, SystemExit) or a kill of this process leaves no partial file and `path` as it was;
+    the compactor dies with this process (PR_SET_PDEATHSIG)."""
     import subprocess
-    tmp = f"{path}.optimizing"
     timeout = optimize_budget_s(path) if timeout is None else timeout
-    p = subprocess.Popen([rerun_executable(), "rrd", "optimize", str(path), "-o", tmp], env=analytics_off_env(),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out = _CompactOutput(path)
     try:
-        _, err = p.communicate(timeout=timeout)
-        if p.returncode != 0:
-            raise RuntimeError(f"rerun rrd optimize failed ({p.returncode}): {err.strip()[-500:]}")
-    except BaseException:
-        p.kill()
-        p.wait()
+        p = subprocess.Popen([rerun_executable(), "rrd", "optimize", str(path)], env=analytics_off_env(),
+                             stdin=subprocess.DEVNULL, stdout=out.fd, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=_die_with_parent)
         try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+            _, err = p.communicate(timeout=timeout)
+            if p.returncode != 0:
+                raise RuntimeError(f"rerun rrd optimize failed ({p.returncode}): {err.strip()[-500:]}")
+        except BaseException:
+            p.kill()
+            p.wait()
+            raise
+        finally:
+            p.stderr.close()
+        out.install()
     finally:
-        for f in (p.stdout, p.stderr):
-            f.close()
-    os.replace(tmp, path)
+        out.close()
+
+
+class _CompactOutput:
+    """Where the compactor writes: an O_TMPFILE in the file's directory, linked over the file when complete
+    (where the file system has no O_TMPFILE: `<path>.optimizing`, removed unless installed)."""
+
+    def __init__(self, path: str):
+        self.path = os.path.abspath(path)
+        d = os.path.dirname(self.path)
+        self.named = None
+        try:
+            self.fd = os.open(d, os.O_TMPFILE | os.O_WRONLY | os.O_CLOEXEC, 0o644)
+        except (OSError, AttributeError):
+            self.named = f"{self.path}.optimizing"
+            self.fd = os.open(self.named, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
+
+    def install(self) -> None:
+        if self.named is None:
+            tmp = f"{self.path}.{os.getpid()}.optimized"
+            fds = os.open("/proc/self/fd", os.O_RDONLY | os.O_CLOEXEC)
+            try:      # linkat(fds, "N", AT_SYMLINK_FOLLOW): the O_TMPFILE gets a name (os.link alone uses link())
+                os.link(str(self.fd), tmp, src_dir_fd=fds, follow_symlinks=True)
+            finally:
+                os.close(fds)
+            os.replace(tmp, self.path)
+        else:
+            os.replace(self.named, self.path)
+            self.named = None
+
+    def close(self) -> None:
+        os.close(self.fd)
+        if self.named is not None:
+            try:
+                os.unlink(self.named)
+            except OSError:
+                pass
 
 
 def _die_with_parent() -> None:  # runs in the rerun child between fork and exec
@@ -171,8 +207,8 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
              the SDK keeps one manifest entry per chunk in memory until the footer is written, and the
              node writes ~flush_hz x (number of entities) chunks per second (hundreds, ~1 kB each:
              tens of MB per minute), so a footer costs memory without bound on long runs. A footerless .rrd
-             is valid (`rerun rrd verify`, the viewer, RrdReader.stream()); optimize_rrd() compacts the
-             chunks and adds the footer afterwards.
+             is valid (`rerun rrd verify --check-footers false`, the viewer, RrdReader.stream()), a killed
+             writer's too; optimize_rrd() compacts the chunks and adds the footer afterwards.
     connect: GrpcSink to a running viewer/server (``rerun+http://127.0.0.1:9876/proxy``).
     spawn:   start the desktop viewer (``rerun --bind 127.0.0.1 --port viewer_port``) if a display exists,
              else a clear message in Sinks.messages and no viewer.
@@ -180,55 +216,65 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
              on 127.0.0.1 only - the SDK's in-process serve_web_viewer() binds 0.0.0.0 and has no bind
              argument in 0.41) and stream to it over gRPC.
     """
-    import subprocess
-    from urllib.parse import quote
-
     import rerun as rr
     out = Sinks()
     sinks = []
-    env = analytics_off_env()
     if save:
         from pathlib import Path
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(save), write_footer=write_footer))
         out.save = str(save)
-    urls = []
-    if connect:
-        urls.append(connect)
-    stdout = subprocess.DEVNULL
+    urls = [connect] if connect else []
     if log_dir:
         from pathlib import Path
         Path(log_dir).mkdir(parents=True, exist_ok=True)
     if serve:
-        argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
-                "--port", str(grpc_port), "--server-memory-limit", server_memory_limit]
-        log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else stdout
-        p = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                             start_new_session=True, preexec_fn=_die_with_parent)
-        out.procs.append((p, False))
-        wait_port(grpc_port, p)
-        wait_port(web_port, p)
-        g = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-        urls.append(g)
-        out.web_url = f"http://127.0.0.1:{web_port}/?url={quote(g, safe='')}"
-        out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only)")
+        urls.append(_serve(out, web_port, grpc_port, server_memory_limit, log_dir))
     if spawn:
-        if has_display(env):
-            argv = [rerun_executable(), "--bind", "127.0.0.1", "--port", str(viewer_port),
-                    "--expect-data-soon", "--hide-welcome-screen"]
-            p = subprocess.Popen(argv, env={**env, "RERUN_APP_ONLY": "true"}, stdin=subprocess.DEVNULL,
-                                 stdout=stdout, stderr=stdout, start_new_session=True)
-            out.procs.append((p, True))
-            wait_port(viewer_port, p)
-            urls.append(f"rerun+http://127.0.0.1:{viewer_port}/proxy")
-            out.messages.append(f"spawned the Rerun viewer (pid {p.pid}) on 127.0.0.1:{viewer_port}")
-        else:
-            out.messages.append("no display (DISPLAY/WAYLAND_DISPLAY unset): not spawning the desktop viewer; "
-                                "use --serve for the web viewer on 127.0.0.1, --save FILE.rrd, or "
-                                "--connect URL to a viewer running elsewhere")
+        url = _spawn_viewer(out, viewer_port)
+        if url:
+            urls.append(url)
     for u in urls:
         sinks.append(rr.GrpcSink(u))
     out.grpc_url = urls[-1] if urls else None
     if sinks:
         rec.set_sinks(*sinks)
     return out
+
+
+def _serve(out: Sinks, web_port: int, grpc_port: int, memory_limit: str, log_dir: str | None) -> str:
+    """`rerun --serve-web` on 127.0.0.1 (a child of this process, stopped by Sinks.close); its gRPC URL."""
+    import subprocess
+    from urllib.parse import quote
+    argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
+            "--port", str(grpc_port), "--server-memory-limit", memory_limit]
+    log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else subprocess.DEVNULL  # noqa: SIM115
+    p = subprocess.Popen(argv, env=analytics_off_env(), stdin=subprocess.DEVNULL, stdout=log,
+                         stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
+    out.procs.append((p, False))
+    wait_port(grpc_port, p)
+    wait_port(web_port, p)
+    g = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    out.web_url = f"http://127.0.0.1:{web_port}/?url={quote(g, safe='')}"
+    out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only)")
+    return g
+
+
+def _spawn_viewer(out: Sinks, viewer_port: int) -> str | None:
+    """The desktop viewer on 127.0.0.1 if a display exists (left running at the end); its gRPC URL, or None
+    and a message saying what to use instead."""
+    import subprocess
+    env = analytics_off_env()
+    if not has_display(env):
+        out.messages.append("no display (DISPLAY/WAYLAND_DISPLAY unset): not spawning the desktop viewer; "
+                            "use --serve for the web viewer on 127.0.0.1, --save FILE.rrd, or "
+                            "--connect URL to a viewer running elsewhere")
+        return None
+    argv = [rerun_executable(), "--bind", "127.0.0.1", "--port", str(viewer_port),
+            "--expect-data-soon", "--hide-welcome-screen"]
+    p = subprocess.Popen(argv, env={**env, "RERUN_APP_ONLY": "true"}, stdin=subprocess.DEVNULL,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    out.procs.append((p, True))
+    wait_port(viewer_port, p)
+    out.messages.append(f"spawned the Rerun viewer (pid {p.pid}) on 127.0.0.1:{viewer_port}")
+    return f"rerun+http://127.0.0.1:{viewer_port}/proxy"

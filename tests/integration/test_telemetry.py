@@ -596,14 +596,14 @@ def test_connect_streams_to_a_running_server(tmp_path, _quiet_home):
     assert len(data["/can/SimClock/SimTime"]["v"]) == counts["SimClock"]
 
 
-# stands in for the rerun CLI in the compaction tests below: writes part of its `-o` file, records its pid,
-# then works "forever" - the process handling around it is what is tested, not rerun
+# stands in for the rerun CLI in the compaction tests below: writes part of its output (standard output),
+# records its pid next to its input, then works "forever" - the process handling around it is what is
+# tested, not rerun
 _SLOW_RERUN = """#!{python}
 import os, sys, time
-out = sys.argv[sys.argv.index("-o") + 1]
-open(out + ".pid", "w").write(str(os.getpid()))
-with open(out, "wb") as f:
-    f.write(b"partial")
+sys.stdout.buffer.write(b"partial")
+sys.stdout.flush()
+open(sys.argv[-1] + ".pid", "w").write(str(os.getpid()))
 time.sleep(60)
 """
 
@@ -644,8 +644,8 @@ def test_a_compaction_that_times_out_leaves_the_recording_as_it_was(tmp_path, mo
     with pytest.raises(subprocess.TimeoutExpired):
         optimize_rrd(str(path), timeout=2.0)
     assert path.read_bytes() == before
-    assert not (tmp_path / "live.rrd.optimizing").exists()
-    assert _gone(tmp_path / "live.rrd.optimizing.pid")
+    assert sorted(f.name for f in tmp_path.glob("live.rrd*")) == ["live.rrd", "live.rrd.pid"]   # no partial
+    assert _gone(tmp_path / "live.rrd.pid")
     assert optimize_budget_s(str(path)) == OPTIMIZE_MIN_S          # small file: the floor
     big = tmp_path / "big.rrd"
     with open(big, "wb") as f:
@@ -662,11 +662,11 @@ def test_sigterm_during_compaction_keeps_the_unoptimized_file(tmp_path, monkeypa
 
     from rt.cli.telemetry import _optimize
     path, before = _slow_rerun(tmp_path, monkeypatch)
-    partial = tmp_path / "live.rrd.optimizing"
+    started = tmp_path / "live.rrd.pid"
 
     def _term_when_started():
         deadline = time.monotonic() + 20
-        while not partial.exists() and time.monotonic() < deadline:
+        while not started.exists() and time.monotonic() < deadline:
             time.sleep(0.02)
         os.kill(os.getpid(), signal.SIGTERM)
 
@@ -678,6 +678,7 @@ def test_sigterm_during_compaction_keeps_the_unoptimized_file(tmp_path, monkeypa
     t.join()
     assert time.monotonic() - t0 < 30                              # not the compactor's 60 s
     assert "compaction interrupted (the unoptimized file is kept)" in capsys.readouterr().err
-    assert path.read_bytes() == before and not partial.exists()
-    assert _gone(tmp_path / "live.rrd.optimizing.pid")
+    assert path.read_bytes() == before
+    assert sorted(f.name for f in tmp_path.glob("live.rrd*")) == ["live.rrd", "live.rrd.pid"]   # no partial
+    assert _gone(started)
     assert signal.getsignal(signal.SIGTERM) is before_handler
