@@ -154,9 +154,13 @@ class _Ending:
             self.rc, self.exit, self.detail = EXIT_STORAGE, "storage error", str(rec.error)
             self.line = f"storage error at the end of the run: {rec.error}"
         if self.exit is None:
-            self.exit = "stopped" if node.stopped else "completed"
-            if node.stopped and signals:
-                self.detail = signals[0]
+            t_end = node.cfg.until if node.cfg.until is not None else node.profile.duration
+            if node.t >= t_end - 0.5 * node.dt:
+                self.exit = "completed"
+            elif node.stopped:
+                self.exit, self.detail = "stopped", signals[0] if signals else None
+            else:                      # the loop returned short of its end without being told to stop
+                self.rc, self.exit, self.detail = 1, "ended early", f"at sim time {node.t:g} s of {t_end:g} s"
 
     def fields(self) -> dict:
         out = {"exit": self.exit}
