@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/beips run --profile LP1 --record runs/make-run
+	$(VENV)/bin/beips run --profile LP1 --record runs/make-run --overwrite
 
 # The socketcan-marked tests need a real SocketCAN stack: natively where the kernel has vcan, otherwise
 # inside the qemu micro-VM of tools/vcan-vm (installs qemu/busybox/can-utils from Debian on first use).

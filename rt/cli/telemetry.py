@@ -42,7 +42,8 @@ def add_arguments(parser) -> None:
                              "short runs only; default off)")
     parser.add_argument("--no-optimize", action="store_true",
                         help="at exit, do not compact the .rrd and add its footer (`rerun rrd optimize`, about "
-                             "0.1 s per MB; without it the file has no footer and `rerun rrd verify` refuses it)")
+                             "0.1 s per MB; without it the file has no footer: `rerun rrd verify --check-footers false` checks "
+                             "it)")
     parser.add_argument("--app-id", default="beips", help="Rerun application id (beips)")
     parser.add_argument("--recording-id", default=None, help="Rerun recording id (default: random)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")

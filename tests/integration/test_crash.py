@@ -122,12 +122,14 @@ def test_launcher_restart_kill_via_fault_cli(tmp_path, short_profile):
     assert s["faults"]["processes_died"] == ["DRV1_CTRL: killed by SIGKILL"]
 
 
-@pytest.mark.parametrize("victim", ["launcher", "plant"])
+@pytest.mark.parametrize("victim", ["launcher", "plant", "everything"])
 def test_sigkill_leaves_readable_logs(tmp_path, short_profile, victim):
-    """SIGKILL of the launcher (children get SIGTERM by PDEATHSIG and close their files) or of the plant
-    itself (no clean-up at all): can.log and can.blf read back with python-can up to the last flush
-    (<= 0.5 s of frames lost), and the Rerun recording verifies."""
-    p, rec = _launch(tmp_path, short_profile, "--no-progress")
+    """SIGKILL of the launcher (children get SIGTERM by PDEATHSIG and close their files; the plant completes
+    the launcher's summary.json), of the plant itself (no clean-up at all: the launcher cuts a torn tail and
+    writes the summary from the CAN log) or of every process at once (nothing can clean up: summary.json
+    still says the run did not finish): can.log and can.blf read back with python-can to their end, with one
+    time base (the BLF keeps its epoch), and the Rerun recording verifies."""
+    p, rec = _launch(tmp_path, short_profile, "--no-progress", "--rt-priority", "0")
     try:
         # a log long enough that the frames of one flush interval (0.5 s wall, the BLF's loss at a kill)
         # stay a small part of it however fast the lockstep bench runs
@@ -135,30 +137,59 @@ def test_sigkill_leaves_readable_logs(tmp_path, short_profile, victim):
         time.sleep(1.0)
         if victim == "launcher":
             p.send_signal(signal.SIGKILL)
-        else:
+        elif victim == "plant":
             plant = [pid for pid, cmd in _children(p.pid) if " plant " in cmd]
             assert plant
             os.kill(plant[0], signal.SIGKILL)
+        else:
+            kids = [pid for pid, _ in _children(p.pid)]
+            p.send_signal(signal.SIGKILL)
+            for pid in kids:
+                os.kill(pid, signal.SIGKILL)
         p.wait(60)
         time.sleep(2.0)                 # PDEATHSIG'd children finish writing
+        _wait_gone(rec)
     finally:
         if p.poll() is None:
             p.kill()
     log = list(can.LogReader(str(rec / "can.log")))
     blf = list(can.BLFReader(str(rec / "can.blf")))
     assert len(log) > 1000 and len(blf) > 1000
+    assert blf[0].timestamp == pytest.approx(log[0].timestamp, abs=1e-3) and log[0].timestamp > 1.7e9
+    s = json.loads((rec / "summary.json").read_text())
     if victim == "plant":               # the launcher survived: its record says what happened
-        s = json.loads((rec / "summary.json").read_text())
         assert s["exit"] == "plant died: killed by SIGKILL" and s["launcher_exit_status"] == 1, s
         f = s["from_can_log"]             # how far it got, from the CAN log (rt/bench/crashlog.py)
         assert f["sim_time_s"] > 1.0 and f["frames"] == len(log) and f["battery_energy_kwh"] > 0, f
+    elif victim == "launcher":          # the plant outlived it and said so in the launcher's summary
+        assert s["exit"] == "launcher died" and s["plant_exit"] == "stopped", s.get("exit")
+        assert s["sim_time_s"] > 1.0 and "energy_kwh" in s
+    else:                               # nobody left to write it: the summary written at the start says so
+        assert s["exit"] == "incomplete" and "launcher was killed" in s["exit_detail"]
     assert abs(len(log) - len(blf)) < 0.2 * len(log)
     rrd = rec / "telemetry.rrd"
     if rrd.exists():
         rerun = Path(sys.executable).with_name("rerun")
-        r = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120,
-                           env={**os.environ, "RERUN_ANALYTICS": "0"})
+        args = [] if victim != "everything" else ["--check-footers", "false"]   # killed before its footer
+        r = subprocess.run([str(rerun), "rrd", "verify", *args, str(rrd)], capture_output=True, text=True,
+                           timeout=120, env={**os.environ, "RERUN_ANALYTICS": "0"})
         assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _wait_gone(rec: Path, timeout: float = 300.0) -> None:
+    """Until no process of the run is left (the telemetry node may still be compacting its recording)."""
+    try:
+        pids = json.loads((rec / "pids.json").read_text()).values()
+    except (OSError, ValueError):
+        return
+    deadline = time.monotonic() + timeout
+    for pid in pids:
+        while time.monotonic() < deadline:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.2)
 
 
 def test_launcher_stops_the_run_when_a_controller_dies(tmp_path, short_profile):
