@@ -122,7 +122,7 @@ def _not_started(reserved, text: str) -> int:
 
 class _Ending:
     """How the run ended, from what happened: `exit` (completed, stopped, lockstep timeout, join refused,
-    storage error, crashed), its detail, the exit status and the one line to say."""
+    overrun halt, storage error, crashed, ended early), its detail, the exit status and the one line to say."""
 
     def __init__(self):
         self.rc, self.exit, self.detail, self.line, self.trace = 0, None, None, None, None
@@ -132,7 +132,10 @@ class _Ending:
 
         from rt.base.storage import EXIT_STORAGE, StorageError
         from rt.timing.lockstep import LockstepTimeout
-        if isinstance(exc, LockstepTimeout):
+        from rt.timing.loop import OverrunError
+        if isinstance(exc, OverrunError):       # --overrun halt: the real-time budget was spent
+            self.rc, self.exit, self.detail, self.line = 3, "overrun halt", str(exc), str(exc)
+        elif isinstance(exc, LockstepTimeout):
             self.rc, self.detail, self.line = 3, str(exc), str(exc)
             self.exit = "join refused" if getattr(exc, "refused", None) else "lockstep timeout"
         elif isinstance(exc, StorageError):
