@@ -15,6 +15,7 @@ was open is noticed (`vanished()`: no name left) and put back with what it holds
 from __future__ import annotations
 
 import errno
+import io
 import json
 import os
 import shutil
@@ -217,6 +218,59 @@ class ReservedFile:
         if self.fd is not None:
             os.close(self.fd)
             self.fd = None
+
+
+def open_unnamed(directory) -> int:
+    """A file descriptor (read-write) of a new file without a name in `directory` (O_TMPFILE): it vanishes if
+    the process dies before `link_unnamed` names it. OSError where the file system has no O_TMPFILE."""
+    return os.open(directory, os.O_TMPFILE | os.O_RDWR | os.O_CLOEXEC, 0o644)
+
+
+def link_unnamed(fd: int, path) -> None:
+    """Give the unnamed file `fd` the name `path`, replacing what is there."""
+    path = os.path.abspath(path)
+    tmp = f"{path}.{os.getpid()}.new"
+    fds = os.open("/proc/self/fd", os.O_RDONLY | os.O_CLOEXEC)
+    try:      # linkat(fds, "N", AT_SYMLINK_FOLLOW) names the O_TMPFILE (os.link alone would call link())
+        os.link(str(fd), tmp, src_dir_fd=fds, follow_symlinks=True)
+    finally:
+        os.close(fds)
+    os.replace(tmp, path)
+
+
+class NamedOnClose(io.BufferedRandom):
+    """A binary file that appears as `path` only when closed: a writer killed before leaves no half file
+    (an unnamed O_TMPFILE in the same directory; where the file system has none, `path` from the start)."""
+
+    def __init__(self, path):
+        self.final = Path(path)
+        try:
+            fd = open_unnamed(self.final.parent)
+            self.unnamed = True
+        except OSError:
+            fd = os.open(self.final, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
+            self.unnamed = False
+        super().__init__(io.FileIO(fd, "r+b", closefd=True))
+
+    @property
+    def name(self) -> str:          # the name it will have (a writer may ask, e.g. asammdf's save)
+        return str(self.final)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        try:
+            self.flush()
+            if self.unnamed:
+                link_unnamed(self.fileno(), self.final)
+        finally:
+            super().close()
+
+    def discard(self) -> None:
+        """Close without naming it."""
+        self.unnamed = False
+        if not self.closed:
+            super().close()
 
 
 def restore_vanished(fd: int, path) -> bool:

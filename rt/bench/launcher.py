@@ -306,15 +306,23 @@ class Launcher:
 
     def _mend_record(self, plant_clean: bool) -> None:
         """What a killed node left half-written: the CAN logs' torn tails (python-can then reads them to the
-        end) and a telemetry.rrd without its footer (compacted here, so that `rerun rrd verify` passes)."""
-        from rt.bus.recorder import trim_torn_tail
+        end), a can.mf4 never written (made from can.log) and a telemetry.rrd without its footer (compacted
+        here, so that `rerun rrd verify` passes)."""
+        from rt.bus.recorder import rebuild_mf4, trim_torn_tail
         if not plant_clean:
             cut = trim_torn_tail(self.record)
             if cut:
                 self.echo(f"[launcher] cut the half-written last record of {', '.join(cut)} (the plant was killed)")
+        if "mf4" in self.cfg.formats:
+            try:
+                src = rebuild_mf4(self.record)
+                if src:
+                    self.echo(f"[launcher] can.mf4 was not written (the plant did not close it): made from {src}")
+            except Exception as exc:  # noqa: BLE001 - the other logs are there; said in one line
+                self.echo(f"[launcher] can.mf4 could not be made from the CAN log: {exc}")
         tel = self.sup.procs.get("TELEMETRY")
         rrd = self.record / "telemetry.rrd"
-        if tel is not None and tel.returncode not in (0, None) and rrd.exists():
+        if tel is not None and tel.returncode is not None and tel.returncode < 0 and rrd.exists():
             from rt.telemetry.sinks import optimize_rrd
             self.echo(f"[launcher] TELEMETRY ended with {describe_exit(tel.returncode)}: compacting {rrd}")
             try:

@@ -1,7 +1,8 @@
 """CAN log recording: `can.blf` (Vector BLF) and `can.log` (candump -L format) by default, `can.asc`
 (Vector ASC) and `can.mf4` (ASAM MDF4 bus logging, for CANape, CANalyzer and asammdf; needs the `mdf`
 extra) on request (`formats`), all written with python-can's own writers, so python-can, cantools,
-can-utils and asammdf read them back. MDF4 is complete only when the recording closes.
+can-utils and asammdf read them back. MDF4 is written when the recording closes and appears only then
+(a killed plant leaves none; `rebuild_mf4` makes it from can.log).
 
 One time base per run, in every file. Lockstep runs are recorded canonically: frames are stamped with
 `epoch` + *sim* time (`epoch`: the Unix time the plant gives sim time 0, so log viewers show the run's real
@@ -38,7 +39,7 @@ from pathlib import Path
 import can
 from can.io import MF4Writer
 
-from rt.base.storage import PieceFile, StorageError
+from rt.base.storage import NamedOnClose, PieceFile, StorageError
 
 
 FORMATS = ("blf", "log", "asc", "mf4")
@@ -124,8 +125,8 @@ class CanRecorder(can.Listener):
         if "asc" in self.formats:
             self._asc = can.ASCWriter(piece("can.asc"), channel=1)
             self._asc.file.discard()          # its header says the date of the first frame (`_emit`)
-        if "mf4" in self.formats:
-            self._mf4 = RunMF4Writer(self.dir / "can.mf4")
+        if "mf4" in self.formats:        # named when complete: a kill leaves none, not half a file
+            self._mf4 = RunMF4Writer(NamedOnClose(self.dir / "can.mf4"))
 
     def write(self, msg: can.Message, sim_time: float | None = None) -> None:
         """Record one frame. In canonical mode `sim_time` replaces the timestamp and the frame waits in
@@ -225,10 +226,10 @@ class CanRecorder(can.Listener):
         self._closed = True
         for f in self.files:
             f.abandon()
-        if self._mf4 is not None:          # MDF4 is written at the end only: not at all now
+        if self._mf4 is not None:          # MDF4 is written at the end only: not now (rebuild_mf4 can)
             try:
                 self._mf4._mdf.close()      # noqa: SLF001 - drop its temporary data
-                (self.dir / "can.mf4").unlink(missing_ok=True)
+                self._mf4.file.discard()
             except Exception:  # noqa: BLE001 - the recording is over anyway
                 pass
 
@@ -286,6 +287,26 @@ def trim_torn_tail(directory: str | Path) -> list[str]:
     if _trim_blf(d / "can.blf"):
         out.append("can.blf")
     return out
+
+
+def rebuild_mf4(directory: str | Path) -> str | None:
+    """`can.mf4` made again from `can.log` (or `can.blf`) when it is missing or empty - MDF4 is written only
+    when the recording closes, so a killed plant or a storage error leaves none; the source's name, or None
+    if there was nothing to do. OSError if it cannot be written."""
+    d = Path(directory)
+    mf4 = d / "can.mf4"
+    if mf4.exists() and mf4.stat().st_size > 0:
+        return None
+    src = next((d / n for n in ("can.log", "can.blf") if (d / n).exists() and (d / n).stat().st_size > 0), None)
+    if src is None:
+        return None
+    w = RunMF4Writer(mf4)
+    try:
+        for msg in can.LogReader(str(src)):
+            w.on_message_received(msg)
+    finally:
+        w.stop()
+    return src.name
 
 
 def _trim_text(path: Path) -> bool:

@@ -114,24 +114,19 @@ class _CompactOutput:
     (where the file system has no O_TMPFILE: `<path>.optimizing`, removed unless installed)."""
 
     def __init__(self, path: str):
+        from rt.base.storage import open_unnamed
         self.path = os.path.abspath(path)
-        d = os.path.dirname(self.path)
         self.named = None
         try:
-            self.fd = os.open(d, os.O_TMPFILE | os.O_WRONLY | os.O_CLOEXEC, 0o644)
+            self.fd = open_unnamed(os.path.dirname(self.path))
         except (OSError, AttributeError):
             self.named = f"{self.path}.optimizing"
             self.fd = os.open(self.named, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
 
     def install(self) -> None:
+        from rt.base.storage import link_unnamed
         if self.named is None:
-            tmp = f"{self.path}.{os.getpid()}.optimized"
-            fds = os.open("/proc/self/fd", os.O_RDONLY | os.O_CLOEXEC)
-            try:      # linkat(fds, "N", AT_SYMLINK_FOLLOW): the O_TMPFILE gets a name (os.link alone uses link())
-                os.link(str(self.fd), tmp, src_dir_fd=fds, follow_symlinks=True)
-            finally:
-                os.close(fds)
-            os.replace(tmp, self.path)
+            link_unnamed(self.fd, self.path)
         else:
             os.replace(self.named, self.path)
             self.named = None

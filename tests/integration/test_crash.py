@@ -128,8 +128,8 @@ def test_sigkill_leaves_readable_logs(tmp_path, short_profile, victim):
     the launcher's summary.json), of the plant itself (no clean-up at all: the launcher cuts a torn tail and
     writes the summary from the CAN log) or of every process at once (nothing can clean up: summary.json
     still says the run did not finish): can.log and can.blf read back with python-can to their end, with one
-    time base (the BLF keeps its epoch), and the Rerun recording verifies."""
-    p, rec = _launch(tmp_path, short_profile, "--no-progress", "--rt-priority", "0")
+    time base (the BLF keeps its epoch), the MDF4 log is whole or absent, and the Rerun recording verifies."""
+    p, rec = _launch(tmp_path, short_profile, "--no-progress", "--rt-priority", "0", "--formats", "blf,log,mf4")
     try:
         # a log long enough that the frames of one flush interval (0.5 s wall, the BLF's loss at a kill)
         # stay a small part of it however fast the lockstep bench runs
@@ -167,6 +167,10 @@ def test_sigkill_leaves_readable_logs(tmp_path, short_profile, victim):
     else:                               # nobody left to write it: the summary written at the start says so
         assert s["exit"] == "incomplete" and "launcher was killed" in s["exit_detail"]
     assert abs(len(log) - len(blf)) < 0.2 * len(log)
+    if victim == "everything":          # MDF4 appears only when complete: none rather than half a file
+        assert not (rec / "can.mf4").exists()
+    else:                               # closed by the plant, or made from can.log by the launcher
+        assert len(list(can.LogReader(str(rec / "can.mf4")))) == len(log)
     rrd = rec / "telemetry.rrd"
     if rrd.exists():
         rerun = Path(sys.executable).with_name("rerun")

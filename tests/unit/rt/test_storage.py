@@ -21,7 +21,7 @@ import pytest
 from helpers_storage import fill, small_disk
 from rt.base.check import ConfigError
 from rt.base.storage import PieceFile, ReservedFile, StorageError, prepare_record_dir, restore_vanished
-from rt.bus.recorder import CanRecorder, trim_torn_tail
+from rt.bus.recorder import CanRecorder, rebuild_mf4, trim_torn_tail
 
 EPOCH = 1797000000.0
 
@@ -160,3 +160,21 @@ def test_overwrite_never_empties_a_directory_that_is_not_a_record(tmp_path):
     with pytest.raises(ConfigError, match="not a record directory"):
         prepare_record_dir(mine, overwrite=True)
     assert (mine / "thesis.tex").read_text() == "precious"
+
+
+def test_mdf4_appears_only_when_complete_and_is_made_again_from_can_log(tmp_path):
+    """MDF4 is written at the close: before it the file does not exist (a kill leaves no half file), and the
+    launcher makes it from can.log for a plant that could not close it."""
+    pytest.importorskip("asammdf")
+    rec = CanRecorder(tmp_path, canonical=True, flush_every_s=1e9, epoch=EPOCH, formats=("log", "mf4"))
+    for k in range(300):
+        rec.write(_frame(k), sim_time=k * 0.01)
+        rec.end_step()
+    rec.flush()
+    assert not (tmp_path / "can.mf4").exists()          # ... and the plant is killed here
+    assert rebuild_mf4(tmp_path) == "can.log"
+    log = list(can.LogReader(str(tmp_path / "can.log")))
+    mf4 = list(can.LogReader(str(tmp_path / "can.mf4")))
+    assert [(m.arbitration_id, bytes(m.data)) for m in mf4] == [(m.arbitration_id, bytes(m.data)) for m in log]
+    assert [round(m.timestamp, 5) for m in mf4] == [round(m.timestamp, 5) for m in log]
+    assert rebuild_mf4(tmp_path) is None                  # a whole one is left alone
