@@ -6,7 +6,7 @@ puts it in `summary.json` under `from_can_log`, so a record directory always say
 
 The figures come from the bus, not from the plant's own accounting: battery energy = sum of Vbatt x Ibatt
 over the Batt_Status frames, motor shaft energy = sum of Torque x Speed over the DrvN_Status frames, each
-frame held until the next of its message (frame timestamps: sim time in lockstep logs, wall time in real
+frame held until the next of its message (frame timestamps: epoch + sim time in lockstep logs, wall time in real
 time). The recorder flushes every 0.5 s, so a killed plant's log may end up to that much early.
 """
 from __future__ import annotations
