@@ -78,7 +78,7 @@ def load_toml(path, where: str, error: type[ValueError] = ConfigError, **bounds)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{where}: not valid TOML ({exc})") from None
+        raise error(f"{where}: not valid TOML syntax ({exc})") from None
     except RecursionError:
         raise error(f"{where}: nested too deeply to read") from None
     check_shape(data, where, error=error, **{k: v for k, v in bounds.items() if k != "max_bytes"})
@@ -122,7 +122,7 @@ def parse_json(text: str | bytes, where: str, error: type[ValueError] = ConfigEr
     try:
         data = json.loads(text, parse_constant=_no_constant)
     except (json.JSONDecodeError, ValueError) as exc:
-        raise error(f"{where}: not valid JSON ({shown(str(exc), 120)})") from None
+        raise error(f"{where}: not valid JSON syntax ({shown(str(exc), 120)})") from None
     check_shape(data, where, max_depth=max_depth, max_string=max_string, error=error)
     return data
 

@@ -7,11 +7,12 @@ Malformed specifications raise `FaultSpecError` with one line naming the file, t
 from __future__ import annotations
 
 import json
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from rt.base.check import is_number, shown, suggest
 
 BUS_KINDS = ("drop", "delay", "duplicate", "corrupt", "bad_crc", "stop", "bus_off")
 SIGNAL_KINDS = ("stuck", "offset", "noise", "frozen_counter")
@@ -70,65 +71,30 @@ def default_db():
 
 
 def validate(f: Fault, db=None, where: str = "") -> Fault:
-    """Check a fault against the kinds and the DBC; raises FaultSpecError naming `where` and the field."""
+    """Check a fault against the kinds and the DBC; raises FaultSpecError naming `where` and the field.
+    The types come first (a string `value`, a null `prob`), so the checks after them compare numbers."""
     pre = f"{where}: " if where else ""
 
     def err(fld: str, text: str):
         raise FaultSpecError(f"{pre}field '{fld}': {text}")
     if f.kind not in KINDS:
-        err("kind", f"unknown fault kind {f.kind!r}; kinds: {', '.join(KINDS)}")
+        err("kind", f"unknown fault kind {shown(f.kind)}{suggest(f.kind, KINDS)}; kinds: {', '.join(KINDS)}")
+    _check_types(f, err)
     db = db or default_db()
-    names = {m.name: m for m in db.messages}
-    needs_msg = f.kind in BUS_KINDS + SIGNAL_KINDS and f.kind != "bus_off"
-    if needs_msg:
-        if not f.message:
-            err("message", f"{f.kind} needs a message (e.g. Drv1_Cmd)")
-        if f.message not in names:
-            err("message", f"unknown message {f.message!r}")
-        m = names[f.message]
-        sigs = [s.name for s in m.signals]
-        if f.kind == "bad_crc" and "CRC" not in sigs:
-            err("message", f"{f.message} has no CRC signal")
-        if f.kind == "frozen_counter" and "Counter" not in sigs:
-            err("message", f"{f.message} has no alive counter")
-        if f.kind in ("stuck", "offset", "noise"):
-            if not f.signal:
-                err("signal", f"{f.kind} needs a signal of {f.message}")
-            if f.signal not in sigs or f.signal in ("Counter", "CRC"):
-                err("signal", f"{f.message} has no signal {f.signal!r}; signals: {', '.join(sigs)}")
-            if f.value is None:
-                err("value", f"{f.kind} needs a value")
-            sig = m.get_signal_by_name(f.signal)
-            lo, hi = sig.minimum, sig.maximum
-            unit = f" {sig.unit}" if sig.unit else ""
-            if lo is not None and hi is not None and isinstance(f.value, (int, float)) and math.isfinite(f.value):
-                if f.kind == "stuck" and not lo <= f.value <= hi:
-                    err("value", f"stuck value {f.value:g} outside {f.message}.{f.signal}'s DBC range "
-                                 f"{lo:g}..{hi:g}{unit}: on the bus it would be clamped, not the fault asked for")
-                if f.kind in ("offset", "noise") and abs(f.value) > hi - lo:
-                    err("value", f"{f.kind} {f.value:g} larger than {f.message}.{f.signal}'s whole DBC range "
-                                 f"{lo:g}..{hi:g}{unit}")
-        if f.kind == "corrupt" and f.bit is not None and not 0 <= int(f.bit) < 8 * m.length:
-            err("bit", f"bit {f.bit} outside 0..{8 * m.length - 1} of {f.message}")
-        if f.kind == "delay" and (f.value is None or not f.value > 0):
-            err("value", "delay needs value = the delay in seconds (> 0)")
+    if f.kind in BUS_KINDS + SIGNAL_KINDS and f.kind != "bus_off":
+        _check_message(f, db, err)
     if f.kind in ("bus_off", "kill"):
-        nodes = {n.name for n in db.nodes}
+        nodes = sorted(n.name for n in db.nodes)
         if not f.node:
             err("node", f"{f.kind} needs a node")
         if f.node not in nodes:
-            err("node", f"unknown node {f.node!r}; nodes: {', '.join(sorted(nodes))}")
-    if f.kind in ("conv_fail", "drive_phase", "azimuth_stuck"):
-        if f.index not in (1, 2):
-            err("index", f"{f.kind} needs index 1 or 2, got {f.index!r}")
+            err("node", f"unknown node {shown(f.node)}{suggest(f.node, nodes)}; nodes: {', '.join(nodes)}")
+    if f.kind in ("conv_fail", "drive_phase", "azimuth_stuck") and f.index not in (1, 2):
+        err("index", f"{f.kind} needs index 1 or 2, got {shown(f.index)}")
     if f.kind == "string_lost" and f.value is not None and not (1 <= f.value <= 19 and float(f.value).is_integer()):
-        err("value", f"strings lost must be an integer 1..19, got {f.value!r}")
-    for fld in ("value", "prob", "start", "duration"):
-        v = getattr(f, fld)
-        if v is not None and (not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v)):
-            err(fld, f"must be a finite number, got {v!r}")
+        err("value", f"strings lost must be an integer 1..19, got {f.value:g}")
     if not 0.0 <= f.prob <= 1.0:
-        err("prob", f"probability {f.prob} outside 0..1")
+        err("prob", f"probability {f.prob:g} outside 0..1")
     if f.duration is not None and f.duration <= 0:
         err("duration", "must be > 0 (omit it for 'until cleared')")
     if f.start is not None and f.start < 0:
@@ -136,8 +102,62 @@ def validate(f: Fault, db=None, where: str = "") -> Fault:
     return f
 
 
+def _check_types(f: Fault, err) -> None:
+    """The numeric fields are finite numbers (`prob` always one), the whole-number ones integers, the
+    names strings: the checks after this compare numbers and look names up."""
+    for fld in ("value", "prob", "start", "duration"):
+        v = getattr(f, fld)
+        if (v is not None or fld == "prob") and not is_number(v):
+            err(fld, f"must be a finite number, got {shown(v)}")
+    for fld in ("index", "seed", "bit"):
+        v = getattr(f, fld)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool)):
+            err(fld, f"must be an integer, got {shown(v)}")
+    for fld in ("kind", "message", "signal", "node"):
+        v = getattr(f, fld)
+        if v is not None and not isinstance(v, str):
+            err(fld, f"must be a string, got {shown(v)}")
+
+
+def _check_message(f: Fault, db, err) -> None:
+    """The message (and its signal, value, bit) of a bus or signal fault, against the DBC."""
+    names = {m.name: m for m in db.messages}
+    if not f.message:
+        err("message", f"{f.kind} needs a message (e.g. Drv1_Cmd)")
+    if f.message not in names:
+        err("message", f"unknown message {shown(f.message)}{suggest(f.message, names)}")
+    m = names[f.message]
+    sigs = [s.name for s in m.signals]
+    if f.kind == "bad_crc" and "CRC" not in sigs:
+        err("message", f"{f.message} has no CRC signal")
+    if f.kind == "frozen_counter" and "Counter" not in sigs:
+        err("message", f"{f.message} has no alive counter")
+    if f.kind in ("stuck", "offset", "noise"):
+        if not f.signal:
+            err("signal", f"{f.kind} needs a signal of {f.message}")
+        if f.signal not in sigs or f.signal in ("Counter", "CRC"):
+            err("signal", f"{f.message} has no signal {shown(f.signal)}; signals: {', '.join(sigs)}")
+        if f.value is None:
+            err("value", f"{f.kind} needs a value")
+        sig = m.get_signal_by_name(f.signal)
+        lo, hi = sig.minimum, sig.maximum
+        unit = f" {sig.unit}" if sig.unit else ""
+        if lo is not None and hi is not None:
+            if f.kind == "stuck" and not lo <= f.value <= hi:
+                err("value", f"stuck value {f.value:g} outside {f.message}.{f.signal}'s DBC range "
+                             f"{lo:g}..{hi:g}{unit}: on the bus it would be clamped, not the fault asked for")
+            if f.kind in ("offset", "noise") and abs(f.value) > hi - lo:
+                err("value", f"{f.kind} {f.value:g} larger than {f.message}.{f.signal}'s whole DBC range "
+                             f"{lo:g}..{hi:g}{unit}")
+    if f.kind == "corrupt" and f.bit is not None and not 0 <= f.bit < 8 * m.length:
+        err("bit", f"bit {f.bit} outside 0..{8 * m.length - 1} of {f.message}")
+    if f.kind == "delay" and (f.value is None or not f.value > 0):
+        err("value", "delay needs value = the delay in seconds (> 0)")
+
+
 def make_fault(spec: dict, where: str = "", db=None) -> Fault:
-    """A validated Fault from a dict (scenario event, control message). `t` is accepted for `start`."""
+    """A validated Fault from a dict (scenario event, control message). `t` is accepted for `start`; a
+    null field is as if omitted, but for `prob` (a JSON `null` there is a mistake, not 'always')."""
     if not isinstance(spec, dict):
         raise FaultSpecError(f"{where}: expected a table/object, got {type(spec).__name__}")
     d = dict(spec)
@@ -145,22 +165,15 @@ def make_fault(spec: dict, where: str = "", db=None) -> Fault:
         if "start" in d:
             raise FaultSpecError(f"{where}: give either 't' or 'start', not both")
         d["start"] = d.pop("t")
-    unknown = set(d) - set(FIELDS)
+    unknown = sorted(set(map(str, d)) - set(FIELDS))
     if unknown:
-        raise FaultSpecError(f"{where}: field '{sorted(unknown)[0]}': unknown field; fields: t, {', '.join(FIELDS)}")
+        raise FaultSpecError(f"{where}: field {shown(unknown[0])}: unknown field{suggest(unknown[0], FIELDS)}; "
+                             f"fields: t, {', '.join(FIELDS)}")
     if "kind" not in d:
         raise FaultSpecError(f"{where}: field 'kind': missing")
-    for fld in ("index", "seed", "bit"):
-        if fld in d and d[fld] is not None and (not isinstance(d[fld], int) or isinstance(d[fld], bool)):
-            raise FaultSpecError(f"{where}: field '{fld}': must be an integer, got {d[fld]!r}")
-    for fld in ("kind", "message", "signal", "node"):
-        if fld in d and d[fld] is not None and not isinstance(d[fld], str):
-            raise FaultSpecError(f"{where}: field '{fld}': must be a string, got {d[fld]!r}")
-    try:
-        f = Fault(**d)
-    except TypeError as exc:
-        raise FaultSpecError(f"{where}: {exc}") from None
-    return validate(f, db, where)
+    if "prob" in d and d["prob"] is None:
+        raise FaultSpecError(f"{where}: field 'prob': must be a finite number, got None (omit it for 1)")
+    return validate(Fault(**{k: v for k, v in d.items() if v is not None or k == "kind"}), db, where)
 
 
 # ---------------------------------------------------------------------------------------------- scenarios

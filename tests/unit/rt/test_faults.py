@@ -290,6 +290,7 @@ def test_malformed_scenarios_name_file_line_field(tmp_path, text, suffix, expect
         assert e in msg, msg
 
 
+@pytest.mark.subprocess
 def test_control_key_and_cli(tmp_path):
     """`beips fault --bus-control tcp/127.0.0.1:PORT inject ...` reaches a plant node on a Zenoh bus."""
     from rt.bus.urls import open_bus
@@ -322,6 +323,7 @@ def test_control_key_and_cli(tmp_path):
         bus.shutdown()
 
 
+@pytest.mark.subprocess
 def test_helm_set_points_over_the_control_key():
     """`beips helm set/clear/get` changes what the built-in HELM sends (Helm_Cmd as encoded for the bus),
     each value checked against its DBC range, each change in the fault log."""
@@ -361,6 +363,7 @@ def test_helm_set_points_over_the_control_key():
         bus.shutdown()
 
 
+@pytest.mark.subprocess
 def test_cli_bad_arguments():
     base = [sys.executable, "-m", "rt.cli", "fault"]
     r = subprocess.run(base + ["inject", "warp"], capture_output=True, text=True, timeout=60, cwd=REPO)

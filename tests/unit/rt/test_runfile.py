@@ -45,6 +45,7 @@ def test_a_bad_file_is_refused_naming_the_key(tmp_path, text, says):
         _config(tmp_path, text)
 
 
+@pytest.mark.subprocess
 def test_bad_values_in_the_file_exit_2_with_one_line(tmp_path):
     f = tmp_path / "bench.toml"
     for text, says in (("soc0 = 1.5\n", "--soc0"), ("mode = \"fast\"\n", "invalid choice"),
