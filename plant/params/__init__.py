@@ -12,16 +12,23 @@ file and the key, so no number enters the model without a source.
     >>> p.drive.Ld                  # the value
     >>> p.source("drive.Ld")        # where it comes from
 
+The allowed range of every number parameter is in `plant/params/ranges.toml` (`value_range`: its entry
+there, or the file's rule around the reference value), with its source.
+
 A run's `--params` (a vessel name, a vessel file, or an overlay file changing some values of klitsa) is
 resolved by the runtime (rt/base/params.py `resolve`), which checks the user's file against this set.
 """
 from __future__ import annotations
 
+import functools
+import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 PARAM_DIR = Path(__file__).resolve().parent
+RANGES_FILE = PARAM_DIR / "ranges.toml"      # the allowed range of every value (not a vessel)
 
 
 class ParameterError(ValueError):
@@ -113,13 +120,18 @@ def _parse_section(path: Path, name: str, table: dict[str, Any]) -> Section:
     return Section(name, values, sources, units)
 
 
+def vessels() -> list[str]:
+    """The vessels of plant/params (its parameter files but the ranges)."""
+    return sorted(p.stem for p in PARAM_DIR.glob("*.toml") if p != RANGES_FILE)
+
+
 def load(vessel: str | Path = "klitsa") -> ParameterSet:
     """Load a vessel parameter set by name (a file in plant/params/) or by path."""
     path = Path(vessel)
     if path.suffix != ".toml":
         path = PARAM_DIR / f"{vessel}.toml"
-    if not path.exists():
-        known = sorted(p.stem for p in PARAM_DIR.glob("*.toml"))
+    if path.resolve() == RANGES_FILE or not path.exists():
+        known = vessels()
         raise ParameterError(f"no parameter file '{path}'; known vessels: {', '.join(known)}")
     try:
         data = tomllib.loads(path.read_text())
@@ -132,3 +144,52 @@ def load(vessel: str | Path = "klitsa") -> ParameterSet:
             raise ParameterError(f"{path.name}: top-level key '{name}' must be a [section]")
         sections[name] = _parse_section(path, name, table)
     return ParameterSet(str(meta.get("name", path.stem)), path, sections, meta)
+
+
+# ---------------------------------------------------------------------------------------------- ranges
+
+@dataclass(frozen=True, slots=True)
+class Range:
+    """The allowed values of a number parameter (each number of a list parameter): lo <= v <= hi, and
+    v > 0 with `positive`."""
+    lo: float
+    hi: float
+    source: str
+    positive: bool = False
+
+    def text(self) -> str:
+        return f"{'(0' if self.positive and self.lo <= 0 else '[' + format(self.lo, 'g')}, {self.hi:g}]"
+
+
+@functools.cache
+def _ranges() -> tuple[dict[str, Range], float, str]:
+    data = tomllib.loads(RANGES_FILE.read_text())
+    rule = data.pop("rule")["factor"]
+    explicit = {f"{sec}.{key}": Range(float(e["min"]), float(e["max"]), e["source"])
+                for sec, table in data.items() for key, e in table.items()}
+    return explicit, float(rule["value"]), rule["source"]
+
+
+def _numbers(value) -> list[float]:
+    """The numbers of a value: itself, or those of a (nested) list."""
+    if isinstance(value, list):
+        return [x for v in value for x in _numbers(v)]
+    return [value] if isinstance(value, (int, float)) and not isinstance(value, bool) else []
+
+
+def value_range(dotted: str, ref) -> Range | None:
+    """The allowed range of parameter `dotted` ("battery.n_parallel") whose reference value (the Klitsa
+    set's) is `ref`: its entry in ranges.toml, else the file's rule (module docstring); None for a
+    parameter without numbers or a non-positive reference value the file does not list."""
+    explicit, factor, _why = _ranges()
+    if dotted in explicit:
+        return explicit[dotted]
+    nums = [abs(x) for x in _numbers(ref) if math.isfinite(x)]
+    if not nums or max(nums) == 0:
+        return None
+    near = f"within x{factor:g} of the Klitsa value{'s' if isinstance(ref, list) else ''}: {RANGES_FILE.name} [rule]"
+    if all(x > 0 for x in _numbers(ref)):
+        return Range(min(nums) / factor, max(nums) * factor, near, positive=True)
+    if isinstance(ref, list):
+        return Range(-factor * max(nums), factor * max(nums), near)
+    return None

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,59 +124,105 @@ class Profile:
             shore_connected=d[3] >= 0.5, charge_request=int(d[4]), crossing=int(d[5]))
 
 
-def read_csv(path: str | Path, name: str | None = None) -> Profile:
-    path = Path(path)
-    fn = path.name
+# The physical range of every column: (lo, hi, whole numbers only, source). A profile value outside is
+# refused with its file and line (a typing or unit error, -1e308 kW, would otherwise run).
+RANGES: dict[str, tuple[float, float, bool, str]] = {
+    "t_s": (0.0, 1e7, False, "assumption: at most 1e7 s (115 days) of profile; the day is 86,400 s"),
+    "speed_ref_rpm_1": (-SPEED_REF_MAX_RPM, SPEED_REF_MAX_RPM, False, "thesis Table 25: motor operating speed "
+                        "0-2250 rpm (either direction)"),
+    "speed_ref_rpm_2": (-SPEED_REF_MAX_RPM, SPEED_REF_MAX_RPM, False, "thesis Table 25 (as speed_ref_rpm_1)"),
+    "azimuth_ref_deg_1": (-1e6, 1e6, False, "assumption: an unwrapped azimuth of up to 2,777 turns either way "
+                          "(sampled mod 360; the day unwraps to 6,750 deg)"),
+    "azimuth_ref_deg_2": (-1e6, 1e6, False, "assumption: as azimuth_ref_deg_1"),
+    "ship_speed_m_s": (0.0, 10.0, False, "assumption: twice the hull maximum of about 10 kn (5.1 m/s, thesis "
+                       "ch. 1.4); the resistance data end at 4.8 m/s (thesis Table 13)"),
+    "surge_u_m_s": (-10.0, 10.0, False, "assumption: as ship_speed_m_s, either direction"),
+    "route_s_m": (0.0, 1e5, False, "assumption: a route of at most 100 km (the Klitsa's is 5.4 km, "
+                  "hull.route_length)"),
+    "hotel_kw": (0.0, 500.0, False, "assumption: ten times the 50 kW hotel genset (thesis ch. 6.2; mean "
+                 "11.6 kW); a demand, never negative"),
+    "clutch_1": (0.0, 1.0, False, "a flag: 1 = engaged (>= 0.5 counts as 1)"),
+    "clutch_2": (0.0, 1.0, False, "a flag: 1 = engaged"),
+    "berth_restraint": (0.0, 1.0, False, "a flag: 1 = held against the dock"),
+    "shore_connected": (0.0, 1.0, False, "a flag: 1 = shore charger connected"),
+    "charge_request": (0.0, 2.0, True, "0 none, 1 rapid charge, 2 full charge"),
+    "crossing": (1.0, 1000.0, True, "assumption: at most 1,000 crossings in a profile (a day has 18, "
+                 "thesis ch. 1.4)"),
+}
+
+
+def _number(fn: str, lineno: int, col: str, text: str) -> float:
+    """The value of column `col` on a line, checked against RANGES (ProfileError naming file and line)."""
+    shown = repr(text) if len(text) <= 40 else repr(text[:37]) + "..."
+    try:
+        v = float(text)
+    except ValueError:
+        raise ProfileError(f"{fn}: line {lineno}: column {col} is not a number: {shown}") from None
+    if not math.isfinite(v):
+        raise ProfileError(f"{fn}: line {lineno}: column {col} is {v} (not a finite number)")
+    lo, hi, whole, why = RANGES[col]
+    if not lo <= v <= hi:
+        raise ProfileError(f"{fn}: line {lineno}: {col} {v:g} outside {lo:g}..{hi:g} ({why})")
+    if whole and not v.is_integer():
+        raise ProfileError(f"{fn}: line {lineno}: {col} {v:g} is not a whole number ({why})")
+    return v
+
+
+def parse_csv(text: str, fn: str, name: str, path: Path | None = None) -> Profile:
+    """A profile from the text of its CSV file (`fn`: the file name errors name). Every value is checked
+    against its column's range (RANGES); a malformed file raises ProfileError naming the file and line."""
     t: list[float] = []
     phase: list[str] = []
     cols: dict[str, list[float]] = {k: [] for k in CONTINUOUS + DISCRETE}
-    try:
-        fh = path.open(newline="")
-    except OSError as exc:
-        raise ProfileError(f"{path}: cannot open ({exc.strerror})") from None
-    with fh:
-        header = None
-        for lineno, row in enumerate(csv.reader(fh), start=1):
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            if header is None:
-                header = [h.strip() for h in row]
-                missing = [c for c in COLUMNS if c not in header]
-                if missing:
-                    raise ProfileError(f"{fn}: line {lineno}: header lacks column(s) {', '.join(missing)}")
-                idx = {c: header.index(c) for c in COLUMNS}
-                continue
-            if len(row) != len(header):
-                raise ProfileError(f"{fn}: line {lineno}: {len(row)} fields, header has {len(header)}")
-            try:
-                tt = float(row[idx["t_s"]])
-            except ValueError:
-                raise ProfileError(f"{fn}: line {lineno}: t_s is not a number: {row[idx['t_s']]!r}") from None
-            if not math.isfinite(tt):
-                raise ProfileError(f"{fn}: line {lineno}: t_s is {tt} (not a finite number)")
-            if t and not tt > t[-1]:
-                raise ProfileError(f"{fn}: line {lineno}: t_s {tt} not after the previous {t[-1]}")
-            ph = row[idx["phase"]].strip()
-            if ph not in PHASES:
-                raise ProfileError(f"{fn}: line {lineno}: unknown phase {ph!r} (expected {', '.join(PHASES)})")
-            for c in CONTINUOUS + DISCRETE:
-                try:
-                    v = float(row[idx[c]])
-                except ValueError:
-                    raise ProfileError(f"{fn}: line {lineno}: column {c} is not a number: {row[idx[c]]!r}") from None
-                if v != v:
-                    raise ProfileError(f"{fn}: line {lineno}: column {c} is NaN")
-                if not math.isfinite(v):
-                    raise ProfileError(f"{fn}: line {lineno}: column {c} is {v} (not a finite number)")
-                if c.startswith("speed_ref_rpm") and abs(v) > SPEED_REF_MAX_RPM:
-                    raise ProfileError(f"{fn}: line {lineno}: {c} {v:g} rpm outside the operating range "
-                                       f"+-{SPEED_REF_MAX_RPM:g} rpm (thesis Table 25)")
-                cols[c].append(v)
-            t.append(tt)
-            phase.append(ph)
+    header = None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    lineno = 0
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as exc:
+            raise ProfileError(f"{fn}: line {reader.line_num}: not CSV ({exc})") from None
+        lineno = reader.line_num
+        if not row or row[0].lstrip().startswith("#"):
+            continue
+        if header is None:
+            header = [h.strip() for h in row]
+            missing = [c for c in COLUMNS if c not in header]
+            if missing:
+                raise ProfileError(f"{fn}: line {lineno}: header lacks column(s) {', '.join(missing)}")
+            idx = {c: header.index(c) for c in COLUMNS}
+            continue
+        if len(row) != len(header):
+            raise ProfileError(f"{fn}: line {lineno}: {len(row)} fields, header has {len(header)}")
+        tt = _number(fn, lineno, "t_s", row[idx["t_s"]])
+        if t and not tt > t[-1]:
+            raise ProfileError(f"{fn}: line {lineno}: t_s {tt} not after the previous {t[-1]}")
+        ph = row[idx["phase"]].strip()
+        if ph not in PHASES:
+            ph_shown = repr(ph) if len(ph) <= 40 else repr(ph[:37]) + "..."
+            raise ProfileError(f"{fn}: line {lineno}: unknown phase {ph_shown} (expected {', '.join(PHASES)})")
+        for c in CONTINUOUS + DISCRETE:
+            cols[c].append(_number(fn, lineno, c, row[idx[c]]))
+        t.append(tt)
+        phase.append(ph)
     if header is None or len(t) < 2:
         raise ProfileError(f"{fn}: needs a header and at least two data rows")
-    return Profile(name or path.stem, t, phase, cols, path)
+    return Profile(name, t, phase, cols, path)
+
+
+def read_csv(path: str | Path, name: str | None = None) -> Profile:
+    """A profile CSV file of this package (or one the runtime has checked: rt/base/files.py
+    `load_profile` reads a user's file bounded and parses it with `parse_csv`)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProfileError(f"{path}: cannot open ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f"{path.name}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x})") from None
+    return parse_csv(text, path.name, name or path.stem, path)
 
 
 def available() -> list[str]:

@@ -138,9 +138,7 @@ def check_record_dir(path, option: str = "--record") -> None:
 
 
 def check_profile(profile, option: str = "--profile") -> None:
-    """ConfigError unless `profile` names a load profile that loads (plant/profiles)."""
-    from plant.profiles import ProfileError, load_profile
-    try:
-        load_profile(profile)
-    except ProfileError as exc:
-        raise ConfigError(f"{option}: {exc}") from None
+    """ConfigError unless `profile` names a load profile that loads (plant/profiles; a user's CSV file
+    bounded and every value in its column's range: rt/base/files.py `load_profile`)."""
+    from rt.base.files import load_profile
+    load_profile(profile, option)

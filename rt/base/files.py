@@ -1,7 +1,8 @@
-"""Loading a user's input files - TOML and JSON - bounded and with one-line errors.
+"""Loading a user's input files - TOML, JSON and load-profile CSV - bounded and with one-line errors.
 
     data = load_toml("mine.toml", "--params mine.toml")       # dict, or ConfigError "--params mine.toml: ..."
     data = load_json("faults.json", "--faults faults.json", error=FaultSpecError)
+    prof = load_profile("mine.csv")                           # a user's load profile, bounded and checked
     line = key_line("mine.toml", "battery", "n_paralel")      # 7: where an error about that key points
 
 Bounds, checked before anything is parsed: the file must be a regular file (a FIFO would hang, /dev/zero
@@ -129,6 +130,20 @@ def parse_json(text: str | bytes, where: str, error: type[ValueError] = ConfigEr
 
 def _no_constant(name: str):
     raise ValueError(f"{name} is not a number JSON allows")
+
+
+def load_profile(spec, where: str = "--profile"):
+    """The load profile `spec` names: a profile of plant/profiles by name, or a user's CSV file read
+    bounded (`read_text`: a regular file, at most 16 MiB, UTF-8) and parsed by plant/profiles, every
+    value checked against its column's range; ConfigError (one line starting with `where`) if not."""
+    from plant.profiles import ProfileError, load_profile as packaged, parse_csv
+    p = Path(str(spec))
+    try:
+        if p.suffix.lower() != ".csv":
+            return packaged(str(spec))
+        return parse_csv(read_text(p, f"{where} {shown(str(spec), 80)}"), p.name, p.stem, p)
+    except ProfileError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def key_line(path, section: str | None, key: str) -> int | None:

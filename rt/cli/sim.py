@@ -63,7 +63,7 @@ def run(args) -> int:
     from plant.params import ParameterError
     from plant.profiles import ProfileError
 
-    from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.base.check import ConfigError, check_number, check_profile, check_record_dir
     from rt.base.params import check_params
     from rt.offline.runner import FAST_DT
     try:
@@ -78,6 +78,7 @@ def run(args) -> int:
         check_number(args.until, "--until", 0.0, lo_open=True, unit="s")
         check_record_dir(args.record)
         check_params(args.params)
+        check_profile(args.profile)
     except ConfigError as exc:
         print(f"beips sim: {exc}", file=sys.stderr)
         return 2

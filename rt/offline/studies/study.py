@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plant.profiles import RANGES
 from rt.base.check import check_choice, check_keys, check_number, suggest
 from rt.base.files import load_toml
 
@@ -41,6 +42,8 @@ STUDY_KEYS = ("name", "out", "days_per_year")
 CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min")
 TOP_KEYS = ("study", "base", "axes", "constraints")
 MAX_POINTS = 100000
+HOTEL_KW_MAX = RANGES["hotel_kw"][1]    # a constant hotel load: the profile column's range (plant/profiles)
+BERTH_S_MAX = 86400.0                   # a berth time of at most a day
 
 
 class StudyError(ValueError):
@@ -160,9 +163,9 @@ def _check_axis_value(where: str, axis: str, v, pset):
     if axis == "charge":
         return _choice(where, v, CHARGE)
     if axis == "hotel_kw":
-        return _num(where, v, 0.0)
+        return _num(where, v, 0.0, HOTEL_KW_MAX)
     if axis == "berth_s":
-        return _num(where, v, 0.0, lo_open=True)
+        return _num(where, v, 0.0, BERTH_S_MAX, lo_open=True)
     if axis == "crossings":
         return _num(where, v, 1, 100, integer=True)
     if axis == "soc0":
@@ -174,7 +177,7 @@ def _check_axis_value(where: str, axis: str, v, pset):
     if isinstance(base, bool) or not isinstance(base, (int, float)):
         raise StudyError(f"{where}: parameter {axis} is not a number (only numeric parameters can be axes)")
     try:
-        check_value(where, base, v)
+        check_value(where, base, v, key=axis)
     except ParameterError as exc:
         raise StudyError(str(exc)) from None
     return int(v) if isinstance(base, int) else float(v)
@@ -276,10 +279,13 @@ def _base(fn: str, root: Path, b: dict) -> dict:
             raise StudyError(f"{where}: gps needs log (a replayed DAQ log)")
         prof = str(b.get("profile", "LP1"))
         if prof.endswith(".csv"):
-            p = (root / prof).resolve()
-            if not p.exists():
-                raise StudyError(f"{where} profile: no such file {p}")
-            prof = str(p)
+            prof = str((root / prof).resolve())
+            from rt.base.check import ConfigError
+            from rt.base.files import load_profile
+            try:
+                load_profile(prof, f"{where} profile")          # bounded, every value in its range
+            except ConfigError as exc:
+                raise StudyError(str(exc)) from None
         else:
             from plant.profiles import available
             if prof not in available():
@@ -308,7 +314,7 @@ def _base(fn: str, root: Path, b: dict) -> dict:
     out["charge"] = _choice(f"{where} charge", b.get("charge", "profile"), CHARGE)
     out["soc0"] = _num(f"{where} soc0", b.get("soc0", 1.0), 0.0, 1.0, lo_open=True)
     if "hotel_kw" in b:
-        out["hotel_kw"] = _num(f"{where} hotel_kw", b["hotel_kw"], 0.0)
+        out["hotel_kw"] = _num(f"{where} hotel_kw", b["hotel_kw"], 0.0, HOTEL_KW_MAX)
     out["record_s"] = _num(f"{where} record_s", b.get("record_s", 1.0), out["dt"], 60.0)
     out["crossings_per_day"] = _num(f"{where} crossings_per_day", b.get("crossings_per_day", 18), 1, 100,
                                     integer=True)
@@ -326,7 +332,8 @@ def _base(fn: str, root: Path, b: dict) -> dict:
         if "crossings" in s:
             out["schedule"]["crossings"] = _num(f"{where}.schedule crossings", s["crossings"], 1, 100, integer=True)
         if "berth_s" in s:
-            out["schedule"]["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, lo_open=True)
+            out["schedule"]["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, BERTH_S_MAX,
+                                              lo_open=True)
     return out
 
 

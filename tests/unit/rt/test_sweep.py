@@ -43,10 +43,10 @@ def test_grid_and_ranges(tmp_path):
 @pytest.mark.parametrize("axes, msg", [
     ('"battery.n_paralel" = [16]', "did you mean 'battery.n_parallel'"),
     ('dampng = ["linear"]', "did you mean 'damping'"),
-    ('"converter.n_converters" = [0, 2]', "> 0"),
+    ('"converter.n_converters" = [0, 2]', "0 outside the allowed range"),
     ('battery.n_parallel = [16.5]', "whole number"),
-    ('"charger.p_max" = [-1.0]', "> 0"),
-    ('damping = ["quadratic"]', "choose one of revised, linear"),
+    ('"charger.p_max" = [-1.0]', "-1.0 outside the allowed range .27600, 2.76e.08. .within x100 of the Klitsa value"),
+    ('damping = ["quadratic"]', "choose from revised, linear"),
     ('"charger.p_max" = { start = 1.0, stop = 2.0 }', "one of num or step"),
     ('battery.n_parallel = []', "empty list"),
 ])
