@@ -13,8 +13,8 @@ it was given:
 
 Each check takes `error=`, the exception class to raise (a ValueError subclass: ConfigError by default;
 FaultSpecError, LiveParamError, FmuError, ... for the rooms that have their own), so the caller's
-`except` stays what it was. The checks of whole things (a record directory, a profile, a parameter set)
-are here too. Loading the files themselves: rt/base/files.py.
+`except` stays what it was. The checks of whole things (a record directory, a parameter set) are here too.
+Loading the files themselves, a load profile included (`check_profile`): rt/base/files.py.
 """
 from __future__ import annotations
 
@@ -135,10 +135,3 @@ def check_record_dir(path, option: str = "--record") -> None:
         os.unlink(probe)
     except OSError as exc:
         raise ConfigError(f"{option} {shown(str(path))}: cannot write there ({exc.strerror or exc})") from None
-
-
-def check_profile(profile, option: str = "--profile") -> None:
-    """ConfigError unless `profile` names a load profile that loads (plant/profiles; a user's CSV file
-    bounded and every value in its column's range: rt/base/files.py `load_profile`)."""
-    from rt.base.files import load_profile
-    load_profile(profile, option)

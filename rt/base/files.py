@@ -8,7 +8,7 @@
 Bounds, checked before anything is parsed: the file must be a regular file (a FIFO would hang, /dev/zero
 fill the memory), at most `max_bytes` long (default 16 MiB) and UTF-8 text; after parsing, no deeper than
 `max_depth` (default 32) tables or lists, and no string longer than `max_string` characters (default
-65,536). A syntax error names the line and column (tomllib's and json's own words). Every error is the
+65,536; a TOML line that long is refused before parsing). A syntax error names the line and column (tomllib's and json's own words). Every error is the
 class given as `error` (a ValueError subclass, ConfigError by default), its message starting with `where`.
 """
 from __future__ import annotations
@@ -76,6 +76,11 @@ def load_toml(path, where: str, error: type[ValueError] = ConfigError, **bounds)
     """The TOML file `path` as a dict, bounded (module docstring); `error` (one line starting with `where`)."""
     import tomllib
     text = read_text(path, where, error=error, **{k: v for k, v in bounds.items() if k == "max_bytes"})
+    longest = bounds.get("max_string", MAX_STRING) + 1024          # a line holds a key and a string
+    for i, line in enumerate(text.splitlines(), 1):
+        if len(line) > longest:
+            raise error(f"{where}: line {i} is {len(line):,} characters long (a value is at most "
+                        f"{longest - 1024:,}): {shown(line)}")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -144,6 +149,11 @@ def load_profile(spec, where: str = "--profile"):
         return parse_csv(read_text(p, f"{where} {shown(str(spec), 80)}"), p.name, p.stem, p)
     except ProfileError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+def check_profile(profile, option: str = "--profile") -> None:
+    """ConfigError unless `profile` names a load profile that loads (`load_profile`)."""
+    load_profile(profile, option)
 
 
 def key_line(path, section: str | None, key: str) -> int | None:

@@ -106,9 +106,11 @@ def _with_config_file(parser: argparse.ArgumentParser, argv: list[str], args) ->
     from rt.cli import runfile
     command = parser._subparsers._group_actions[0].choices[args.command]   # noqa: SLF001
     i = argv.index(args.command)
-    again = parser.parse_args([*argv[:i + 1], *runfile.file_argv(args.config, command),
-                               *runfile.without_config(argv[i + 1:])])
+    from_file, given = runfile.file_argv(args.config, command), runfile.without_config(argv[i + 1:])
+    again = parser.parse_args([*argv[:i + 1], *from_file, *given])
     again.config = args.config
+    given_opts = {t.split("=", 1)[0] for t in given if t.startswith("--")}
+    again._from_config = {t for t in from_file if t.startswith("--") and t not in given_opts}
     return again
 
 
@@ -126,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
         check_numbers(parser, args)
         return int(args._run(args) or 0)
     except ConfigError as exc:
-        print(f"beips {args.command}: {exc}", file=sys.stderr)
+        opt = str(exc).split(" ", 1)[0].rstrip(":")
+        where = f" (set in --config {args.config})" if opt in getattr(args, "_from_config", ()) else ""
+        print(f"beips {args.command}: {exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

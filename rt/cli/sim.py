@@ -63,7 +63,8 @@ def run(args) -> int:
     from plant.params import ParameterError
     from plant.profiles import ProfileError
 
-    from rt.base.check import ConfigError, check_number, check_profile, check_record_dir
+    from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.base.files import check_profile
     from rt.base.params import check_params
     from rt.offline.runner import FAST_DT
     try:

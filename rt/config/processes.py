@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from plant.hull import DEFAULT_DYNAMICS
-from rt.base.check import ConfigError, check_number, check_profile, check_record_dir
+from rt.base.check import ConfigError, check_number, check_record_dir
+from rt.base.files import check_profile
 from rt.base.params import check_params
 from rt.config.options import (add_priority_argument, check_choices, command_parser, fields_from_args,
                                options_argv, without_option)

@@ -10,7 +10,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from rt.base.check import ConfigError, check_profile
+from rt.base.check import ConfigError
+from rt.base.files import check_profile
 
 from rt.config.processes import check_params_on_can
 
