@@ -82,6 +82,7 @@ class Launcher:
         self.record.mkdir(parents=True, exist_ok=True)
         self._stop = False
         self._stopping = False
+        self._kills = None                 # the launcher's end of the plant's kill channel
         self.died: list[str] = []
 
     def _on_signal(self, signum, frame):
@@ -112,7 +113,7 @@ class Launcher:
         plant = cfg.plant_config(plant_url, self.record,
                                  wait_log_s=TELEMETRY_JOIN_S if telemetry and cfg.bus is None else 0.0)
         # the plant listens first (it owns the Zenoh endpoint); the others connect to it
-        self.sup.start("PLANT", beips_argv(*plant.to_argv(), *cfg.extra_plant_args))
+        self._start_plant(plant)
         time.sleep(0.3)
         if telemetry:
             # on the private bus the telemetry node reads the plant's batched log stream (the same
@@ -138,8 +139,10 @@ class Launcher:
         if cfg.external:
             self.say_external(node_url)
         if cfg.bus is None:
+            from rt.control.token import TOKEN_FILE
             ep = plant_url.split("listen=", 1)[1].split("&", 1)[0]
-            self.echo(f"[launcher] fault control: beips fault --bus-control {ep} --channel bench inject KIND ...")
+            self.echo(f"[launcher] fault control: beips fault --bus-control {ep} --channel bench "
+                      f"--token-file {self.record / TOKEN_FILE} inject KIND ...")
 
     def say_external(self, node_url: str) -> None:
         """Where an external ECU connects (docs/ecu.md); the plant then prints whom it waits for."""
@@ -165,9 +168,25 @@ class Launcher:
             if ex:
                 self.echo(f"[launcher]   the example ECU ({tag}): python {ex} --channel bench --connect {ep} --tag {tag}")
 
+    def _start_plant(self, plant) -> None:
+        """Start the plant process with the launcher's kill channel, and answer its kill requests (a `kill`
+        fault) on a thread: only processes this launcher started, signalled through their Popen, never a
+        PID read from a file (rt/faults/processes.py)."""
+        import threading
+
+        from rt.faults.processes import KILL_FD_ENV, kill_channel, serve_kills
+        self._kills, theirs = kill_channel()
+        try:
+            self.sup.start("PLANT", beips_argv(*plant.to_argv(), *self.cfg.extra_plant_args),
+                           env={KILL_FD_ENV: str(theirs.fileno())}, pass_fds=(theirs.fileno(),))
+        finally:
+            theirs.close()
+        threading.Thread(target=serve_kills, args=(self._kills, lambda: dict(self.sup.procs)),
+                         name="kill-channel", daemon=True).start()
+
     def write_pids(self) -> None:
-        """pids.json in the record directory: the plant's process-fault hook (`beips fault inject kill`)
-        reads it to kill a controller (rt/control/server.py)."""
+        """pids.json in the record directory: the process ids of the run, for the user (and the tests) to
+        look at. The bench never reads it: a `kill` fault goes through the launcher (`_start_plant`)."""
         pids = {p.name: p.popen.pid for p in self.sup.procs.values() if p.popen is not None}
         tmp = self.record / "pids.json.tmp"
         tmp.write_text(json.dumps(pids))
@@ -212,6 +231,8 @@ class Launcher:
             self._stopping = True
             self._say_telemetry_compacts()
             self.sup.stop_all(order=["PLANT"])
+            if self._kills is not None:
+                self._kills.close()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
         for p in self.sup.procs.values():

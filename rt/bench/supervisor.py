@@ -54,6 +54,8 @@ class Proc:
     # added to the child's nice value (an observer yields the CPU to the loop); a negative one needs
     # CAP_SYS_NICE, without it starting the process fails
     nice: int = 0
+    # file descriptors the child keeps open (a channel the launcher made for it)
+    pass_fds: tuple[int, ...] = ()
     _log_file: object = field(default=None, repr=False)
 
 
@@ -73,9 +75,9 @@ class Supervisor:
 
     def start(self, name: str, argv: list[str], *, essential: bool = True, log_path: str | None = None,
               env: dict | None = None, stop_timeout_s: float | Callable[[], float] | None = None,
-              nice: int = 0) -> Proc:
+              nice: int = 0, pass_fds: tuple[int, ...] = ()) -> Proc:
         p = Proc(name=name, argv=argv, essential=essential, log_path=log_path, env=env,
-                 stop_timeout_s=stop_timeout_s, nice=nice)
+                 stop_timeout_s=stop_timeout_s, nice=nice, pass_fds=tuple(pass_fds))
         self.procs[name] = p
         self._spawn(p)
         return p
@@ -89,7 +91,8 @@ class Supervisor:
         if p.env:
             env.update(p.env)
         p.popen = subprocess.Popen(p.argv, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                   preexec_fn=functools.partial(_child_setup, p.nice), env=env)
+                                   preexec_fn=functools.partial(_child_setup, p.nice), env=env,
+                                   pass_fds=p.pass_fds)
         p.returncode = None
 
     def restart(self, name: str) -> None:

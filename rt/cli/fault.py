@@ -7,17 +7,20 @@ import sys
 HELP = "inject, clear or list faults on a running plant (Zenoh control key)"
 DESCRIPTION = """\
 Send fault-injection commands to a running plant node over Zenoh (key beips/control/<channel>,
-answered by the plant on the endpoint its bus listens on). Kinds (fields and effects: docs/faults.md):
+answered by the plant on the endpoint its bus listens on), each with the run's token (--token-file: the
+control.token the plant writes into its record directory, readable by its user only; `beips run` prints
+the command). Kinds (fields and effects: docs/faults.md):
 
   bus:     drop delay duplicate corrupt bad_crc stop (--message)   bus_off (--node)
   signal:  stuck offset noise (--message --signal --value)   frozen_counter (--message)
   plant:   conv_fail drive_phase azimuth_stuck (--index 1|2)   shore_lost   string_lost [--value N]
-  process: kill (--node; the plant process kills it when run by `beips run`)
+  process: kill (--node; the launcher of `beips run` kills the process it started as that node)
 
 examples:
-  beips fault --bus-control tcp/127.0.0.1:7447 --channel bench inject stop --message Drv1_Cmd --duration 2
-  beips fault --bus-control tcp/127.0.0.1:7447 inject conv_fail --index 1
-  beips fault --bus-control tcp/127.0.0.1:7447 clear --all
+  beips fault --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token --channel bench \\
+      inject stop --message Drv1_Cmd --duration 2
+  beips fault --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token inject conv_fail --index 1
+  beips fault --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token clear --all
 """
 
 

@@ -12,10 +12,10 @@ range; a change is written into the plant's fault log (summary.json `faults.log`
 key and endpoint as `beips fault` (`beips run` prints it). Not for a bench whose HELM is external.
 
 examples:
-  beips helm --bus-control tcp/127.0.0.1:7447 set Drv1SpeedRef=900 Drv2SpeedRef=900
-  beips helm --bus-control tcp/127.0.0.1:7447 set Az1Ref=30
-  beips helm --bus-control tcp/127.0.0.1:7447 clear
-  beips helm --bus-control tcp/127.0.0.1:7447 get
+  beips helm --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token set Drv1SpeedRef=900 Drv2SpeedRef=900
+  beips helm --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token set Az1Ref=30
+  beips helm --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token clear
+  beips helm --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token get
 """
 
 

@@ -16,10 +16,11 @@ A change is written into the fault log (summary.json `faults.log`), the applied 
 `beips helm` (`beips run` prints it). The keys, ranges and reasons: docs/running.md.
 
 examples:
-  beips param --bus-control tcp/127.0.0.1:7447 get
-  beips param --bus-control tcp/127.0.0.1:7447 get charger.p_max hotel.load_scale
-  beips param --bus-control tcp/127.0.0.1:7447 set charger.p_max=1.5e6
-  beips param --bus-control tcp/127.0.0.1:7447 set hotel.load_scale=2 environment.current_speed=0.25
+  beips param --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token get
+  beips param --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token get charger.p_max hotel.load_scale
+  beips param --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token set charger.p_max=1.5e6
+  beips param --bus-control tcp/127.0.0.1:7447 --token-file RUN/control.token \\
+      set hotel.load_scale=2 environment.current_speed=0.25
 """
 
 

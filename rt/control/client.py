@@ -1,12 +1,17 @@
 """The client side of the control plane, for `beips fault`, `beips helm`, `beips param` and scripts: send
 one request to the plant listening on an endpoint and return its reply.
 
-    reply = send_control("tcp/127.0.0.1:7447", "bench", {"op": "helm", "set": {"Drv1SpeedRef": 900}})
+    reply = send_control("tcp/127.0.0.1:7447", "bench", {"op": "helm", "set": {"Drv1SpeedRef": 900}},
+                         token=read_token("runs/x/control.token"))
     add_arguments(parser); why = endpoint_error(args)   # the options every control command shares
+
+The plant answers only requests carrying its run's token (rt/control/token.py): `--token-file` names the
+file it wrote, RECORD_DIR/control.token (`beips run` prints the whole command line).
 """
 from __future__ import annotations
 
 import json
+import os
 import time
 
 from rt.control.server import control_key
@@ -21,6 +26,9 @@ def add_arguments(p) -> None:
     p.add_argument("--wait", type=float, default=30.0, metavar="S",
                    help="keep trying an endpoint that is not reachable yet, or a plant that does not answer yet, "
                         "for up to S seconds (a bench prints its endpoint while it starts; default 30, 0: once)")
+    p.add_argument("--token-file", metavar="FILE",
+                   help="the run's control token: RECORD_DIR/control.token, which the plant writes readable by "
+                        "its user only (`beips run` prints the command with it; docs/security.md)")
     p.add_argument("--allow-remote", action="store_true",
                    help="allow a non-loopback endpoint (a bench spread over machines; see the README on TLS)")
 
@@ -40,8 +48,23 @@ def endpoint_error(args) -> str | None:
 
 
 def request(args, command: dict) -> dict:
-    """send_control with the shared options of `args`."""
-    return send_control(args.bus_control, args.channel, command, timeout_s=args.timeout, wait_s=args.wait)
+    """send_control with the shared options of `args`: the token of `--token-file` (a plant still starting
+    writes it a moment after printing its endpoint: waited for up to --wait seconds)."""
+    token = None
+    if args.token_file:
+        from rt.base.check import ConfigError
+        from rt.control.token import read_token
+        deadline = time.monotonic() + max(0.0, args.wait)
+        while True:
+            try:
+                token = read_token(args.token_file)
+                break
+            except ConfigError as exc:
+                if time.monotonic() >= deadline or os.path.exists(args.token_file):
+                    return {"ok": False, "error": str(exc)}
+                time.sleep(0.5)
+    return send_control(args.bus_control, args.channel, command, timeout_s=args.timeout, wait_s=args.wait,
+                        token=token)
 
 
 def zenoh_client_config(endpoint: str):
@@ -55,12 +78,15 @@ def zenoh_client_config(endpoint: str):
     return cfg
 
 
-def send_control(endpoint: str, channel: str, command: dict, timeout_s: float = 5.0, wait_s: float = 0.0) -> dict:
-    """Send one control command to the plant listening on `endpoint` (e.g. tcp/127.0.0.1:7447); returns
-    its reply, or {"ok": False, "error": ...} if nobody answered. Until `wait_s` has passed, an endpoint
-    that is not reachable yet, or a plant that does not answer yet, is tried again every half second
-    (a bench prints its endpoint while it is still starting)."""
+def send_control(endpoint: str, channel: str, command: dict, timeout_s: float = 5.0, wait_s: float = 0.0,
+                 token: str | None = None) -> dict:
+    """Send one control command to the plant listening on `endpoint` (e.g. tcp/127.0.0.1:7447), with the
+    run's `token`; returns its reply, or {"ok": False, "error": ...} if nobody answered. Until `wait_s`
+    has passed, an endpoint that is not reachable yet, or a plant that does not answer yet, is tried
+    again every half second (a bench prints its endpoint while it is still starting)."""
     import zenoh
+    if token is not None:
+        command = {**command, "token": token}
     deadline = time.monotonic() + max(0.0, wait_s)
     waited = f" (tried for {wait_s:g} s)" if wait_s > 0 else ""
     while True:

@@ -29,13 +29,21 @@ from rt.faults.spec import (BUS_KINDS, NEVER_DROPPED, PLANT_KINDS, SIGNAL_KINDS,
                                   default_db, load_scenario, make_fault, validate)
 
 
+MAX_HELD = 256         # faults held at once (waiting or active): a step looks at each of them
+MAX_ENDED = 256        # ended faults kept for the summary and `list` (the oldest are only counted)
+
+
 class FaultInjector:
-    """Holds faults and applies them (see the module docstring). Thread-safe for `submit` (control key)."""
+    """Holds faults and applies them (see the module docstring). Thread-safe for `submit` (control key).
+    At most MAX_HELD faults wait or act at once - one more is refused until some have ended (a fault
+    ends at its start + duration or when cleared); of the ended ones the last MAX_ENDED are kept."""
 
     def __init__(self, db=None, *, seed: int = 0):
         self.db = db or default_db()
         self.seed = seed
-        self.faults: list[Fault] = []
+        self.faults: list[Fault] = []             # held: waiting for their start, or active
+        self.ended: deque[Fault] = deque(maxlen=MAX_ENDED)
+        self.n_ended = 0
         self.log: list[tuple[float, str]] = []
         self.process_hook: Callable[[Fault], None] | None = None
         self._ids = itertools.count(1)
@@ -61,6 +69,10 @@ class FaultInjector:
         if isinstance(fault, Fault):
             validate(f, self.db, "fault")
         with self._lock:
+            held = len(self.faults)
+            if held >= MAX_HELD:
+                raise FaultSpecError(f"fault: {held} faults held already (at most {MAX_HELD} wait or act at "
+                                     "once): clear some (`beips fault clear --all`) or let them end")
             f.id = next(self._ids)
             self.faults.append(f)
         return f
@@ -78,6 +90,7 @@ class FaultInjector:
                 if not f.cleared and (fault_id is None or f.id == fault_id):
                     f.cleared = True
                     n += 1
+            self._retire_locked()          # those not active yet end now; the active ones at the next step
         return n
 
     def submit(self, command: dict) -> dict:
@@ -93,7 +106,8 @@ class FaultInjector:
                 return {"ok": True, "cleared": self.clear(command.get("id"))}
             if op == "list":
                 with self._lock:
-                    return {"ok": True, "t": self.t, "faults": [f.as_dict() for f in self.faults]}
+                    return {"ok": True, "t": self.t, "faults": [f.as_dict() for f in self.all()],
+                            "ended_not_listed": self.n_ended - len(self.ended)}
             return {"ok": False, "error": f"unknown op {op!r} (inject, clear, list)"}
         except FaultSpecError as exc:
             return {"ok": False, "error": str(exc)}
@@ -124,6 +138,7 @@ class FaultInjector:
                 self.log.append((round(t, 4), f"clear #{f.id} {f.describe()}"))
                 self._on_deactivate(f, plant)
         if changed:
+            self._retire()
             act = [f for f in faults if f.active]
             self._active_bus = [f for f in act if f.kind in BUS_KINDS]
             sig: dict[str, list[Fault]] = {}
@@ -134,6 +149,22 @@ class FaultInjector:
             self._active_plant = [f for f in act if f.kind in PLANT_KINDS]
         if len(self.log) > 2000:
             del self.log[:1000]
+
+    def _retire(self) -> None:
+        with self._lock:
+            self._retire_locked()
+
+    def _retire_locked(self) -> None:
+        """Move the ended faults (cleared and not active) out of the held list (the caller holds the lock)."""
+        done = [f for f in self.faults if f.cleared and not f.active]
+        if done:
+            self.faults = [f for f in self.faults if not (f.cleared and not f.active)]
+            self.ended.extend(done)
+            self.n_ended += len(done)
+
+    def all(self) -> list[Fault]:
+        """The ended faults kept and the held ones, in the order they were added."""
+        return sorted([*self.ended, *self.faults], key=lambda f: f.id)
 
     def _on_activate(self, f: Fault, plant) -> None:
         if f.kind == "string_lost" and plant is not None:
@@ -281,7 +312,10 @@ class FaultInjector:
         inp.azimuth_stuck = (False, False)
 
     def summary(self) -> dict:
-        return {"injected": [f.as_dict() for f in self.faults], "log": [f"t={t:.2f} {s}" for t, s in self.log[-100:]]}
+        out = {"injected": [f.as_dict() for f in self.all()], "log": [f"t={t:.2f} {s}" for t, s in self.log[-100:]]}
+        if self.n_ended > len(self.ended):
+            out["ended_not_listed"] = self.n_ended - len(self.ended)
+        return out
 
 
 def _copy(m: can.Message, data: bytes | None = None) -> can.Message:

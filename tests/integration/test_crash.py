@@ -95,18 +95,20 @@ def _launch(tmp_path, profile, *extra):
 
 
 def test_launcher_restart_kill_via_fault_cli(tmp_path, short_profile):
-    """`beips run --restart`: a controller killed with `beips fault inject kill` (the plant's process hook,
-    pids.json) is reported with its exit status, restarted, and the run completes."""
-    # 60 sim s: still running when the fault arrives, however loaded the machine
+    """`beips run --restart`: a controller killed with `beips fault inject kill` (the plant asks the launcher
+    over its kill channel) is reported with its exit status, restarted, and the run completes."""
+    # 60 sim s: still running when the fault arrives, however loaded the machine; at normal priority, so
+    # that `beips fault` (a normal process) gets the CPU to connect on a machine the SCHED_FIFO bench fills
     p, rec = _launch(tmp_path, short_profile, "--restart", "--until", "60", "--no-telemetry", "--ack-timeout", "20",
-                     "--no-progress")
+                     "--no-progress", "--rt-priority", "0")
     try:
         lines = []
         ep = control_endpoint(p, lines)
         assert ep, "".join(lines)
         assert wait_for_log(rec / "can.log", p)
-        r = subprocess.run([sys.executable, "-m", "rt.cli", "fault", "--bus-control", ep, "inject", "kill",
-                            "--node", "DRV1_CTRL"], capture_output=True, text=True, timeout=60, cwd=REPO)
+        r = subprocess.run([sys.executable, "-m", "rt.cli", "fault", "--bus-control", ep, "--token-file",
+                            str(rec / "control.token"), "inject", "kill", "--node", "DRV1_CTRL"],
+                           capture_output=True, text=True, timeout=60, cwd=REPO)
         assert r.returncode == 0, r.stderr
         out, _ = p.communicate(timeout=240)
     finally:

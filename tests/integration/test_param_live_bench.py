@@ -19,7 +19,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _param(ep, *args):
-    return subprocess.run([sys.executable, "-m", "rt.cli", "param", "--bus-control", ep, *args],
+    """`beips param` with the endpoint and the run's token file ("EP TOKEN_FILE")."""
+    ep, token = ep
+    return subprocess.run([sys.executable, "-m", "rt.cli", "param", "--bus-control", ep, "--token-file", token, *args],
                           capture_output=True, text=True, timeout=60, cwd=REPO)
 
 
@@ -33,6 +35,7 @@ def test_param_set_on_a_running_bench(tmp_path, short_profile):
     try:
         ep = control_endpoint(p, lines)
         assert ep, "".join(lines)
+        ep = (ep, str(rec / "control.token"))
         assert wait_for_log(rec / "can.log", p), "".join(lines)      # the bench is stepping: its CAN log grows
         r = _param(ep, "set", "charger.p_max=1.5e6", "hotel.load_scale=2")      # waits for the plant to answer
         assert r.returncode == 0 and "charger.p_max" in r.stdout, r.stdout + r.stderr

@@ -125,6 +125,7 @@ class PlantNode:
                       else Lanes(bus, (), self.dt_ms, self._note))
         self.injector = None
         self.control = None
+        self.control_token_path = None        # the run's control token (enable_control)
         if cfg.faults:
             self.fault_injector().load(cfg.faults)
         if cfg.control or (cfg.control is None and hasattr(bus, "_shared")):
@@ -160,28 +161,38 @@ class PlantNode:
 
     def enable_control(self):
         """Answer `beips fault`, `beips helm`, `beips param` on the control plane (rt/control, the key
-        beips/control/<channel>; Zenoh buses only): the fault ops, the helm's and the live parameters'."""
+        beips/control/<channel>; Zenoh buses only): the fault ops, the helm's and the live parameters',
+        each request carrying the run's token (rt/control/token.py: written 0600 into the record
+        directory, or a private temporary directory without one)."""
         if self.control is not None or not hasattr(self.bus, "_shared"):
             return self.control
-        from rt import faults
         from rt.control.server import ControlServer
-        helm = self.commands.helm_command
-        self.control = server = ControlServer(self.bus)
-        for op in faults.OPS:
-            server.register(op, self.fault_injector().submit)
-        server.register("helm", lambda cmd: self.live.note_helm(cmd, helm(cmd, self.codec, self.t), self.t))
-        server.register("param", lambda cmd: self.live.command(cmd, self.t))
+        from rt.control.token import write_token
+        token, self.control_token_path = write_token(self.cfg.record_dir)
+        if not self.cfg.record_dir:
+            log.info("control token: %s (beips fault/helm/param --token-file)", self.control_token_path)
+        self.control = server = ControlServer(self.bus, token=token)
+        for op, (handler, fields) in self.control_handlers().items():
+            server.register(op, handler, fields)
         return server
 
+    def control_handlers(self) -> dict:
+        """op -> (handler, the fields it takes or None) of the control plane (`enable_control`)."""
+        from rt import faults
+        helm = self.commands.helm_command
+        out = {op: (self.fault_injector().submit, faults.OP_FIELDS[op]) for op in faults.OPS}
+        out["helm"] = (lambda cmd: self.live.note_helm(cmd, helm(cmd, self.codec, self.t), self.t),
+                       {"set": dict, "clear": bool})
+        out["param"] = (lambda cmd: self.live.command(cmd, self.t), {"get": list, "set": dict})
+        return out
+
     def fault_injector(self):
-        """The node's FaultInjector (created on first use). Under `beips run` its process hook kills a
-        controller named in the record directory's pids.json."""
+        """The node's FaultInjector (created on first use). Under `beips run` its process hook asks the
+        launcher to kill a process it started (rt/faults/processes.py: the launcher's kill channel)."""
         if self.injector is None:
-            from rt.faults import FaultInjector
+            from rt.faults import FaultInjector, killer_from_env
             self.injector = FaultInjector()
-        if self.injector.process_hook is None and self.cfg.record_dir:
-            from rt.faults import pidfile_killer
-            self.injector.process_hook = pidfile_killer(Path(self.cfg.record_dir) / "pids.json")
+            self.injector.process_hook = killer_from_env()
         return self.injector
 
     def _note(self, text: str) -> None:

@@ -302,7 +302,10 @@ def test_control_key_and_cli(tmp_path):
     try:
         node = PlantNode(bus, PlantNodeConfig(mode="realtime", progress=False))
         assert node.control is not None          # on by default on zenoh buses
-        cli = [sys.executable, "-m", "rt.cli", "fault", "--bus-control", f"tcp/127.0.0.1:{port}", "--channel", "ctl"]
+        cli = [sys.executable, "-m", "rt.cli", "fault", "--bus-control", f"tcp/127.0.0.1:{port}", "--channel", "ctl",
+               "--token-file", str(node.control_token_path)]
+        r = subprocess.run(cli[:-2] + ["list"], capture_output=True, text=True, timeout=60, cwd=REPO)
+        assert r.returncode == 1 and "without this run's token" in r.stderr, r.stderr     # no token: refused
         r = subprocess.run(cli + ["inject", "stop", "--message", "Drv1_Cmd", "--duration", "2"],
                            capture_output=True, text=True, timeout=60, cwd=REPO)
         assert r.returncode == 0, r.stderr
@@ -337,7 +340,8 @@ def test_helm_set_points_over_the_control_key():
     cli = [sys.executable, "-m", "rt.cli", "helm", "--bus-control", f"tcp/127.0.0.1:{port}", "--channel", "helm"]
 
     def helm(*args):
-        return subprocess.run(cli + list(args), capture_output=True, text=True, timeout=60, cwd=REPO)
+        return subprocess.run(cli + ["--token-file", str(node.control_token_path), *args], capture_output=True,
+                              text=True, timeout=60, cwd=REPO)
 
     def sent(signal):     # the Helm_Cmd frame the plant would send now, decoded with cantools
         return HIL.get_message_by_name("Helm_Cmd").decode(node.codec.encode("Helm_Cmd", node._signals("Helm_Cmd"),
