@@ -66,6 +66,8 @@ class PlantNode:
     bench too. State: step `k`, sim time `t`, `plant` (KlitsaPlant) and its inputs `inp`; collaborators
     `commands`, `monitors`, `frames` (the frame sinks), `acks` and `lanes`; counters `faults`, `fault_log`."""
 
+    control_token_path = None       # the file of the run's control token, once `enable_control` wrote it
+
     def __init__(self, bus: can.BusABC, cfg: PlantNodeConfig, *, echo=print):
         self.bus = bus
         self.cfg = cfg
@@ -125,7 +127,6 @@ class PlantNode:
                       else Lanes(bus, (), self.dt_ms, self._note))
         self.injector = None
         self.control = None
-        self.control_token_path = None        # the run's control token (enable_control)
         if cfg.faults:
             self.fault_injector().load(cfg.faults)
         if cfg.control or (cfg.control is None and hasattr(bus, "_shared")):
