@@ -8,11 +8,13 @@ machine's certificate (openssl), random passwords, the user files and each machi
 
 writes DIR/hil-a/ and DIR/hil-b/ (copy each to /etc/beips on its machine, or give --dir DIR/NAME to
 the commands). The first machine listens on tls/ADDRESS:7448, the others connect to it. The CA key stays
-in DIR/ca.key: keep it off the machines. Needs the openssl command.
+in DIR/ca.key: keep it off the machines. Keys, passwords and user files are written readable by their
+owner only (0600, the directories 0700). Needs the openssl command.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import secrets
 import subprocess
 import sys
@@ -27,6 +29,21 @@ TLS_PORT = 7448
 
 def _openssl(*args: str, cwd: Path) -> None:
     subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+def write_secret(path: Path, text: str) -> None:
+    """`text` into `path`, readable by its owner only (0600) from the moment it exists: passwords and
+    user files (created with that mode, so never readable by others in between; an old file is replaced)."""
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+
+
+def _private(*paths: Path) -> None:
+    """The private keys openssl wrote: owner only."""
+    for p in paths:
+        os.chmod(p, 0o600)
 
 
 KEY = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1")     # ECDSA P-256
@@ -46,6 +63,7 @@ def make_cert(d: Path, name: str, address: str, out: Path, cert_name: str | None
              f"{cert_name}.csr", "-subj", f"/CN={name}", cwd=d)
     _openssl("x509", "-req", "-in", f"{cert_name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
              "-out", str(out / f"{cert_name}.pem"), "-days", "30", "-extfile", f"{cert_name}.ext", cwd=d)
+    _private(out / f"{cert_name}.key")
 
 
 def make_lab(root: Path, machines: dict[str, tuple[str, list[str]]], *, port: int | dict = 7447,
@@ -55,7 +73,9 @@ def make_lab(root: Path, machines: dict[str, tuple[str, list[str]]], *, port: in
     its directory (ca.pem, NAME.pem/.key, NAME.pw, TAG.pw, users.txt, router.json5)."""
     from rt.bench.multihost import render, router_config
     root.mkdir(parents=True, exist_ok=True)
+    os.chmod(root, 0o700)                         # the CA key lives here
     make_ca(root)
+    _private(root / "ca.key")
     names = list(machines)
     first_addr = machines[names[0]][0]
     pw = {n: secrets.token_hex(16) for n in names}
@@ -63,14 +83,14 @@ def make_lab(root: Path, machines: dict[str, tuple[str, list[str]]], *, port: in
     dirs = {}
     for i, (name, (address, tags)) in enumerate(machines.items()):
         d = root / name
-        d.mkdir(exist_ok=True)
+        d.mkdir(mode=0o700, exist_ok=True)
         (d / "ca.pem").write_bytes((root / "ca.pem").read_bytes())
         make_cert(root, name, address, d)
         peers = {p: machines[p][1] for p in names if p != name}
         users = list(tags) + ([p for p in names if p != name] if i == 0 else [])
-        (d / "users.txt").write_text("".join(f"{u}:{pw[u]}\n" for u in users))
+        write_secret(d / "users.txt", "".join(f"{u}:{pw[u]}\n" for u in users))
         for u in [name, *tags]:
-            (d / f"{u}.pw").write_text(pw[u] + "\n")
+            write_secret(d / f"{u}.pw", pw[u] + "\n")
         listen = [f"tls/{address}:{tls_port}"] if i == 0 else []
         connect = [] if i == 0 else [f"tls/{first_addr}:{tls_port}"]
         p = port[name] if isinstance(port, dict) else port

@@ -1,10 +1,12 @@
 """A Zenoh router as a Python session (`beips router`; no `zenohd` needed), and the access-control block
 that makes a source tag an authenticated identity.
 
-`load_config` reads a zenoh 1.x JSON5 configuration file and refuses, with one line naming the file and
-the key, what zenoh refuses (unknown keys, bad values, syntax) and what the bench refuses: a mode other
-than "router", multicast scouting not switched off, a missing certificate/dictionary file, a plain
-(unencrypted) endpoint off loopback. `Router` opens it and reports the sessions that come and go.
+`load_config` reads a zenoh 1.x JSON5 configuration file - bounded: a regular UTF-8 file of at most 1 MiB,
+nested at most 32 deep, counted before zenoh's parser sees it - and refuses, with one line naming the
+file and the key, what zenoh refuses (unknown keys, bad values, syntax) and what the bench refuses: a
+mode other than "router", multicast scouting not switched off, a missing certificate/dictionary file, a
+plain (unencrypted) endpoint off loopback, and a listener off loopback without authentication (mutual
+TLS or user/password) and default-deny access control. `Router` opens it and reports the sessions that come and go.
 
 `access_control` builds zenoh's `access_control` section (default deny) from who may publish what:
 subjects are user names (user/password authentication) on the loopback interface and certificate common
@@ -22,6 +24,7 @@ from typing import Any
 
 import zenoh
 
+from rt.base.files import read_text
 from rt.bus.urls import SECURE_PROTOCOLS, is_loopback   # noqa: E402 - tls/quic may listen/connect off loopback
 # config keys naming files that must exist before the router opens
 FILE_KEYS = ("transport/link/tls/root_ca_certificate", "transport/link/tls/listen_certificate",
@@ -30,6 +33,10 @@ FILE_KEYS = ("transport/link/tls/root_ca_certificate", "transport/link/tls/liste
 # what every subject of the bench may do besides putting on its own keys
 DECLARE_MESSAGES = ("declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
                     "declare_liveliness_subscriber", "liveliness_query")
+
+
+MAX_BYTES = 1024 * 1024         # a router configuration file
+MAX_DEPTH = 32                  # objects/arrays nested in it
 
 
 class RouterConfigError(ValueError):
@@ -129,15 +136,69 @@ def _check_endpoint(endpoint: str) -> str | None:
             f"(encrypted, authenticated); plain {proto}/ only on 127.0.0.1")
 
 
+def json5_depth(text: str, limit: int) -> int | None:
+    """The line at which the JSON5 `text` nests deeper than `limit` objects or arrays, or None: counted
+    before zenoh parses it (its parser recurses - a 50,000-deep file overflows the stack)."""
+    depth, i, n = 0, 0, len(text)
+    while i < n:
+        c = text[i]
+        if text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            i = n if j < 0 else j + 2
+            continue
+        if c in "\"'":
+            j = i + 1
+            while j < n and text[j] != c:
+                j += 2 if text[j] == "\\" else 1
+            i = j + 1
+            continue
+        if c in "{[":
+            depth += 1
+            if depth > limit:
+                return text.count("\n", 0, i) + 1
+        elif c in "}]":
+            depth -= 1
+        i += 1
+    return None
+
+
+def _read(path: str) -> str:
+    """The configuration's text, bounded (a regular UTF-8 file of at most MAX_BYTES, nesting at most
+    MAX_DEPTH): RouterConfigError naming the file."""
+    text = read_text(path, path, max_bytes=MAX_BYTES, error=RouterConfigError)
+    line = json5_depth(text, MAX_DEPTH)
+    if line is not None:
+        raise RouterConfigError(f"{os.path.basename(path)}: line {line}: nested deeper than {MAX_DEPTH} "
+                                "objects or arrays")
+    return text
+
+
+def _check_exposed(cfg: "zenoh.Config", listen: list[str], bad) -> None:
+    """A listener off loopback admits only authenticated sessions under default-deny access control."""
+    exposed = [ep for ep in listen if not is_loopback(ep)]
+    if not exposed:
+        return
+    mtls = _get(cfg, "transport/link/tls/enable_mtls") is True
+    usrpwd = bool(_get(cfg, "transport/auth/usrpwd/dictionary_file"))
+    if not (mtls or usrpwd):
+        raise bad("listen/endpoints", f"{exposed[0]} is not loopback: it admits anyone unless sessions "
+                  "authenticate - set transport/link/tls/enable_mtls: true (mutual TLS) or "
+                  "transport/auth/usrpwd/dictionary_file (user/password), or listen on 127.0.0.1")
+    if _get(cfg, "access_control/enabled") is not True or _get(cfg, "access_control/default_permission") != "deny":
+        raise bad("access_control", f"{exposed[0]} is not loopback: give access control (enabled: true, "
+                  "default_permission: \"deny\") so that an admitted session publishes only its own keys "
+                  "(`beips router --example-config` writes it)")
+
+
 def load_config(path: str, user: str | None = None, password_file: str | None = None) -> RouterConfig:
     """Read and check a router configuration (RouterConfigError: one line, file and key); `user` and the
     password in `password_file`: the router's own credentials towards the routers it connects to."""
     name = os.path.basename(path)
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as exc:
-        raise RouterConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    text = _read(path)
     try:
         cfg = zenoh.Config.from_file(path)       # (its errors give line and column; from_json5's do not)
     except zenoh.ZError as exc:
@@ -163,6 +224,7 @@ def load_config(path: str, user: str | None = None, password_file: str | None = 
             why = _check_endpoint(ep)
             if why:
                 raise bad(key, why)
+    _check_exposed(cfg, listen, bad)
     for key in FILE_KEYS:
         v = _get(cfg, key)
         if v is not None and not os.path.isfile(str(v)):
@@ -170,11 +232,8 @@ def load_config(path: str, user: str | None = None, password_file: str | None = 
     if (user is None) != (password_file is None):
         raise RouterConfigError("give the router's user and its password file together (--user, --password-file)")
     if user is not None:
-        try:
-            with open(password_file, encoding="utf-8") as f:
-                password = f.read().strip()
-        except OSError as exc:
-            raise RouterConfigError(f"{password_file}: cannot read the password: {exc.strerror or exc}") from None
+        password = read_text(password_file, f"{password_file}: the password", max_bytes=4096,
+                             error=RouterConfigError).strip()
         cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
         cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
     return RouterConfig(path=path, config=cfg, listen=listen, connect=connect)

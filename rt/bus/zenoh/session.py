@@ -13,6 +13,7 @@ import logging
 import os
 import socket
 import threading
+import time
 import weakref
 from typing import Any
 
@@ -172,6 +173,7 @@ def _open_explicit(key: tuple, mode: str, connect: list[str], listen: list[str],
         listen = [_ephemeral_like(connect[0]) if connect else "tcp/127.0.0.1:0"]
     if mode == "client":
         listen = []
+        _check_admitted(connect, sec)
     try:
         sess = zenoh.open(config(mode, connect, listen, listen_strict=True, sec=sec))
     except zenoh.ZError as exc:
@@ -179,6 +181,46 @@ def _open_explicit(key: tuple, mode: str, connect: list[str], listen: list[str],
             f"cannot open zenoh session (mode={mode}, connect={connect}, listen={listen}): {exc}"
         ) from exc
     return SharedSession(sess, key, mode, connect, listen)
+
+
+class ZenohAuthError(can.CanInitializationError, PermissionError):
+    """The router at a client's endpoint refuses its session (credentials, certificate)."""
+
+
+ADMIT_TRIES = 3               # refusals in a row, the endpoint reachable, before a client gives up
+
+
+def _check_admitted(connect: list[str], sec: tuple[tuple[str, Any], ...]) -> None:
+    """Before a client opens its session - which, with connect/timeout_ms -1, waits for its router as
+    long as it takes - make sure the router admits it: once a tcp/ or tls/ endpoint accepts connections,
+    one-shot sessions with the same credentials must open; ADMIT_TRIES refusals in a row (a wrong
+    password, a user not in the router's dictionary, no or a foreign certificate) raise ZenohAuthError
+    within seconds instead of retrying forever. A router not up yet is waited for, as before."""
+    if not connect or any(ep.partition("/")[0] not in ("tcp", "tls") for ep in connect):
+        return
+    refused = 0
+    while True:
+        if not any(tcp_reachable(ep.replace("tls/", "tcp/", 1)) for ep in connect):
+            refused = 0
+            time.sleep(0.5)
+            continue
+        cfg = config("client", connect, [], listen_strict=True, sec=sec)
+        cfg.insert_json5("connect/timeout_ms", "0")
+        cfg.insert_json5("connect/exit_on_failure", "true")
+        try:
+            zenoh.open(cfg).close()
+            return
+        except zenoh.ZError:
+            refused += 1
+        if refused >= ADMIT_TRIES:
+            user = dict(sec).get("auth_user")
+            raise ZenohAuthError(
+                f"zenoh: {', '.join(connect)} refused the session {ADMIT_TRIES} times"
+                + (f" for user {user}: wrong password, or a user its router does not know" if user else
+                   ": the router requires credentials (auth_user=, auth_password_file=)")
+                + (" - or a certificate it does not accept" if any(ep.startswith("tls/") for ep in connect) else "")
+                + "; the router's log says which (beips router --log warn,zenoh_transport=debug)")
+        time.sleep(0.3)
 
 
 def release_session(shared: SharedSession) -> None:
