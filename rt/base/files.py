@@ -98,9 +98,10 @@ def load_json(path, where: str, error: type[ValueError] = ConfigError, **bounds)
 
 
 def parse_json(text: str | bytes, where: str, error: type[ValueError] = ConfigError, *,
-               max_depth: int = MAX_DEPTH, max_string: int = MAX_STRING):
+               max_depth: int = MAX_DEPTH, max_string: int = MAX_STRING, constants: bool = False):
     """JSON text parsed with the same bounds (a control request, a record's line); `error` naming `where`.
-    The nesting is counted before parsing, so a 200,000-deep document costs no recursion."""
+    The nesting is counted before parsing, so a 200,000-deep document costs no recursion. `constants`:
+    NaN and Infinity are taken (the bench's own records, where a metric may be infinite); else refused."""
     if isinstance(text, bytes):
         try:
             text = text.decode("utf-8")
@@ -126,7 +127,7 @@ def parse_json(text: str | bytes, where: str, error: type[ValueError] = ConfigEr
         elif ch in "]}":
             depth -= 1
     try:
-        data = json.loads(text, parse_constant=_no_constant)
+        data = json.loads(text, **({} if constants else {"parse_constant": _no_constant}))
     except (json.JSONDecodeError, ValueError) as exc:
         raise error(f"{where}: not valid JSON syntax ({shown(str(exc), 120)})") from None
     check_shape(data, where, max_depth=max_depth, max_string=max_string, error=error)

@@ -68,12 +68,16 @@ def run(args) -> int:
     except (ConfigError, StudyError) as exc:
         print(f"beips sweep: {exc}", file=sys.stderr)
         return 2
-    from rt.offline.studies import cluster, report
+    from rt.offline.studies import cluster
     todo_all = [(i, study.key(pt), pt) for i, pt in enumerate(study.points)]
-    done = cluster.load_done(study.out, retry_failed=args.retry_failed)
+    done = cluster.load_done(study.out, retry_failed=args.retry_failed, key_of=study.key)
+    bad = list(done.bad)
     todo = [t for t in todo_all if t[1] not in done]
     print(f"beips sweep: {study.name}: {len(study.points)} points, {len(study.points) - len(todo)} already "
           f"done, {len(todo)} to run -> {study.out}", file=sys.stderr)
+    if bad:
+        print(f"beips sweep: {len(bad)} stored record(s) failed their check and are computed again: "
+              + "; ".join(f"{n} ({why})" for n, why in bad[:3]) + (" ..." if len(bad) > 3 else ""), file=sys.stderr)
     if args.optimize:
         from rt.offline.studies.optimize import SIZE_AXIS, search_range
         lo, hi = search_range(study)
@@ -85,41 +89,55 @@ def run(args) -> int:
             print(f"{i:4d} {key} {state:5s} " + " ".join(f"{k}={v}" for k, v in pt.items()))
         return 0
     study.out.mkdir(parents=True, exist_ok=True)
-    errors = 0
-    optimum = None
+    errors, optimum = 0, None
     if todo or args.optimize:
-        try:
-            client, lc = cluster.open_client(args.scheduler, args.workers, args.dashboard)
-        except OSError as exc:
-            print(f"beips sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
-            return 2
-        try:
-            if args.optimize:
-                from rt.offline.studies.optimize import optimize
-                optimum = optimize(study, client, cluster.run_points,
-                                   lambda out: cluster.load_done(out, retry_failed=args.retry_failed),
-                                   progress=not args.no_progress)
-            else:
-                errors = cluster.run_points(study, todo, client, progress=not args.no_progress)
-        except KeyboardInterrupt:
-            print("beips sweep: interrupted; finished points are stored, rerun to continue", file=sys.stderr)
-            return 130
-        finally:
-            client.close()
-            if lc is not None:
-                lc.close()
-    done = cluster.load_done(study.out)
+        res = _compute(args, study, todo, cluster)
+        if isinstance(res, int):
+            return res
+        errors, optimum = res
+    return _report(args, study, cluster, optimum, errors, bad)
+
+
+def _compute(args, study, todo, cluster):
+    """Run the points to do (or the --optimize search) on the cluster: (errors, optimum rows or None),
+    or an exit status."""
+    try:
+        client, lc = cluster.open_client(args.scheduler, args.workers, args.dashboard)
+    except OSError as exc:
+        print(f"beips sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        if args.optimize:
+            from rt.offline.studies.optimize import optimize
+            return 0, optimize(study, client, cluster.run_points,
+                               lambda out: cluster.load_done(out, retry_failed=args.retry_failed, key_of=study.key),
+                               progress=not args.no_progress)
+        return cluster.run_points(study, todo, client, progress=not args.no_progress), None
+    except KeyboardInterrupt:
+        print("beips sweep: interrupted; finished points are stored, rerun to continue", file=sys.stderr)
+        return 130
+    finally:
+        client.close()
+        if lc is not None:
+            lc.close()
+
+
+def _report(args, study, cluster, optimum, errors: int, bad: list) -> int:
+    """The tables, figures and report.md of the stored points; the exit status."""
+    from rt.offline.studies import report
+    done = cluster.load_done(study.out, key_of=study.key)
     df = report.table(study, done, report.searched_points(study, done) if args.optimize else None)
     pq, csv = report.write_tables(df, study.out)
     try:
         figs = report.figures(df, study, study.out)
     except ImportError:
         figs = []
-    md = report.report_md(df, study, study.out, figs, optimum)
+    md = report.report_md(df, study, study.out, figs, optimum, bad=bad)
     n_ok = int((df["status"] == "ok").sum())
     n_feas = int(df["feasible"].sum()) if "feasible" in df else 0
     print(f"{n_ok}/{len(df)} points ok, {errors} failed in this run, {n_feas} feasible; "
-          f"Pareto front {len(report.pareto(df))} points")
+          f"Pareto front {len(report.pareto(df))} points"
+          + (f"; {len(bad)} stored record(s) failed their check and were computed again" if bad else ""))
     if optimum is not None:
         for row in optimum:
             print("smallest battery: " + ", ".join(f"{k}={v}" for k, v in row.items()

@@ -2,31 +2,79 @@
 
 Store: OUT/points/<key>.json, one file per finished point (ok or error), written atomically by the client
 as each point completes; a rerun skips every key already stored (`retry_failed` reruns the errors).
+Each record carries the SHA-256 `digest` of its own content, its key included (`record_digest`), checked
+on load (`load_done`): a record that is torn, edited, not an object, stored under another point's key,
+or too big or deep to read is not used - its point is computed again and the record counted in the
+report (`Done.bad`).
 Cluster: a LocalCluster on 127.0.0.1 (one single-threaded worker process per core, no dashboard unless
 asked, then on 127.0.0.1) or an existing scheduler address (`tcp://HOST:8786`).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
 from pathlib import Path
+from typing import Callable
+
+MAX_RECORD_BYTES = 4 * 1024 * 1024         # a point record (metrics and a short traceback) is a few KB
+
+
+class Done(dict):
+    """key -> record of the points stored and verified; `bad`: [(file name, why)] of the records that
+    failed their check (their points are computed again)."""
+
+    def __init__(self):
+        super().__init__()
+        self.bad: list[tuple[str, str]] = []
 
 
 def store_dir(out: Path) -> Path:
     return Path(out) / "points"
 
 
-def load_done(out: Path, retry_failed: bool = False) -> dict[str, dict]:
-    done = {}
+def record_digest(rec: dict) -> str:
+    """The SHA-256 of a record's content without its `digest` (canonical JSON: sorted keys)."""
+    body = {k: v for k, v in rec.items() if k != "digest"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), default=str).encode()).hexdigest()
+
+
+def check_record(rec, key: str, key_of: Callable[[dict], str] | None = None) -> str | None:
+    """Why the record stored under `key` cannot be used, or None. `key_of`: the study's point -> key, to
+    check that the record's point is the one its key names."""
+    if not isinstance(rec, dict):
+        return f"not a record but {type(rec).__name__}"
+    if "digest" not in rec:
+        return "no digest"
+    if rec.get("key") != key:
+        return f"the record of key {str(rec.get('key'))[:20]!r}, not of {key!r}"
+    if rec["digest"] != record_digest(rec):
+        return "its digest does not match its content (edited or damaged)"
+    if rec.get("status") not in ("ok", "error") or (rec["status"] == "ok" and not isinstance(rec.get("metrics"), dict)):
+        return "no status and metrics"
+    if key_of is not None and isinstance(rec.get("point"), dict) and key_of(rec["point"]) != key:
+        return "its point is not the one its key names"
+    return None
+
+
+def load_done(out: Path, retry_failed: bool = False, key_of: Callable[[dict], str] | None = None) -> Done:
+    """The verified records of the store (`check_record`); the others are counted in `bad`."""
+    from rt.base.files import load_json
+    done = Done()
     d = store_dir(out)
     if not d.is_dir():
         return done
     for f in sorted(d.glob("*.json")):
         try:
-            rec = json.loads(f.read_text())
-        except (OSError, ValueError):
-            continue                       # a torn file from a killed run: recompute
+            rec = load_json(f, f.name, max_bytes=MAX_RECORD_BYTES, constants=True)
+        except ValueError as exc:             # torn (a killed run), not a file, too big or deep, not UTF-8
+            done.bad.append((f.name, str(exc).removeprefix(f"{f.name}: ")[:120]))
+            continue
+        why = check_record(rec, f.stem, key_of)
+        if why is not None:
+            done.bad.append((f.name, why))
+            continue
         if retry_failed and rec.get("status") != "ok":
             continue
         done[f.stem] = rec
@@ -34,10 +82,13 @@ def load_done(out: Path, retry_failed: bool = False) -> dict[str, dict]:
 
 
 def save_point(out: Path, key: str, rec: dict) -> None:
+    """Store `rec` as the record of `key`, with its digest (written atomically)."""
     d = store_dir(out)
     d.mkdir(parents=True, exist_ok=True)
+    rec = {**rec, "key": key}
+    rec["digest"] = record_digest(rec)
     tmp = d / f".{key}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(rec, sort_keys=True, indent=1))
+    tmp.write_text(json.dumps(rec, sort_keys=True, indent=1, default=str))
     os.replace(tmp, d / f"{key}.json")
 
 

@@ -120,25 +120,47 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None = None) -> Path:
-    axes = list(study.axes)
+def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None = None,
+              bad: list[tuple[str, str]] = ()) -> Path:
+    """report.md: the scenario, the feasible set, the Pareto front, the infeasible and failed points, the
+    --optimize rows, the figures; `bad`: the stored records that failed their check (cluster.py) and
+    were computed again."""
     n = len(df)
     ok = df[df["status"] == "ok"]
     err = df[df["status"] == "error"]
     lines = [f"# Design study: {study.name}", "",
              f"Study file `{study.path.name}`; {n} design points over "
              + ", ".join(f"`{a}` ({len(v)})" for a, v in study.axes.items())
-             + f"; {len(ok)} ran, {len(err)} failed.", "",
-             "Base scenario: " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in study.base.items()), "",
-             "Constraints: SOC window [{soc_min:g}, {soc_max:g}], charger power and current within "
-             "charger.p_max / i_max (thesis Table 29), C-rates within battery.c_rate_max_discharge / "
-             "c_rate_max_charge (thesis Table 19, ch. 5.2.4), converter power within 2 x converter.p_rated "
-             "(Table 24), no protection trip".format(**study.constraints)
-             + (f", cycle life >= {study.constraints['life_years_min']:g} years"
-                if study.constraints.get("life_years_min") is not None else "") + ".", "",
-             "Cycle life: rainflow-counted SOC cycles (ASTM E1049) and Miner's rule against the LTO "
-             "DoD / cycle-life curve of rt/offline/studies/lto_cycle_life.toml (30,000 cycles at 20 % DoD, "
-             "thesis ch. 8.1; the other point is a stated assumption); no calendar ageing.", ""]
+             + f"; {len(ok)} ran, {len(err)} failed.", ""]
+    if bad:
+        lines += [f"{len(bad)} stored point record(s) failed their check (a digest of each record's content "
+                  "and key, checked on load) and were computed again: "
+                  + "; ".join(f"`{name}` ({why})" for name, why in bad) + ".", ""]
+    lines += _scenario_lines(study) + _result_lines(df, study, ok, err) + _optimum_lines(out, optimum)
+    if figs:
+        lines += ["## Figures", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs] + [""]
+    lines += ["Full table: results.parquet / results.csv (one row per point, grid order); per-point "
+              "records: points/<key>.json.", ""]
+    p = out / "report.md"
+    p.write_text("\n".join(lines))
+    return p
+
+
+def _scenario_lines(study) -> list[str]:
+    return ["Base scenario: " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in study.base.items()), "",
+            "Constraints: SOC window [{soc_min:g}, {soc_max:g}], charger power and current within "
+            "charger.p_max / i_max (thesis Table 29), C-rates within battery.c_rate_max_discharge / "
+            "c_rate_max_charge (thesis Table 19, ch. 5.2.4), converter power within 2 x converter.p_rated "
+            "(Table 24), no protection trip".format(**study.constraints)
+            + (f", cycle life >= {study.constraints['life_years_min']:g} years"
+               if study.constraints.get("life_years_min") is not None else "") + ".", "",
+            "Cycle life: rainflow-counted SOC cycles (ASTM E1049) and Miner's rule against the LTO "
+            "DoD / cycle-life curve of rt/offline/studies/lto_cycle_life.toml (30,000 cycles at 20 % DoD, "
+            "thesis ch. 8.1; the other point is a stated assumption); no calendar ageing.", ""]
+
+
+def _result_lines(df, study, ok, err) -> list[str]:
+    axes, n, lines = list(study.axes), len(df), []
     show = axes + ["min_soc", "dod_max", "e_crossing_kwh", "e_day_kwh", "shore_day_kwh", "p_charger_max_kw",
                    "p_conv_max_kw", "life_years", "feasible"]
     show = [c for c in show if c in df]
@@ -165,6 +187,11 @@ def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None
             lines.append(f"- #{int(r['index'])} " + ", ".join(f"{a}={_fmt(r[a])}" for a in axes)
                          + f": {r['error']}")
         lines.append("")
+    return lines
+
+
+def _optimum_lines(out: Path, optimum: list[dict] | None) -> list[str]:
+    lines: list[str] = []
     if optimum is not None:
         import pandas as pd
         pd.DataFrame(optimum).to_csv(out / "optimum.csv", index=False, float_format="%.9g")
@@ -174,13 +201,7 @@ def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None
         cols = [c for c in optimum[0] if c != "key"] if optimum else []
         lines += ["| " + " | ".join(cols) + " |", "|---" * len(cols) + "|"]
         lines += ["| " + " | ".join(_fmt(r.get(c)) for c in cols) + " |" for r in optimum] + [""]
-    if figs:
-        lines += ["## Figures", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs] + [""]
-    lines += ["Full table: results.parquet / results.csv (one row per point, grid order); per-point "
-              "records: points/<key>.json.", ""]
-    p = out / "report.md"
-    p.write_text("\n".join(lines))
-    return p
+    return lines
 
 
 def _md_table(df, cols) -> list[str]:
