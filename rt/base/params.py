@@ -41,7 +41,7 @@ def check_value(where: str, base, value, choices: tuple[str, ...] | None = None,
         if not is_number(value):
             raise ParameterError(f"{where}: {shown(value)} is not a finite number")
         if isinstance(base, int) and not float(value).is_integer():
-            raise ParameterError(f"{where}: {value!r} must be a whole number like the base value {base!r}")
+            raise ParameterError(f"{where}: {shown(value)} must be a whole number like the base value {base!r}")
         _check_range(where, base, [value], key)
         return
     if isinstance(base, list):
@@ -75,7 +75,7 @@ def _check_range(where: str, base, values: list, key: str | None) -> None:
     if r is None:
         if _numbers(base) and all(x > 0 for x in _numbers(base)) and not all(v > 0 for v in values):
             bad = next(v for v in values if not v > 0)
-            raise ParameterError(f"{where}: {bad!r} outside the allowed range > 0 (the base value is a "
+            raise ParameterError(f"{where}: {shown(bad)} outside the allowed range > 0 (the base value is a "
                                  f"physical magnitude)")
         return
     for v in values:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rt.base.check import ConfigError, unknown
+from rt.base.check import ConfigError, shown, unknown
 
 from rt.base.files import load_toml
 
@@ -54,14 +54,14 @@ def _tokens(key: str, value, opts: dict[str, argparse.Action], base: Path, where
     flag = f"--{name}"
     if a.nargs == 0:                                           # store_true / store_false / store_const
         if not isinstance(value, bool):
-            raise ConfigError(f"{where}: {key} is a flag: give true or false, not {value!r}")
+            raise ConfigError(f"{where}: {key} is a flag: give true or false, not {shown(value)}")
         return [flag] if value else []
     many = a.nargs in ("*", "+") or isinstance(a.nargs, int) and a.nargs > 1
     values = value if isinstance(value, list) else [value]
     if isinstance(value, list) and not many:
         raise ConfigError(f"{where}: {key} takes one value, not a list")
     if any(isinstance(v, (dict, list, bool)) for v in values):
-        raise ConfigError(f"{where}: {key} = {value!r}: give a string or a number")
+        raise ConfigError(f"{where}: {key} = {shown(value)}: give a string or a number")
     strs = [str(v) for v in values]
     if name in PATH_KEYS or (name == "profile" and strs[0].lower().endswith(PROFILE_SUFFIXES)):
         strs = [_path(v, base) for v in strs]

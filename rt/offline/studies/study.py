@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from plant.profiles import RANGES
-from rt.base.check import check_choice, check_keys, check_number, suggest
+from rt.base.check import check_choice, check_keys, check_number, shown, suggest
 from rt.base.files import load_toml
 
 SCHEMA = 1                 # bump when a point's result would change for the same key
@@ -298,7 +298,7 @@ def _base(fn: str, root: Path, b: dict) -> dict:
     out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
     if "fast" in b:
         if not isinstance(b["fast"], bool):
-            raise StudyError(f"{where} fast: {b['fast']!r} must be true or false")
+            raise StudyError(f"{where} fast: {shown(b['fast'])} must be true or false")
         if b["fast"]:
             out["fast"] = True
     if "fast_dt" in b:

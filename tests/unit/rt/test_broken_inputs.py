@@ -74,6 +74,9 @@ CONFIG = {
     "10 MB option": (".toml", 'profile = "' + "x" * BIG + '"\n'),
     "unknown key": (".toml", 'profle = "LP1"\n'),
     "bad soc0": (".toml", "soc0 = 1e308\n"),
+    "10,000-item flag": (".toml", "restart = [" + ", ".join(["1"] * 10_000) + "]\n"),
+    "long list for one value": (".toml", "profile = [" + ", ".join(['"LP1"'] * 10_000) + "]\n"),
+    "table for a value": (".toml", "[profile]\nx = 1\n"),
 }
 PROFILES = {
     "hotel_kw -1e308": (".csv", _profile_rows({"hotel_kw": "-1e308"})),
@@ -96,6 +99,8 @@ STUDIES = {
     "axis 1e308": (".toml", '[base]\nprofile = "LP1"\n[axes]\n"battery.n_parallel" = [1e308]\n'),
     "hotel 1e308": (".toml", '[base]\nprofile = "LP1"\nhotel_kw = 1e308\n[axes]\n"battery.n_parallel" = [10]\n'),
     "broken profile": (".toml", '[base]\nprofile = "broken.csv"\n[axes]\n"battery.n_parallel" = [10]\n'),
+    "fast a long list": (".toml", '[base]\nprofile = "LP1"\nfast = [' + ", ".join(["1"] * 10_000) + ']\n[axes]\n'
+                         '"battery.n_parallel" = [10]\n'),
 }
 
 
