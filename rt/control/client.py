@@ -49,7 +49,8 @@ def endpoint_error(args) -> str | None:
 
 def request(args, command: dict) -> dict:
     """send_control with the shared options of `args`: the token of `--token-file` (a plant still starting
-    writes it a moment after printing its endpoint: waited for up to --wait seconds)."""
+    writes it a moment after printing its endpoint: waited for up to --wait seconds; ConfigError if it
+    cannot be read)."""
     token = None
     if args.token_file:
         from rt.base.check import ConfigError
@@ -59,9 +60,9 @@ def request(args, command: dict) -> dict:
             try:
                 token = read_token(args.token_file)
                 break
-            except ConfigError as exc:
-                if time.monotonic() >= deadline or os.path.exists(args.token_file):
-                    return {"ok": False, "error": str(exc)}
+            except ConfigError:
+                if time.monotonic() >= deadline or os.path.lexists(args.token_file):
+                    raise
                 time.sleep(0.5)
     return send_control(args.bus_control, args.channel, command, timeout_s=args.timeout, wait_s=args.wait,
                         token=token)

@@ -93,6 +93,15 @@ PROFILES = {
     "missing": (".csv", "missing"),
     "over 16 MiB": (".csv", "huge"),
 }
+TOKENS = {
+    "not a token": (".token", "hello\n"),
+    "10 MB": (".token", "a" * BIG),
+    "device": (".token", "zero"),
+    "fifo": (".token", "fifo"),
+    "directory": (".token", "dir"),
+    "missing": (".token", "missing"),
+    "bad utf-8": (".token", b"\xff" * 32),
+}
 STUDIES = {
     **COMMON,
     "no axes": (".toml", '[base]\nprofile = "LP1"\n'),
@@ -123,8 +132,13 @@ def _make(tmp_path: Path, name: str, suffix: str, content) -> str:
     return str(f)
 
 
+def _option(argv: list[str]) -> str:
+    """The option the file is given to: the one before PATH, or the last."""
+    return argv[argv.index("PATH") - 1] if "PATH" in argv else argv[-1]
+
+
 def _cases(table: dict, *commands) -> list:
-    return [pytest.param(argv, name, *table[name], id=f"{argv[0]}{argv[-1]}:{name}")
+    return [pytest.param(argv, name, *table[name], id=f"{argv[0]}{_option(argv)}:{name}")
             for argv in commands for name in table]
 
 
@@ -137,6 +151,8 @@ CASES = (
     + _cases(PROFILES, ["sim", "--until", "0.01", "--profile"], ["run", "--until", "0.01", "--profile"],
              ["plant", "--profile"], ["fmu", "export", "--out", "OUT/p.fmu", "--profile"])
     + _cases(STUDIES, ["sweep", "--dry-run", "STUDY"])
+    + _cases(TOKENS, *[[cmd, "--wait", "0", "--bus-control", "tcp/127.0.0.1:9", "--token-file", "PATH", op]
+                       for cmd, op in (("fault", "list"), ("helm", "get"), ("param", "get"))])
 )
 
 
@@ -149,6 +165,8 @@ def test_a_broken_input_file_is_one_line_and_exit_2(tmp_path, capsys, argv, name
         args[1] = str(tmp_path / "day.log")              # read after --params: never reached
     if "STUDY" in args:
         args[args.index("STUDY")] = path
+    elif "PATH" in args:
+        args[args.index("PATH")] = path
     else:
         args.append(path)
     if args[0] in ("sim", "run", "plant", "replay"):
@@ -160,4 +178,4 @@ def test_a_broken_input_file_is_one_line_and_exit_2(tmp_path, capsys, argv, name
     assert len(lines) == 1 and "Traceback" not in err, err[-2000:]
     assert len(lines[0]) <= LINE_MAX, lines[0][:LINE_MAX] + "..."
     assert lines[0].startswith(f"beips {args[0]}: "), lines[0]
-    assert argv[-1] in lines[0] or "input" in lines[0], lines[0]       # names the option or the file
+    assert _option(argv) in lines[0] or "input" in lines[0], lines[0]       # names the option or the file
