@@ -65,7 +65,7 @@ def run(args) -> int:
         check_number(args.soc0, "--soc0", 0.0, 1.0, lo_open=True)
         check_number(args.skip_start, "--skip-start", 0.0, unit="s")
         check_number(args.min_power, "--min-power", 0.0, lo_open=True, unit="kW")
-        check_record_dir(args.record)
+        check_record_dir(args.record, "--record/--out")
         check_params(args.params)
         if not Path(args.log).is_file():
             raise ConfigError(f"LOG {args.log}: no such file")

@@ -77,7 +77,7 @@ def run(args) -> int:
         check_number(args.soc0, "--soc0", 0.0, 1.0, lo_open=True)
         check_number(fast_dt, "--fast-dt", args.dt, 0.2, unit="s")
         check_number(args.until, "--until", 0.0, lo_open=True, unit="s")
-        check_record_dir(args.record)
+        check_record_dir(args.record, "--record/--out")
         check_params(args.params)
         check_profile(args.profile)
     except ConfigError as exc:

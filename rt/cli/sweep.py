@@ -63,7 +63,7 @@ def run(args) -> int:
             args.scheduler = _check_scheduler(args.scheduler)
         if args.scheduler and args.workers:
             raise ConfigError("--workers applies to the local cluster; the --scheduler cluster has its own")
-        check_record_dir(args.record)
+        check_record_dir(args.record, "--record/--out")
         study = load_study(args.study, out=args.record)
     except (ConfigError, StudyError) as exc:
         print(f"beips sweep: {exc}", file=sys.stderr)
