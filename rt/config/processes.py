@@ -28,7 +28,7 @@ from pathlib import Path
 
 from plant.hull import DEFAULT_DYNAMICS
 from rt.base.check import ConfigError, check_number, check_record_dir
-from rt.base.files import check_profile
+from rt.base.files import check_profile, load_toml
 from rt.base.params import check_params
 from rt.config.options import (add_priority_argument, check_choices, command_parser, fields_from_args,
                                options_argv, without_option)
@@ -474,6 +474,8 @@ class RunConfig:
                     raise ConfigError(f"{opt} {item!r}: expected NODE=FILE with NODE one of {', '.join(CONTROLLER_NODES)}")
                 if not Path(path).is_file():
                     raise ConfigError(f"{opt} {item!r}: no such file {path!r}")
+                if opt == "--fmu-map":                    # read bounded now, not by the node after the start
+                    load_toml(path, f"--fmu-map {node}={path}")
                 out[node] = str(Path(path).resolve())
             return out
         fmus, maps = pairs(self.fmu, "--fmu"), pairs(self.fmu_map, "--fmu-map")

@@ -133,8 +133,9 @@ def _make(tmp_path: Path, name: str, suffix: str, content) -> str:
 
 
 def _option(argv: list[str]) -> str:
-    """The option the file is given to: the one before PATH, or the last."""
-    return argv[argv.index("PATH") - 1] if "PATH" in argv else argv[-1]
+    """The option the file is given to: the one before the PATH token, or the last."""
+    at = [i for i, a in enumerate(argv) if "PATH" in a]
+    return argv[at[0] - 1] if at else argv[-1]
 
 
 def _cases(table: dict, *commands) -> list:
@@ -148,6 +149,7 @@ CASES = (
            ["fmu", "export", "--out", "OUT/p.fmu", "--params"])
     + _cases(FAULTS, ["run", "--until", "0.01", "--faults"], ["plant", "--faults"])
     + _cases(CONFIG, ["run", "--config"])
+    + _cases(COMMON, ["run", "--until", "0.01", "--fmu", "DRV1_CTRL=FMU", "--fmu-map", "DRV1_CTRL=PATH"])
     + _cases(PROFILES, ["sim", "--until", "0.01", "--profile"], ["run", "--until", "0.01", "--profile"],
              ["plant", "--profile"], ["fmu", "export", "--out", "OUT/p.fmu", "--profile"])
     + _cases(STUDIES, ["sweep", "--dry-run", "STUDY"])
@@ -160,13 +162,14 @@ CASES = (
 def test_a_broken_input_file_is_one_line_and_exit_2(tmp_path, capsys, argv, name, suffix, content):
     path = _make(tmp_path, name, suffix, content)
     out = tmp_path / "out"
-    args = [a.replace("OUT", str(out)) for a in argv]
+    args = [a.replace("OUT", str(out)).replace("=FMU", f"={tmp_path / 'ecu.fmu'}") for a in argv]
+    (tmp_path / "ecu.fmu").write_bytes(b"")           # exists: the map is what is broken
     if args[0] == "replay":
         args[1] = str(tmp_path / "day.log")              # read after --params: never reached
     if "STUDY" in args:
         args[args.index("STUDY")] = path
-    elif "PATH" in args:
-        args[args.index("PATH")] = path
+    elif any("PATH" in a for a in args):
+        args = [a.replace("PATH", path) for a in args]
     else:
         args.append(path)
     if args[0] in ("sim", "run", "plant", "replay"):
