@@ -41,12 +41,14 @@ def control_key(channel: str) -> str:
 
 class ControlServer:
     def __init__(self, bus=None, handlers: dict[str, Callable[[dict], dict]] | None = None, *,
-                 token: str | None = None):
+                 token: str | None = None, private_dir=None):
         """On the session of `bus` (a ZenohBus; None: no queryable, `answer` only - in-process use and
-        tests). With `token`, every request must carry it (rt/control/token.py)."""
+        tests). With `token`, every request must carry it (rt/control/token.py); `private_dir`: the
+        temporary directory holding its file, removed at `close`."""
         self.handlers: dict[str, Callable[[dict], dict]] = dict(handlers or {})
         self.fields: dict[str, dict[str, tuple[type, ...]] | None] = {}
         self.token = token
+        self.private_dir = private_dir
         self.requests = 0
         self.refused = 0
         self._q = None
@@ -124,6 +126,10 @@ class ControlServer:
             pass
 
     def close(self) -> None:
+        if self.private_dir is not None:
+            import shutil
+            shutil.rmtree(self.private_dir, ignore_errors=True)
+            self.private_dir = None
         if self._q is None:
             return
         try:

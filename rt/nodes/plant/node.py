@@ -170,9 +170,10 @@ class PlantNode:
         from rt.control.server import ControlServer
         from rt.control.token import write_token
         token, self.control_token_path = write_token(self.cfg.record_dir)
-        if not self.cfg.record_dir:
+        private = None if self.cfg.record_dir else self.control_token_path.parent
+        if private is not None:
             log.info("control token: %s (beips fault/helm/param --token-file)", self.control_token_path)
-        self.control = server = ControlServer(self.bus, token=token)
+        self.control = server = ControlServer(self.bus, token=token, private_dir=private)
         for op, (handler, fields) in self.control_handlers().items():
             server.register(op, handler, fields)
         return server
