@@ -210,28 +210,7 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     except ParameterError as exc:
         raise StudyError(f"{fn}: [base] params: {exc}") from None
 
-    axes_in = data.get("axes", {})
-    if not axes_in:
-        raise StudyError(f"{fn}: [axes] is missing or empty: name at least one parameter to vary")
-    pkeys = _param_keys(pset)
-    known = list(SPECIAL_AXES) + pkeys
-    axes = {}
-    items = []
-    for axis, spec in axes_in.items():       # unquoted dotted keys (battery.n_parallel = ...) nest in TOML
-        if isinstance(spec, dict) and axis in pset.sections():
-            items += [(f"{axis}.{k}", v) for k, v in spec.items()]
-        else:
-            items.append((axis, spec))
-    for axis, spec in items:
-        where = f"{fn}: [axes] {axis}"
-        if axis not in known:
-            raise StudyError(f"{where}: unknown axis{suggest(axis, known, 0.5)} (parameter axes are dotted keys of "
-                             f"plant/params/klitsa.toml; special axes: {', '.join(SPECIAL_AXES)})")
-        vals = [_check_axis_value(f"{where}[{i}]", axis, v, pset)
-                for i, v in enumerate(expand_values(where, spec))]
-        if len(set(map(repr, vals))) != len(vals):
-            raise StudyError(f"{where}: repeated values {vals}")
-        axes[axis] = vals
+    axes = _axes(fn, data.get("axes", {}), pset)
     if ("berth_s" in axes or "crossings" in axes) and "schedule" not in base:
         base["schedule"] = {}
     if "schedule" in base:
@@ -255,9 +234,33 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     return study
 
 
-def _base(fn: str, root: Path, b: dict) -> dict:
-    where = f"{fn}: [base]"
-    _unknown(where, b, BASE_KEYS)
+def _axes(fn: str, axes_in: dict, pset) -> dict[str, list]:
+    """The [axes] table: axis -> its checked values (StudyError naming the axis and the value)."""
+    if not axes_in:
+        raise StudyError(f"{fn}: [axes] is missing or empty: name at least one parameter to vary")
+    known = list(SPECIAL_AXES) + _param_keys(pset)
+    axes, items = {}, []
+    for axis, spec in axes_in.items():       # unquoted dotted keys (battery.n_parallel = ...) nest in TOML
+        if isinstance(spec, dict) and axis in pset.sections():
+            items += [(f"{axis}.{k}", v) for k, v in spec.items()]
+        else:
+            items.append((axis, spec))
+    for axis, spec in items:
+        where = f"{fn}: [axes] {axis}"
+        if axis not in known:
+            raise StudyError(f"{where}: unknown axis{suggest(axis, known, 0.5)} (parameter axes are dotted keys of "
+                             f"plant/params/klitsa.toml; special axes: {', '.join(SPECIAL_AXES)})")
+        vals = [_check_axis_value(f"{where}[{i}]", axis, v, pset)
+                for i, v in enumerate(expand_values(where, spec))]
+        if len(set(map(repr, vals))) != len(vals):
+            raise StudyError(f"{where}: repeated values {shown(vals, 120)}")
+        axes[axis] = vals
+    return axes
+
+
+def _source(where: str, root: Path, b: dict) -> dict:
+    """The scenario's source: a load profile (by name, or a CSV file read bounded and checked), or a
+    replayed DAQ log with its GPS track."""
     out: dict = {}
     if "log" in b:
         if "profile" in b:
@@ -289,9 +292,16 @@ def _base(fn: str, root: Path, b: dict) -> dict:
         else:
             from plant.profiles import available
             if prof not in available():
-                raise StudyError(f"{where} profile: no profile '{prof}'{suggest(prof, available(), 0.5)} "
+                raise StudyError(f"{where} profile: no profile {shown(prof)}{suggest(prof, available(), 0.5)} "
                                  f"(available: {', '.join(available())}, or a CSV path)")
         out["profile"] = prof
+    return out
+
+
+def _base(fn: str, root: Path, b: dict) -> dict:
+    where = f"{fn}: [base]"
+    _unknown(where, b, BASE_KEYS)
+    out: dict = _source(where, root, b)
     out["start"] = _num(f"{where} start", b.get("start", 0.0), 0.0)
     if "until" in b:
         out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
