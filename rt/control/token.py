@@ -12,8 +12,10 @@ the file can control the run: the user who started it (and root). docs/security.
 """
 from __future__ import annotations
 
+import atexit
 import os
 import secrets
+import shutil
 import stat
 import tempfile
 from pathlib import Path
@@ -29,7 +31,11 @@ def write_token(directory: str | Path | None) -> tuple[str, Path]:
     """A new token, written 0600 as `directory`/control.token (created atomically: never readable by
     others, not even for a moment); directory None: a new private temporary directory. Returns (token,
     path)."""
-    d = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="beips-control-"))
+    if directory is None:
+        d = Path(tempfile.mkdtemp(prefix="beips-control-"))
+        atexit.register(shutil.rmtree, d, True)        # gone with the process, if not at its close
+    else:
+        d = Path(directory)
     token = secrets.token_hex(TOKEN_BYTES)
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".control-", suffix=".tmp")     # mkstemp: mode 0600
     try:
