@@ -1,13 +1,14 @@
-"""Loading a user's input files - TOML and JSON - bounded and with one-line errors.
+"""Loading a user's input files - TOML, JSON and load-profile CSV - bounded and with one-line errors.
 
     data = load_toml("mine.toml", "--params mine.toml")       # dict, or ConfigError "--params mine.toml: ..."
     data = load_json("faults.json", "--faults faults.json", error=FaultSpecError)
+    prof = load_profile("mine.csv")                           # a user's load profile, bounded and checked
     line = key_line("mine.toml", "battery", "n_paralel")      # 7: where an error about that key points
 
 Bounds, checked before anything is parsed: the file must be a regular file (a FIFO would hang, /dev/zero
 fill the memory), at most `max_bytes` long (default 16 MiB) and UTF-8 text; after parsing, no deeper than
 `max_depth` (default 32) tables or lists, and no string longer than `max_string` characters (default
-65,536). A syntax error names the line and column (tomllib's and json's own words). Every error is the
+65,536; a TOML line that long is refused before parsing). A syntax error names the line and column (tomllib's and json's own words). Every error is the
 class given as `error` (a ValueError subclass, ConfigError by default), its message starting with `where`.
 """
 from __future__ import annotations
@@ -75,10 +76,15 @@ def load_toml(path, where: str, error: type[ValueError] = ConfigError, **bounds)
     """The TOML file `path` as a dict, bounded (module docstring); `error` (one line starting with `where`)."""
     import tomllib
     text = read_text(path, where, error=error, **{k: v for k, v in bounds.items() if k == "max_bytes"})
+    longest = bounds.get("max_string", MAX_STRING) + 1024          # a line holds a key and a string
+    for i, line in enumerate(text.splitlines(), 1):
+        if len(line) > longest:
+            raise error(f"{where}: line {i} is {len(line):,} characters long (a value is at most "
+                        f"{longest - 1024:,}): {shown(line)}")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{where}: TOML syntax error: {exc}") from None
+        raise error(f"{where}: not valid TOML syntax ({exc})") from None
     except RecursionError:
         raise error(f"{where}: nested too deeply to read") from None
     check_shape(data, where, error=error, **{k: v for k, v in bounds.items() if k != "max_bytes"})
@@ -92,9 +98,10 @@ def load_json(path, where: str, error: type[ValueError] = ConfigError, **bounds)
 
 
 def parse_json(text: str | bytes, where: str, error: type[ValueError] = ConfigError, *,
-               max_depth: int = MAX_DEPTH, max_string: int = MAX_STRING):
+               max_depth: int = MAX_DEPTH, max_string: int = MAX_STRING, constants: bool = False):
     """JSON text parsed with the same bounds (a control request, a record's line); `error` naming `where`.
-    The nesting is counted before parsing, so a 200,000-deep document costs no recursion."""
+    The nesting is counted before parsing, so a 200,000-deep document costs no recursion. `constants`:
+    NaN and Infinity are taken (the bench's own records, where a metric may be infinite); else refused."""
     if isinstance(text, bytes):
         try:
             text = text.decode("utf-8")
@@ -120,15 +127,34 @@ def parse_json(text: str | bytes, where: str, error: type[ValueError] = ConfigEr
         elif ch in "]}":
             depth -= 1
     try:
-        data = json.loads(text, parse_constant=_no_constant)
+        data = json.loads(text, **({} if constants else {"parse_constant": _no_constant}))
     except (json.JSONDecodeError, ValueError) as exc:
-        raise error(f"{where}: JSON syntax error: {shown(str(exc), 120)}") from None
+        raise error(f"{where}: not valid JSON syntax ({shown(str(exc), 120)})") from None
     check_shape(data, where, max_depth=max_depth, max_string=max_string, error=error)
     return data
 
 
 def _no_constant(name: str):
     raise ValueError(f"{name} is not a number JSON allows")
+
+
+def load_profile(spec, where: str = "--profile"):
+    """The load profile `spec` names: a profile of plant/profiles by name, or a user's CSV file read
+    bounded (`read_text`: a regular file, at most 16 MiB, UTF-8) and parsed by plant/profiles, every
+    value checked against its column's range; ConfigError (one line starting with `where`) if not."""
+    from plant.profiles import ProfileError, load_profile as packaged, parse_csv
+    p = Path(str(spec))
+    try:
+        if p.suffix.lower() != ".csv":
+            return packaged(str(spec))
+        return parse_csv(read_text(p, f"{where} {shown(str(spec), 80)}"), p.name, p.stem, p)
+    except ProfileError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def check_profile(profile, option: str = "--profile") -> None:
+    """ConfigError unless `profile` names a load profile that loads (`load_profile`)."""
+    load_profile(profile, option)
 
 
 def key_line(path, section: str | None, key: str) -> int | None:

@@ -64,6 +64,7 @@ def run(args) -> int:
     from plant.profiles import ProfileError
 
     from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.base.files import check_profile
     from rt.base.params import check_params
     from rt.offline.runner import FAST_DT
     try:
@@ -76,8 +77,9 @@ def run(args) -> int:
         check_number(args.soc0, "--soc0", 0.0, 1.0, lo_open=True)
         check_number(fast_dt, "--fast-dt", args.dt, 0.2, unit="s")
         check_number(args.until, "--until", 0.0, lo_open=True, unit="s")
-        check_record_dir(args.record)
+        check_record_dir(args.record, "--record/--out")
         check_params(args.params)
+        check_profile(args.profile)
     except ConfigError as exc:
         print(f"beips sim: {exc}", file=sys.stderr)
         return 2

@@ -22,7 +22,8 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from rt.base.check import ConfigError, check_profile
+from rt.base.check import ConfigError
+from rt.base.files import check_profile
 from rt.config.processes import check_params_on_can
 from rt.fmi.model import platform_dir
 from rt.fmi.plant_model import MODEL_IDENTIFIER, lsbus_manifest, model_description, table_hash, terminals_xml, variables

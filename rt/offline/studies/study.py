@@ -21,7 +21,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rt.base.check import check_choice, check_keys, check_number, suggest
+from plant.profiles import RANGES
+from rt.base.check import check_choice, check_keys, check_number, shown, suggest
 from rt.base.files import load_toml
 
 SCHEMA = 1                 # bump when a point's result would change for the same key
@@ -41,6 +42,8 @@ STUDY_KEYS = ("name", "out", "days_per_year")
 CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min")
 TOP_KEYS = ("study", "base", "axes", "constraints")
 MAX_POINTS = 100000
+HOTEL_KW_MAX = RANGES["hotel_kw"][1]    # a constant hotel load: the profile column's range (plant/profiles)
+BERTH_S_MAX = 86400.0                   # a berth time of at most a day
 
 
 class StudyError(ValueError):
@@ -160,9 +163,9 @@ def _check_axis_value(where: str, axis: str, v, pset):
     if axis == "charge":
         return _choice(where, v, CHARGE)
     if axis == "hotel_kw":
-        return _num(where, v, 0.0)
+        return _num(where, v, 0.0, HOTEL_KW_MAX)
     if axis == "berth_s":
-        return _num(where, v, 0.0, lo_open=True)
+        return _num(where, v, 0.0, BERTH_S_MAX, lo_open=True)
     if axis == "crossings":
         return _num(where, v, 1, 100, integer=True)
     if axis == "soc0":
@@ -174,7 +177,7 @@ def _check_axis_value(where: str, axis: str, v, pset):
     if isinstance(base, bool) or not isinstance(base, (int, float)):
         raise StudyError(f"{where}: parameter {axis} is not a number (only numeric parameters can be axes)")
     try:
-        check_value(where, base, v)
+        check_value(where, base, v, key=axis)
     except ParameterError as exc:
         raise StudyError(str(exc)) from None
     return int(v) if isinstance(base, int) else float(v)
@@ -207,28 +210,7 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     except ParameterError as exc:
         raise StudyError(f"{fn}: [base] params: {exc}") from None
 
-    axes_in = data.get("axes", {})
-    if not axes_in:
-        raise StudyError(f"{fn}: [axes] is missing or empty: name at least one parameter to vary")
-    pkeys = _param_keys(pset)
-    known = list(SPECIAL_AXES) + pkeys
-    axes = {}
-    items = []
-    for axis, spec in axes_in.items():       # unquoted dotted keys (battery.n_parallel = ...) nest in TOML
-        if isinstance(spec, dict) and axis in pset.sections():
-            items += [(f"{axis}.{k}", v) for k, v in spec.items()]
-        else:
-            items.append((axis, spec))
-    for axis, spec in items:
-        where = f"{fn}: [axes] {axis}"
-        if axis not in known:
-            raise StudyError(f"{where}: unknown axis{suggest(axis, known, 0.5)} (parameter axes are dotted keys of "
-                             f"plant/params/klitsa.toml; special axes: {', '.join(SPECIAL_AXES)})")
-        vals = [_check_axis_value(f"{where}[{i}]", axis, v, pset)
-                for i, v in enumerate(expand_values(where, spec))]
-        if len(set(map(repr, vals))) != len(vals):
-            raise StudyError(f"{where}: repeated values {vals}")
-        axes[axis] = vals
+    axes = _axes(fn, data.get("axes", {}), pset)
     if ("berth_s" in axes or "crossings" in axes) and "schedule" not in base:
         base["schedule"] = {}
     if "schedule" in base:
@@ -252,9 +234,33 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     return study
 
 
-def _base(fn: str, root: Path, b: dict) -> dict:
-    where = f"{fn}: [base]"
-    _unknown(where, b, BASE_KEYS)
+def _axes(fn: str, axes_in: dict, pset) -> dict[str, list]:
+    """The [axes] table: axis -> its checked values (StudyError naming the axis and the value)."""
+    if not axes_in:
+        raise StudyError(f"{fn}: [axes] is missing or empty: name at least one parameter to vary")
+    known = list(SPECIAL_AXES) + _param_keys(pset)
+    axes, items = {}, []
+    for axis, spec in axes_in.items():       # unquoted dotted keys (battery.n_parallel = ...) nest in TOML
+        if isinstance(spec, dict) and axis in pset.sections():
+            items += [(f"{axis}.{k}", v) for k, v in spec.items()]
+        else:
+            items.append((axis, spec))
+    for axis, spec in items:
+        where = f"{fn}: [axes] {axis}"
+        if axis not in known:
+            raise StudyError(f"{where}: unknown axis{suggest(axis, known, 0.5)} (parameter axes are dotted keys of "
+                             f"plant/params/klitsa.toml; special axes: {', '.join(SPECIAL_AXES)})")
+        vals = [_check_axis_value(f"{where}[{i}]", axis, v, pset)
+                for i, v in enumerate(expand_values(where, spec))]
+        if len(set(map(repr, vals))) != len(vals):
+            raise StudyError(f"{where}: repeated values {shown(vals, 120)}")
+        axes[axis] = vals
+    return axes
+
+
+def _source(where: str, root: Path, b: dict) -> dict:
+    """The scenario's source: a load profile (by name, or a CSV file read bounded and checked), or a
+    replayed DAQ log with its GPS track."""
     out: dict = {}
     if "log" in b:
         if "profile" in b:
@@ -276,23 +282,33 @@ def _base(fn: str, root: Path, b: dict) -> dict:
             raise StudyError(f"{where}: gps needs log (a replayed DAQ log)")
         prof = str(b.get("profile", "LP1"))
         if prof.endswith(".csv"):
-            p = (root / prof).resolve()
-            if not p.exists():
-                raise StudyError(f"{where} profile: no such file {p}")
-            prof = str(p)
+            prof = str((root / prof).resolve())
+            from rt.base.check import ConfigError
+            from rt.base.files import load_profile
+            try:
+                load_profile(prof, f"{where} profile")          # bounded, every value in its range
+            except ConfigError as exc:
+                raise StudyError(str(exc)) from None
         else:
             from plant.profiles import available
             if prof not in available():
-                raise StudyError(f"{where} profile: no profile '{prof}'{suggest(prof, available(), 0.5)} "
+                raise StudyError(f"{where} profile: no profile {shown(prof)}{suggest(prof, available(), 0.5)} "
                                  f"(available: {', '.join(available())}, or a CSV path)")
         out["profile"] = prof
+    return out
+
+
+def _base(fn: str, root: Path, b: dict) -> dict:
+    where = f"{fn}: [base]"
+    _unknown(where, b, BASE_KEYS)
+    out: dict = _source(where, root, b)
     out["start"] = _num(f"{where} start", b.get("start", 0.0), 0.0)
     if "until" in b:
         out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
     out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
     if "fast" in b:
         if not isinstance(b["fast"], bool):
-            raise StudyError(f"{where} fast: {b['fast']!r} must be true or false")
+            raise StudyError(f"{where} fast: {shown(b['fast'])} must be true or false")
         if b["fast"]:
             out["fast"] = True
     if "fast_dt" in b:
@@ -308,7 +324,7 @@ def _base(fn: str, root: Path, b: dict) -> dict:
     out["charge"] = _choice(f"{where} charge", b.get("charge", "profile"), CHARGE)
     out["soc0"] = _num(f"{where} soc0", b.get("soc0", 1.0), 0.0, 1.0, lo_open=True)
     if "hotel_kw" in b:
-        out["hotel_kw"] = _num(f"{where} hotel_kw", b["hotel_kw"], 0.0)
+        out["hotel_kw"] = _num(f"{where} hotel_kw", b["hotel_kw"], 0.0, HOTEL_KW_MAX)
     out["record_s"] = _num(f"{where} record_s", b.get("record_s", 1.0), out["dt"], 60.0)
     out["crossings_per_day"] = _num(f"{where} crossings_per_day", b.get("crossings_per_day", 18), 1, 100,
                                     integer=True)
@@ -326,7 +342,8 @@ def _base(fn: str, root: Path, b: dict) -> dict:
         if "crossings" in s:
             out["schedule"]["crossings"] = _num(f"{where}.schedule crossings", s["crossings"], 1, 100, integer=True)
         if "berth_s" in s:
-            out["schedule"]["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, lo_open=True)
+            out["schedule"]["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, BERTH_S_MAX,
+                                              lo_open=True)
     return out
 
 
