@@ -167,7 +167,7 @@ class Launcher:
             from rt.nodes.plant.live_params import EVENTS_FILE
             self.sup.start("TELEMETRY", beips_argv("telemetry", "--bus", tel_url, "--save", rrd,
                                                    "--events", str(self.record / EVENTS_FILE),
-                                                   "--rt-priority", str(cfg.rt_priority)),
+                                                   "--rt-priority", str(cfg.rt_priority), "--stats"),
                            essential=False, log_path=str(logs / "telemetry.log"),
                            stop_timeout_s=lambda: 60.0 + optimize_budget_s(rrd), nice=TELEMETRY_NICE)
         for spec in registry.builtin():
@@ -326,11 +326,11 @@ class Launcher:
             shutil.rmtree(self.local, ignore_errors=True)
 
     def _time_use(self) -> dict:
-        """node -> where its time went (rt/timing/meter.py), from the statistics line each controller
-        prints at exit into its log."""
+        """node -> where its time went (rt/timing/meter.py), from the statistics line each controller and
+        the telemetry node (`--stats`) print at exit into their logs."""
         out = {}
         for p in self.sup.procs.values():
-            if p.name in ("PLANT", "TELEMETRY") or not p.log_path:
+            if p.name == "PLANT" or not p.log_path:
                 continue
             try:
                 lines = Path(p.log_path).read_text(errors="replace").splitlines()

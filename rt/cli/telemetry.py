@@ -50,7 +50,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--events", metavar="FILE.jsonl", default=None,
                         help="also log the lines of a plant's side file (can.events.jsonl in a record directory: "
                              "live parameter and helm changes) under /log/events; `beips run` passes its own")
-    parser.add_argument("--stats", action="store_true", help="print the node counters as JSON at exit")
+    parser.add_argument("--stats", action="store_true",
+                        help="print the node counters as JSON at exit (one line; `time_use`: where its time went)")
     from rt.config.options import add_priority_argument
     add_priority_argument(parser, "`beips run` gives it the plant's and the controllers' priority, so that it "
                                   "keeps up with a lockstep run (at normal priority it would only get what they "
@@ -174,7 +175,7 @@ def _finish(args, held: _Held) -> int:
         # the log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
         st = held.node.stop(drain_s=120.0, quiet_s=0.5)
         if args.stats:
-            print(json.dumps(st, indent=2))
+            print(json.dumps(st), flush=True)          # one line (the launcher reads its time_use)
         print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
               f"undecodable, {st['rows']} rows, {st['flushes']} flushes", file=sys.stderr)
     save = held.sinks.save if held.sinks is not None else None

@@ -14,6 +14,17 @@ from __future__ import annotations
 POWER = ("battery", "conv1", "conv2", "drive1", "drive2", "hotel", "charger", "losses")
 
 
+def _time_use_tab(rrb, ts):
+    """Where each node's time goes (rt/telemetry/timing.py): per node the share of its wall time per kind,
+    and every node's CPU seconds per simulated minute."""
+    from rt.contract import registry
+    from rt.telemetry.timing import OWN_NAME
+    nodes = ["PLANT", *(s.node for s in registry.builtin()), OWN_NAME]
+    views = [rrb.TimeSeriesView(name=f"{n}: share of wall time", origin=f"/timing/{n}/share") for n in nodes]
+    views.append(ts("CPU s per simulated minute", *(f"/timing/{n}/cpu_s_per_sim_min" for n in nodes)))
+    return rrb.Grid(*views, grid_columns=4, name="Where the time goes")
+
+
 def default_blueprint(db=None, *, raw_can: bool = True):
     """The blueprint (rerun.blueprint.Blueprint). `db`: cantools database for the raw CAN tab."""
     import rerun.blueprint as rrb
@@ -57,6 +68,7 @@ def default_blueprint(db=None, *, raw_can: bool = True):
                  for m in sorted(db.messages, key=lambda m: m.frame_id)]
         views.append(ts("Node stats", "/stats/frames", "/stats/decoded", "/stats/errors"))
         tabs.append(rrb.Grid(*views, grid_columns=6, name="Raw CAN"))
+    tabs.append(_time_use_tab(rrb, ts))
     root = rrb.Tabs(*tabs, active_tab=0) if len(tabs) > 1 else overview
     return rrb.Blueprint(
         root,

@@ -326,6 +326,13 @@ class TelemetryLogger(can.Listener):
         s.add(self.sim, wall, value)
         self._buffered += 1
 
+    def emit_at(self, path: str, sim: float, wall: float, value: Any) -> None:
+        """Buffer one sample of entity `path` at sim time `sim` (data that does not come as frames: the
+        nodes' timing reports)."""
+        s = self._series[path] if path in self._series else self._s(path)
+        s.add(sim, wall, value)
+        self._buffered += 1
+
     def log_event_at(self, key: str, level: str, text: str, sim: float, wall: float) -> None:
         """A /log/events line at a given sim time (events that do not come as frames, e.g. the plant's side
         file of live changes)."""

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from rt.telemetry.logger import UNDECODABLE, TelemetryLogger
+from rt.telemetry.timing import TimingFeed
 
 LOG = logging.getLogger(__name__)
 
@@ -54,6 +55,8 @@ class TelemetryNode:
             rec.send_blueprint(default_blueprint(self.logger.codec.db))
         # the plant's side file of the CAN log (can.events.jsonl: live parameter and helm changes), tailed
         self.events = EventTail(events_file) if events_file else None
+        # the nodes' timing reports and this node's own (/timing/<node>/..., rt/telemetry/timing.py)
+        self.timing = TimingFeed(self.bus)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -70,6 +73,9 @@ class TelemetryNode:
                                                   "counter_repeated", "counter_skipped", "counter_stale", "counter_resync",
                                                   "frames_lost", "out_of_range", "nan", "timeout")}
         d["errors"] = sum(d["codec"][k] for k in UNDECODABLE)
+        d["timing_reports"] = {"received": self.timing.received, "bad": self.timing.bad}
+        sim = self.logger.sim
+        d["time_use"] = self.timing.meter.report(sim if sim == sim else 0.0)
         return d
 
     def run(self) -> None:
@@ -80,10 +86,13 @@ class TelemetryNode:
         period = self.flush_period
         next_flush = time.monotonic() + period
         stop = self._stop
+        self.timing.meter.restart()               # this thread's time from here on
+        to, step = self.timing.meter.to, self.timing.meter.step
         try:
             while not stop.is_set():
                 timeout = next_flush - time.monotonic()
                 if timeout > 0:
+                    to("receive")
                     try:
                         msg = recv(timeout=min(timeout, 0.1))
                     except Exception as exc:  # noqa: BLE001 - a flaky bus must not kill telemetry
@@ -91,14 +100,18 @@ class TelemetryNode:
                         stop.wait(0.05)
                         msg = None
                     if msg is not None:
+                        to("decode")
                         on_message(msg)
+                        step()
                     # drain without checking the clock for every frame
                     if msg is not None and time.monotonic() < next_flush:
                         continue
                 now = time.monotonic()
                 if now >= next_flush:
+                    to("record")
                     if self.events is not None:
                         self.events.feed(lg)
+                    self.timing.emit(lg)
                     lg.flush()
                     next_flush = max(next_flush + period, now + 0.2 * period)
         except BaseException as exc:  # pragma: no cover - reported by stop()
@@ -139,6 +152,7 @@ class TelemetryNode:
             self.drain(drain_s, quiet_s)
         if self.events is not None:
             self.events.feed(self.logger)
+        self.timing.emit(self.logger)
         self.logger.stop()
         if self._own_bus:
             try:

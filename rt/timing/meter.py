@@ -17,6 +17,7 @@ step in `every`: its figures are those steps' scaled to all steps. The CPU of th
 """
 from __future__ import annotations
 
+import json
 import time
 
 KINDS = ("compute", "encode", "decode", "send", "receive", "wait", "record", "other")
@@ -40,6 +41,12 @@ class Meter:
         self._t0 = self._t = _perf()
         self._c = _cpu()
         self._p0 = time.process_time()
+
+    def restart(self) -> None:
+        """Measure from now on, in the calling thread (a node created in one thread and run in another):
+        the time before is not counted."""
+        self._t = _perf()
+        self._c = _cpu()
 
     def to(self, kind: str) -> str:
         """End the current span (into its kind) and start one of `kind`; returns the kind left."""
@@ -87,6 +94,56 @@ class Meter:
                               "share": round(wall[k] / total, 4),
                               "cpu_s_per_sim_min": round(cpu[k] / minutes, 4) if minutes == minutes else None}
                           for k in KINDS}}
+
+
+def brief(report: dict) -> dict:
+    """The figures of a report (`Meter.report`) that a timing stream carries: sim and wall time, CPU
+    seconds per simulated minute (the process's), and per kind the share of wall time and its CPU seconds
+    per simulated minute."""
+    kinds = report["kinds"]
+    return {"sim_s": report["sim_s"], "wall_s": report["wall_s"], "cpu_s_per_sim_min": report["cpu_s_per_sim_min"],
+            "share": {k: kinds[k]["share"] for k in KINDS},
+            "cpu": {k: kinds[k]["cpu_s_per_sim_min"] for k in KINDS}}
+
+
+class TimingReporter:
+    """Publishes node `node`'s meter about once per `period_s` of wall time where the bus can
+    (`bus.publish_timing`: the zenoh interface, outside the frame stream; the telemetry shows it under
+    /timing/<node>/...). On other buses it does nothing. `tick(sim_s)` once per step: the clock is looked
+    at every `CHECK_EVERY` steps; the first report goes out at the first look, `final(sim_s)` sends one
+    at the end."""
+    __slots__ = ("node", "meter", "period_s", "_pub", "_next", "_n", "sent")
+    CHECK_EVERY = 16
+
+    def __init__(self, bus, node: str, meter: Meter, period_s: float = 1.0):
+        self.node, self.meter, self.period_s = node, meter, float(period_s)
+        self._pub = getattr(bus, "publish_timing", None)
+        self._next = 0.0
+        self._n = 0
+        self.sent = 0
+
+    def tick(self, sim_s: float) -> None:
+        if self._pub is None:
+            return
+        self._n += 1
+        if self._n < self.CHECK_EVERY:
+            return
+        self._n = 0
+        now = _perf()
+        if now < self._next:
+            return
+        self._next = now + self.period_s
+        self.final(sim_s)
+
+    def final(self, sim_s: float) -> None:
+        """Send a report now (the node's last)."""
+        if self._pub is None:
+            return
+        try:
+            if self._pub(self.node, json.dumps(brief(self.meter.report(sim_s))).encode()):
+                self.sent += 1
+        except Exception:  # noqa: BLE001 - a report that cannot go out never stops the node
+            self._pub = None
 
 
 def table(nodes: dict[str, dict]) -> list[str]:

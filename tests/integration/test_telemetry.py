@@ -682,3 +682,57 @@ def test_sigterm_during_compaction_keeps_the_unoptimized_file(tmp_path, monkeypa
     assert sorted(f.name for f in tmp_path.glob("live.rrd*")) == ["live.rrd", "live.rrd.pid"]   # no partial
     assert _gone(started)
     assert signal.getsignal(signal.SIGTERM) is before_handler
+
+
+def test_every_nodes_timing_report_lands_at_its_sim_time_and_a_bad_one_is_counted(tmp_path):
+    """A node's time meter, published on the zenoh interface's timing key, becomes /timing/<node>/... in the
+    recording at the report's sim time; its shares are what the node did (a known 0.3 s wait and 0.1 s of
+    CPU work, timed independently here); a report that is not one is counted and dropped."""
+    import rerun as rr
+
+    from rt.bus.urls import open_bus
+    from rt.telemetry.node import TelemetryNode
+    from rt.telemetry.sinks import new_recording
+    from rt.timing.meter import KINDS, Meter, TimingReporter
+    meter = Meter(every=1)
+    meter.to("wait")
+    time.sleep(0.3)
+    meter.to("compute")
+    t0 = time.thread_time()
+    while time.thread_time() - t0 < 0.1:
+        pass
+    meter.to("other")
+    meter.step()
+    port = _free_port()
+    chan = f"timing_{os.getpid()}"
+    pub = open_bus(f"zenoh:{chan}?listen=tcp/127.0.0.1:{port}")
+    sub = open_bus(f"zenoh:{chan}?connect=tcp/127.0.0.1:{port}&stream=log")
+    path = tmp_path / "timing.rrd"
+    rec = new_recording("beips_test")
+    rec.set_sinks(rr.FileSink(str(path), write_footer=False))
+    node = TelemetryNode(sub, rec, send_blueprint=False).start()
+    try:
+        rep = TimingReporter(pub, "PLANT", meter)
+        deadline = time.monotonic() + 20
+        while rep.sent == 0 and time.monotonic() < deadline:     # until the telemetry's subscriber matches
+            rep.final(12.5)
+            time.sleep(0.05)
+        assert rep.sent >= 1
+        pub.publish_timing("PLANT", b"not a report")
+        deadline = time.monotonic() + 10
+        while node.stats["timing_reports"]["bad"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        stats = node.stop()
+    finally:
+        pub.shutdown()
+        sub.shutdown()
+        rec.flush()
+        rec.disconnect()
+    assert stats["timing_reports"]["received"] >= 1 and stats["timing_reports"]["bad"] == 1
+    data = read_rrd(path)
+    wait, comp = data["/timing/PLANT/share/wait"], data["/timing/PLANT/share/compute"]
+    assert wait["sim"][0] == int(12.5e9)                    # at the report's sim time
+    w, c = wait["v"][0], comp["v"][0]                       # shares of all its wall time so far
+    assert w / (w + c) == pytest.approx(0.75, abs=0.08)      # 0.3 s waited, 0.1 s computed
+    assert sum(data[f"/timing/PLANT/share/{k}"]["v"][0] for k in KINDS) == pytest.approx(1.0, abs=0.01)
+    assert data["/timing/PLANT/cpu/compute"]["v"][0] == pytest.approx(0.1 / (12.5 / 60), rel=0.2)

@@ -58,3 +58,22 @@ def test_recording_matches_the_bus(lockstep_record):
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9, err_msg=ent)
     rc, out = rrd_verify(rec / "telemetry.rrd", home)
     assert rc == 0, out
+
+
+def test_every_node_says_where_its_time_goes(lockstep_record):
+    """summary.json has each node's time table (the plant, the four controllers, the telemetry node), every
+    node's kinds adding up to its wall time; the recording shows the same nodes under /timing/<node>/."""
+    import json
+
+    from rt.timing.meter import KINDS
+    rec, _home = lockstep_record
+    nodes = json.loads((rec / "summary.json").read_text())["timing"]["nodes"]
+    every = {"PLANT", "CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL", "TELEMETRY"}
+    assert set(nodes) == every
+    for name, use in nodes.items():
+        assert abs(sum(use["kinds"][k]["share"] for k in KINDS) - 1.0) < 0.01, name
+    data = read_rrd(rec / "telemetry.rrd")
+    for name in every:
+        shares = [data[f"/timing/{name}/share/{k}"]["v"][-1] for k in KINDS]
+        assert sum(shares) == pytest.approx(1.0, abs=0.01), name
+        assert all(0.0 <= v <= 1.0 for v in shares), name

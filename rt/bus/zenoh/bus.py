@@ -22,7 +22,7 @@ import zenoh
 
 from rt.bus.urls import _CHANNEL_RE, ZENOH_MODES  # one definition of a valid channel name and mode
 from rt.bus.zenoh import session as zsession
-from rt.bus.zenoh.keys import KEY_PREFIX, as_list, channel_keys, lane_key, source_tag
+from rt.bus.zenoh.keys import KEY_PREFIX, as_list, channel_keys, lane_key, source_tag, timing_key
 from rt.bus.zenoh.receive import Decoder, Waker, exact_ids
 from rt.bus.zenoh.wire import decode_frame, encode_frame
 
@@ -136,6 +136,8 @@ class ZenohBus(BusABC):
         """The bus's own state before anything is opened: ids, counters, queues, locks."""
         self._lanes: dict[int, list[bytes]] = {}       # sender side: period -> payloads since last flush
         self._lane_pubs: dict[int, Any] = {}
+        self._timing_pubs: dict[str, Any] = {}     # node -> its timing reports' publisher
+        self._timing_subs: list = []
         self._log_pub = None
         self._log_seq = 0
         self._log_sender = int.from_bytes(os.urandom(8), "little") or 1
@@ -473,6 +475,32 @@ class ZenohBus(BusABC):
             self._put(pub, b"".join(buf))
             return len(buf)
 
+    # ----------------------------------------------------------------- timing reports
+    def publish_timing(self, node: str, payload: bytes) -> bool:
+        """Publish one timing report of node `node` (rt/timing/meter.py: JSON) on the channel's timing key,
+        outside the frame stream; never blocks (dropped under congestion). False while nobody subscribes."""
+        if self._closed:
+            return False
+        pub = self._timing_pubs.get(node)
+        if pub is None:
+            pub = self._timing_pubs[node] = self._shared.session.declare_publisher(
+                timing_key(self.key_prefix, self.channel, node), congestion_control=zenoh.CongestionControl.DROP)
+        if not pub.matching_status.matching:
+            return False
+        pub.put(payload)
+        return True
+
+    def subscribe_timing(self, callback) -> None:
+        """Call `callback(node, payload bytes)` for every timing report on this channel (from Zenoh's
+        thread: the callback must not block). Undeclared at shutdown."""
+        if self._closed:
+            raise CanOperationError("zenoh bus is shut down")
+
+        def on_sample(sample):
+            callback(str(sample.key_expr).rpartition("/")[2], sample.payload.to_bytes())
+        self._timing_subs.append(self._shared.session.declare_subscriber(
+            timing_key(self.key_prefix, self.channel), on_sample))
+
     # ----------------------------------------------------------------- peers, state, shutdown
     def wait_for_peers(self, count: int = 1, timeout: float | None = 10.0) -> bool:
         """Block until at least `count` other buses are open on this channel; True if they are."""
@@ -521,6 +549,8 @@ class ZenohBus(BusABC):
         entities += [("_sub", o) for o in getattr(self, "_subs", ())]
         entities += [("_pub", getattr(self, "_pub", None)), ("_log_pub", getattr(self, "_log_pub", None))]
         entities += [("_lane_pub", o) for o in getattr(self, "_lane_pubs", {}).values()]
+        entities += [("_timing_pub", o) for o in getattr(self, "_timing_pubs", {}).values()]
+        entities += [("_timing_sub", o) for o in getattr(self, "_timing_subs", ())]
         entities += [("_matching", getattr(self, "_matching", None))]
         for ent, obj in entities:
             if obj is not None:

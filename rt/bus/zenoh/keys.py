@@ -5,6 +5,7 @@ lane). Pure: strings only.
     <prefix>/<channel>/log                the batched log stream (`ZenohBus.publish_log`)
     <prefix>/<channel>/lane/<period ms>   a sender's lane (`ZenohBus.flush_lane`)
     <prefix>/<channel>/members/<sender>   liveliness token of each open bus (sender id, 16 hex digits)
+    <prefix>/<channel>/timing/<node>      where a node's time goes (`ZenohBus.publish_timing`; no frames)
 
 What the options mean for users: docs/zenoh.md.
 """
@@ -37,6 +38,13 @@ def source_tag(key: str) -> str | None:
 
 def lane_key(prefix: str, channel: str, period_ms: int) -> str:
     return f"{prefix}/{channel}/lane/{int(period_ms)}"
+
+
+def timing_key(prefix: str, channel: str, node: str = "*") -> str:
+    """The key of node `node`'s timing reports ('*': every node's, to subscribe)."""
+    if node != "*" and not _TAG_RE.match(node):
+        raise ValueError(f"bad node name {node!r} for a timing key: use letters, digits, '_', '-', '.'")
+    return f"{prefix}/{channel}/timing/{node}"
 
 
 @dataclass(frozen=True, slots=True)

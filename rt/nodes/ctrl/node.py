@@ -52,7 +52,7 @@ from rt.contract.adapters import Adapter
 from rt.nodes.ctrl.stats import NodeStats
 from rt.nodes.identity import SenderCheck
 from rt.timing import join, lockstep
-from rt.timing.meter import Meter
+from rt.timing.meter import Meter, TimingReporter
 
 _TIME_EPS = 1e-7          # s: "more than 3 cycles" must not flip on float rounding
 _REJECT_EVENTS = frozenset({"nan", "out_of_range", "counter_repeated", "counter_skipped", "counter_stale",
@@ -105,6 +105,7 @@ class ControllerNode:
         self._rxq: collections.deque = collections.deque()  # real-time: frames from the receive thread
         self.stats = NodeStats()
         self.meter = Meter()                  # where the time goes (rt/timing/meter.py)
+        self.timing_out = TimingReporter(bus, self.node, self.meter)      # ... streamed to the telemetry
         self.sim_t = 0.0                      # lockstep: the sim time of the last SimClock
         if self.plausibility is not None:
             self.stats.implausible = self.plausibility.counts   # the monitor's dict: message -> rule -> n
@@ -225,6 +226,7 @@ class ControllerNode:
         self.last_commands = cmds
         to("other")
         self.meter.step()
+        self.timing_out.tick(self.sim_t)
         return frames
 
     # ------------------------------------------------------------------ lockstep
@@ -334,6 +336,7 @@ class ControllerNode:
         join.HELLO_PERIOD_S until the plant lists it as joined or its first SimClock arrives. Returns
         "idle", "stop" or "refused" (the plant refused the node or speaks another protocol/DBC: `refused`)."""
         bus = self.bus
+        self.meter.restart()                  # this thread's time from here on
         to = self.meter.to
         start_timeout = idle_timeout if start_timeout is None else start_timeout
         last = time.monotonic()
@@ -352,6 +355,7 @@ class ControllerNode:
             if msg is None:
                 limit = idle_timeout if self.last_clock is not None else start_timeout
                 if now - last > limit:
+                    self.timing_out.final(self.sim_t)
                     return "idle"
                 continue
             if msg.arbitration_id == self._clock_id:
@@ -360,6 +364,7 @@ class ControllerNode:
             if out:
                 to("send")
                 self._send(out)
+        self.timing_out.final(self.sim_t)
         return "refused" if self.refused else "stop"
 
     # ------------------------------------------------------------------ real time

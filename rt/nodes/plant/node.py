@@ -54,7 +54,7 @@ from rt.nodes.plant.lockstep import AckWait, Join, Lanes, Stopped
 from rt.nodes.plant.fanout import FrameFanout, LogStream, Tap
 from rt.nodes.plant.status import STATUS
 from rt.timing import lockstep
-from rt.timing.meter import Meter
+from rt.timing.meter import Meter, TimingReporter
 from rt.timing.realtime import realtime_context
 
 log = logging.getLogger("plant")    # diagnostics; the CLI prints results (rt/cli/__init__.py)
@@ -126,6 +126,7 @@ class PlantNode:
         self.acc = PhaseAccumulator()
         self.exec_time = plant_report.StepTiming()
         self.meter = Meter()                    # where the time goes (rt/timing/meter.py)
+        self.timing_out = TimingReporter(self.bus, "PLANT", self.meter)     # ... streamed to the telemetry
         self._n_active = None                   # converters active at the previous step (switch count)
         self._charge_mode_last = None
 
@@ -398,6 +399,7 @@ class PlantNode:
         self.physics_step()
         to("other")
         self.meter.step()
+        self.timing_out.tick(self.t)
 
     def realtime_step(self, k: int, t_sim: float) -> None:
         t0 = time.perf_counter()
@@ -409,6 +411,7 @@ class PlantNode:
             self.live.event(self.t, {"kind": "clock"})   # real time: the side file pairs sim and wall time
         self.send_due(self.k)
         self.meter.step()
+        self.timing_out.tick(self.t)
         if self.logstream is not None:
             self.logstream.publish()
         self.exec_time.record((time.perf_counter() - t0) * 1e6)
@@ -455,6 +458,7 @@ class PlantNode:
                     self.loop.run(until=until_fn)
                 self.exec_time.overruns = self.loop.stats().overruns
             bar.to(self.t)
+        self.timing_out.final(self.t)
 
     def _wait_log_reader(self) -> None:
         wait = getattr(self.bus, "wait_log_subscriber", None)
