@@ -86,3 +86,58 @@ def test_beside_real_time_hogs_the_bench_completes_or_names_who_it_waits_for(tmp
         s = json.loads((tmp_path / "rec" / "summary.json").read_text())
         assert s["exit"] == "completed" and s["timing"]["steps"] == 200
     assert wall < 900.0
+
+
+def _pids(record: Path, proc: subprocess.Popen, timeout: float = 300.0) -> dict:
+    """The run's pids.json (written once every process started), waiting for it."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            pids = json.loads((record / "pids.json").read_text())
+            if "CONV_CTRL" in pids:
+                return pids
+        except (OSError, ValueError):
+            pass
+        assert proc.poll() is None, "the run ended before its processes were listed"
+        time.sleep(0.1)
+    raise AssertionError("no pids.json")
+
+
+@pytest.mark.parametrize("path", ["fast path", "zenoh"])
+def test_a_controller_stopped_and_continued_leaves_the_log_of_the_undisturbed_run(tmp_path, path):
+    """SIGSTOP the converter controller for 10 s in the middle of a lockstep run, then SIGCONT: the plant waits
+    for its acknowledge (resending what it missed), and the CAN log is byte-identical to an undisturbed run's."""
+    import signal
+    extra = ("--no-fast-path",) if path == "zenoh" else ()
+    ref = _run(tmp_path / "ref", *extra, until=20.0)
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    rec = tmp_path / "stopped"
+    env = {**os.environ, "CI": "true"}
+    proc = subprocess.Popen([sys.executable, "-m", "rt.cli", "run", "--profile", "LP1", "--until", "20",
+                             "--no-telemetry", "--no-progress", "--log-epoch", "0", "--record", str(rec), *extra],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        conv = _pids(rec, proc)["CONV_CTRL"]
+        log = rec / "can.log"
+        deadline = time.monotonic() + 300
+        while (log.stat().st_size if log.exists() else 0) < 50_000:     # mid-run: a few sim seconds logged
+            assert proc.poll() is None and time.monotonic() < deadline, "the run did not get going"
+            time.sleep(0.05)
+        os.kill(conv, signal.SIGSTOP)
+        time.sleep(1.0)
+        size_stopped = log.stat().st_size
+        time.sleep(9.0)
+        waited = log.stat().st_size == size_stopped           # the plant waited for the stopped controller
+        still_running = proc.poll() is None
+        os.kill(conv, signal.SIGCONT)
+        out, err = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert still_running and waited, "the plant did not wait for the stopped controller"
+    assert proc.returncode == 0, err[-2000:]
+    assert (rec / "can.log").read_bytes() == (tmp_path / "ref" / "can.log").read_bytes()
+    s = json.loads((rec / "summary.json").read_text())
+    assert s["exit"] == "completed"
+    assert s["faults"]["command_timeouts"] == 0
