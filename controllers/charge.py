@@ -11,10 +11,16 @@ feedback variable depending on the charge mode"), and sequences the charger cont
     request withdrawn: CC/CV -> OPENING -> IDLE; DONE/FAULT -> IDLE.  DONE latches until the request
     is withdrawn (a rapid charge does not restart when the voltage relaxes below the limit).
 
-* CC: current PI on the measured charge current ``-i_batt`` tracking ``i_set`` (default 5C = 5000 A,
-  Table 29).  The charger already feeds the load current forward (plant/charger.py), so the integrator
-  only trims lag and mismatch.
-* CV: voltage PI holding ``v_batt`` at ``v_limit`` (630 V, Table 29).
+* CC: current PI on the measured charge current ``-i_batt`` tracking ``i_set``.  The CC level follows
+  the pack: ``i_set = min(c_rate_cc, c_rate_max_charge) x pack capacity`` (pack capacity =
+  ``module_capacity_Ah x n_parallel``; thesis Table 29: 5C, which is 5000 A for the 1000 Ah pack of
+  Table 19; the cap is the pack's charge rating, battery.c_rate_max_charge, ch. 5.2.4: 7C), so a pack of
+  fewer strings is charged at the same C-rate, not at the 20-string pack's current.  The charger already
+  feeds the load current forward (plant/charger.py), so the integrator only trims lag and mismatch.
+* CV: voltage PI holding ``v_batt`` at ``v_limit``, which follows the pack too: ``v_limit =
+  min(ctrl_charge.v_limit, n_series x module_v_max)`` (Table 29: 630 V at cut-off = Table 19 pack
+  maximum = 3 x the 210 V module maximum of Table 18; ``ctrl_charge.v_limit`` is the charger side's
+  630 V, the most it is asked for).  ``pack_setpoints(battery, ctrl_charge)`` computes both.
 * PI reset on mode change (thesis: "external PI reset logic ... to eliminate integrator wind-up"):
   entering CC the current integrator starts at 0; entering CV the voltage integrator is set to
   ``u_prev - kp_v * e_v`` so the reference is continuous (bumpless transfer).
@@ -29,7 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["ChargeController", "ChargeIn", "ChargeOut",
+__all__ = ["ChargeController", "ChargeIn", "ChargeOut", "pack_setpoints",
            "MODE_OFF", "MODE_CC", "MODE_CV", "MODE_COMPLETE", "MODE_FAULT", "MODE_NAMES",
            "CHARGE_NONE", "CHARGE_RAPID", "CHARGE_FULL",
            "ST_IDLE", "ST_CLOSING", "ST_CC", "ST_CV", "ST_OPENING", "ST_DONE", "ST_FAULT",
@@ -63,7 +69,7 @@ class ChargeIn:
     i_batt: float = 0.0              # A, battery current, + = discharge (charge current = -i_batt)
     contactor_closed: bool = False   # charger contactor feedback
     i_avail: float = math.inf        # A, charger-reported available charge current (anti-windup)
-    i_set: float | None = None       # A, CC setpoint override (None = parameter i_set, 5C)
+    i_set: float | None = None       # A, CC setpoint override (None = the pack's CC level, pack_setpoints)
 
 
 @dataclass(slots=True)
@@ -79,13 +85,24 @@ class ChargeOut:
     fault: bool
 
 
-class ChargeController:
-    """``ChargeController(p.ctrl_charge)``; ``step(dt, ChargeIn) -> ChargeOut``."""
+def pack_setpoints(p_battery, p_ctrl_charge) -> tuple[float, float]:
+    """(CC level i_set [A], CV limit v_limit [V]) of the pack `p_battery` (module docstring):
+    i_set = min(c_rate_cc, c_rate_max_charge) x module_capacity_Ah x n_parallel,
+    v_limit = min(ctrl_charge.v_limit, n_series x module_v_max)."""
+    b, c = p_battery, p_ctrl_charge
+    cap_ah = float(b.module_capacity_Ah) * int(b.n_parallel)
+    i_set = min(float(c.c_rate_cc), float(b.c_rate_max_charge)) * cap_ah
+    v_limit = min(float(c.v_limit), float(b.module_v_max) * int(b.n_series))
+    return i_set, v_limit
 
-    def __init__(self, p_ctrl_charge):
+
+class ChargeController:
+    """``ChargeController(p.ctrl_charge, p.battery)``; ``step(dt, ChargeIn) -> ChargeOut``. The CC level
+    and the CV limit follow the pack `p_battery` (``pack_setpoints``)."""
+
+    def __init__(self, p_ctrl_charge, p_battery):
         p = p_ctrl_charge
-        self.i_set = float(p.i_set)
-        self.v_limit = float(p.v_limit)
+        self.i_set, self.v_limit = pack_setpoints(p_battery, p)
         self.i_cutoff = float(p.i_cutoff)
         self.t_complete_hold = float(p.t_complete_hold)
         self.kp_i, self.ki_i = float(p.kp_i), float(p.ki_i)

@@ -29,7 +29,7 @@ def _load_sharing(params):
 
 def _charge(params):
     from controllers.charge import ChargeController
-    return ChargeController(params.ctrl_charge)
+    return ChargeController(params.ctrl_charge, params.battery)
 
 
 def _drive(params):

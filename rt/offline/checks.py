@@ -110,7 +110,7 @@ def battery(p) -> Section:
     # the same with the shore charger's 2.76 MW rating and the CC/CV controller (rapid, then full at 1C)
     def charge(mode, i_set, dt):
         bt = Battery(b, soc0=soc_1c)
-        ch, ctl = ShoreCharger(p.charger), ChargeController(p.ctrl_charge)
+        ch, ctl = ShoreCharger(p.charger), ChargeController(p.ctrl_charge, p.battery)
         bo = bt.step(0.0, BatteryIn(0.0, True))
         co = ch.step(dt, ChargerIn(True, False, 0.0, 630.0, 0.0, bo.v_term))
         i_cc, t, v_max = [], 0.0, 0.0

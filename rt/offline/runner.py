@@ -63,6 +63,35 @@ def controller_periods() -> dict[str, float]:
             "drive": database.cycle_time_s(db.get_message_by_name("Drv1_Cmd"))}
 
 
+class RunTally:
+    """Integrals of every plant step a study needs besides the summary's accounting (rt.summary): battery
+    discharge energy per crossing, time with the charger delivering current, converter |power| - exact
+    for any step policy (fast or not) and any record interval."""
+    __slots__ = ("discharge_J", "charging_s", "conv_abs_J", "time_s")
+
+    def __init__(self):
+        self.discharge_J: dict = {}      # crossing -> battery terminal energy while discharging [J]
+        self.charging_s = 0.0            # time with charger output current > 0 [s]
+        self.conv_abs_J = 0.0            # integral of |converter bus-side power| [J]
+        self.time_s = 0.0
+
+    def add(self, dt: float, o, crossing) -> None:
+        p = o.battery.p_terminal
+        if p > 0.0:
+            d = self.discharge_J
+            d[crossing] = d.get(crossing, 0.0) + p * dt
+        if o.charger.i_out > 0.0:
+            self.charging_s += dt
+        pc = o.grid.p_conv
+        self.conv_abs_J += (pc if pc > 0.0 else -pc) * dt
+        self.time_s += dt
+
+    def as_dict(self) -> dict:
+        return {"battery_discharge_kwh": {str(int(c)): round(v / 3.6e6, 6) for c, v in sorted(self.discharge_J.items())},
+                "charging_s": round(self.charging_s, 3), "converter_abs_energy_kwh": round(self.conv_abs_J / 3.6e6, 6),
+                "time_s": round(self.time_s, 3)}
+
+
 @dataclass
 class SimResult:
     summary: dict
@@ -92,7 +121,7 @@ class OfflineSim:
         self.damping = damping
         self.plant = KlitsaPlant(p, dynamics=dynamics, damping=damping, soc0=soc0)
         self.conv_ctrl = LoadSharingController(p.ctrl_converter, n_converters=self.plant.grid.n)
-        self.chg_ctrl = ChargeController(p.ctrl_charge)
+        self.chg_ctrl = ChargeController(p.ctrl_charge, p.battery)
         self.drv_ctrl = (DriveController(p.ctrl_drive), DriveController(p.ctrl_drive))
         per = controller_periods()
         self._every = {k: max(1, int(round(v / self.dt))) for k, v in per.items()}
@@ -105,6 +134,7 @@ class OfflineSim:
         self._w_chg = wiring.charger()
         self._dci = tuple(w.make_input(**w.fixed) for w in self._w_drv)     # refilled every step
         self.acc = PhaseAccumulator()
+        self.tally = RunTally()
         self._series = {c: [] for c in SERIES_COLUMNS}
         self._last_mode = None
         self._last_state = None
@@ -211,15 +241,15 @@ class OfflineSim:
         """Record how a charge left CC/CV: thesis ch. 5.2.4 end criteria or the end of the berth."""
         last = "CV" if self._last_state == ST_CV else "CC"
         if co.fault:
-            why = "fault"
+            kind, why = "fault", "fault"
         elif co.charge_complete:
-            why = f"complete: |I| < {self.chg_ctrl.i_cutoff:g} A in CV (full charge, ch. 5.2.4)"
+            kind, why = "complete", f"complete: |I| < {self.chg_ctrl.i_cutoff:g} A in CV (full charge, ch. 5.2.4)"
         elif req > 0:
-            why = f"cut-off at {self.chg_ctrl.v_limit:g} V (rapid charge, ch. 5.2.4)"
+            kind, why = "cut_off", f"cut-off at {self.chg_ctrl.v_limit:g} V (rapid charge, ch. 5.2.4)"
         else:
-            why = "request withdrawn (shore connection ends with the berth)"
+            kind, why = "withdrawn", "request withdrawn (shore connection ends with the berth)"
         b = out.battery
-        self.charge_ends.append({"t_s": round(out.t, 2), "from": last, "end": why,
+        self.charge_ends.append({"t_s": round(out.t, 2), "from": last, "end": why, "kind": kind,
                                  "charge_current_A": round(-b.current, 1), "soc": round(b.soc, 5)})
 
     # -- one step ----------------------------------------------------------------------------------
@@ -236,6 +266,7 @@ class OfflineSim:
         ocv0 = out.battery.energy_ocv_J
         o = plant.step(dt, self.inp)
         accumulate(self.acc, s.phase, dt, o, ocv0, s.crossing)
+        self.tally.add(dt, o, s.crossing)
         if (-k) % self.record_every < m:              # a record tick lies in [k, k + m)
             self._record(s, o)
         self.k = k + m
@@ -294,6 +325,7 @@ class OfflineSim:
                                                  "fast_dt_s": self.fast_dt if self.fast else None,
                                                  "plant_steps": self.steps},
                                  "charge_ends": self.charge_ends,
+                                 "tally": self.tally.as_dict(),
                                  "protection": {"trips": dict(pr.trips), "causes": list(pr.causes[-10:]),
                                                 "battery_soc_clamps": o.battery.soc_clamps}})
 

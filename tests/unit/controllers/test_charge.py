@@ -31,7 +31,7 @@ def run_charge(charge_mode, i_set=None, dt=0.1, i_load=0.0, t_max=6000.0, shore_
                ctrl=None):
     b, bo = discharged_battery()
     ch = ShoreCharger(P.charger)
-    ctl = ctrl or ChargeController(P.ctrl_charge)
+    ctl = ctrl or ChargeController(P.ctrl_charge, P.battery)
     co = ch.step(dt, ChargerIn(True, False, 0.0, V_LIM, i_load, bo.v_term))
     rows, t = [], 0.0
     start = (bo.soc, bo.energy_out_J, bo.energy_ocv_J, bo.energy_loss_J)
@@ -204,7 +204,7 @@ def test_shore_loss_faults_and_opens():
     k = first(r["t"] > 20.0)
     assert np.all(r["i_out"][k + 1:] == 0.0)
     # withdrawing the request clears the fault
-    ctl = ChargeController(P.ctrl_charge)
+    ctl = ChargeController(P.ctrl_charge, P.battery)
     ctl.state = cc.ST_FAULT
     out = ctl.step(0.1, ChargeIn(True, False, CHARGE_FULL, 600.0, 0.0, False))
     assert out.state == cc.ST_IDLE and not out.fault
@@ -224,7 +224,7 @@ def test_anti_windup_when_charger_power_limited(rapid):
 def test_controller_without_avail_info_does_not_wind_up():
     """With no i_avail from the charger the current integrator still cannot exceed the clamp, so the
     reference at CC -> CV cannot spike above i_set."""
-    r = run_charge(CHARGE_FULL, dt=0.2, t_max=700.0, ctrl=_NoAvailCtrl(P.ctrl_charge))[0]
+    r = run_charge(CHARGE_FULL, dt=0.2, t_max=700.0, ctrl=_NoAvailCtrl(P.ctrl_charge, P.battery))[0]
     assert np.all(r["i_ref"] <= I_5C + 1e-9)
     k_cv = first(r["state"] == cc.ST_CV)
     assert k_cv > 0 and np.all(r["i_ref"][k_cv:] <= r["i_ref"][k_cv - 1] + 1.0)
@@ -238,7 +238,7 @@ class _NoAvailCtrl(ChargeController):
 
 def test_request_withdrawn_mid_charge_ramps_down_then_opens():
     b = Battery(P.battery, soc0=0.5)
-    ch, ctl = ShoreCharger(P.charger), ChargeController(P.ctrl_charge)
+    ch, ctl = ShoreCharger(P.charger), ChargeController(P.ctrl_charge, P.battery)
     bo = b.step(0.1, BatteryIn(0.0, True))
     co = ch.step(0.1, ChargerIn(True, False, 0.0, V_LIM, 0.0, bo.v_term))
     states, reqs, closed_at_open, i_ch = [], [], [], []
@@ -258,3 +258,33 @@ def test_request_withdrawn_mid_charge_ramps_down_then_opens():
     # contactors were opened only after the current had been ramped below i_open (no breaking at 1000 A)
     assert max(i_ch[:200]) == pytest.approx(1000.0, abs=2.0)    # it was charging at the 1C setpoint
     assert len(closed_at_open) == 1 and closed_at_open[0] < P.ctrl_charge.i_open
+
+
+def test_cc_level_and_cv_limit_follow_the_pack():
+    """The Klitsa pack (20 strings of 50 Ah modules, 3 in series) is charged at 5C = 5000 A to 630 V
+    (thesis Table 29, Table 19); a pack of 8 strings at the same 5C of its own 400 Ah, never above the
+    pack's 7C charge rating (ch. 5.2.4); a 2-series pack is cut off at its own 2 x 210 V (Table 18)."""
+    from controllers.charge import pack_setpoints
+    assert pack_setpoints(P.battery, P.ctrl_charge) == (I_5C, V_LIM)
+    ctl = ChargeController(P.ctrl_charge, P.battery)
+    assert (ctl.i_set, ctl.v_limit) == (I_5C, V_LIM)
+    p8 = P.replace(**{"battery.n_parallel": 8})
+    assert pack_setpoints(p8.battery, p8.ctrl_charge) == (5.0 * 8 * 50.0, V_LIM)
+    p10c = P.replace(**{"ctrl_charge.c_rate_cc": 10.0})
+    assert pack_setpoints(p10c.battery, p10c.ctrl_charge)[0] == 7.0 * 1000.0
+    p2s = P.replace(**{"battery.n_series": 2})
+    assert pack_setpoints(p2s.battery, p2s.ctrl_charge)[1] == 2 * 210.0
+    # the controller's CC reference stays at the small pack's level on a charger that could give more
+    b = Battery(p8.battery, soc0=0.3)
+    ch, ctl = ShoreCharger(p8.charger), ChargeController(p8.ctrl_charge, p8.battery)
+    bo = b.step(0.0, BatteryIn(0.0, True))
+    co = ch.step(0.1, ChargerIn(True, False, 0.0, V_LIM, 0.0, bo.v_term))
+    i_seen = []
+    for _ in range(600):
+        o = ctl.step(0.1, ChargeIn(True, True, CHARGE_RAPID, bo.v_term, bo.current, co.contactor_closed,
+                                   co.i_avail))
+        co = ch.step(0.1, ChargerIn(True, o.contactor_req, o.i_ref, o.v_limit, 0.0, bo.v_term,
+                                    bo.v_oc - bo.v1 - bo.v2, bo.r0))
+        bo = b.step(0.1, BatteryIn(-co.i_out, True))
+        i_seen.append(-bo.current)
+    assert max(i_seen) <= 2000.0 * 1.01 and max(i_seen[-100:]) > 2000.0 * 0.98

@@ -59,7 +59,7 @@ class Loop:
         self.plant = KlitsaPlant(P, dynamics="prescribed", soc0=soc0)
         self.plant.reset_ship(motor_speed_rpm=(650.0, 650.0))
         self.ls = LoadSharingController(P.ctrl_converter)
-        self.cc = ChargeController(P.ctrl_charge)
+        self.cc = ChargeController(P.ctrl_charge, P.battery)
         self.dc = (DriveController(P.ctrl_drive), DriveController(P.ctrl_drive))
         self.inp = PlantIn()
         self.k = 0
@@ -223,7 +223,7 @@ def test_full_cccv_through_klitsa_plant():
     lp = Loop(soc0=0.8, dt=0.05, charge_mode=CHARGE_FULL)
     sc = dict(rpm=0.0, u=0.0, hotel=11.6e3, berth=True, shore=True, charge=True, drives=False)
     v_lim = P.ctrl_charge.v_limit
-    i_set = P.ctrl_charge.i_set
+    i_set = ChargeController(P.ctrl_charge, P.battery).i_set
     hist = []
     t_cv = None
     mode_prev = None
