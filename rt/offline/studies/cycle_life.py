@@ -14,9 +14,19 @@ from pathlib import Path
 CURVE_FILE = Path(__file__).resolve().parent / "lto_cycle_life.toml"
 
 
-@lru_cache(maxsize=4)
 def load_curve(path: str | Path = CURVE_FILE) -> tuple[tuple[float, float, str], ...]:
     """(dod, cycles, source) points of the curve, sorted by DoD; every point must name its source."""
+    path = Path(path).resolve()
+    try:
+        st = path.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = None                     # load_toml names the missing file
+    return _load_curve(str(path), stamp)
+
+
+@lru_cache(maxsize=8)
+def _load_curve(path: str, _stamp) -> tuple[tuple[float, float, str], ...]:
     path = Path(path)
     from rt.base.files import load_toml
     data = load_toml(path, path.name, ValueError)
@@ -60,10 +70,11 @@ def damage(cycles, curve=None) -> float:
     return sum(cnt / cycles_to_failure(rng, curve) for rng, cnt in cycles)
 
 
-def life_summary(soc, runs_per_day: float, days_per_year: float) -> dict:
-    """Rainflow + Miner life estimate of one run's SOC trace, the run repeated runs_per_day times a day."""
+def life_summary(soc, runs_per_day: float, days_per_year: float, curve_file: str | Path | None = None) -> dict:
+    """Rainflow + Miner life estimate of one run's SOC trace, the run repeated runs_per_day times a day,
+    against the curve of `curve_file` (default CURVE_FILE)."""
     cyc = rainflow_cycles(soc)
-    d = damage(cyc)
+    d = damage(cyc, load_curve(curve_file or CURVE_FILE))
     full = sum(c for r, c in cyc if r > 0)
     life_runs = math.inf if d <= 0 else 1.0 / d
     life_days = life_runs / runs_per_day

@@ -4,21 +4,22 @@
 dict (JSON-able): {"status": "ok", "metrics": {...}} or {"status": "error", "error": "..."} - a failing
 point never raises.
 
-Metrics (from the run summary and the series recorded every `record_s`):
+Energies are integrals over every plant step of the run (the runner's accounting and its RunTally), so
+they are the same for any `record_s` and for the fast step policy; `record_s` sets only the sampling of
+the SOC trace (rainflow) and of the peaks. Metrics:
   min_soc, dod_max (deepest rainflow cycle), soc_end; e_prop_kwh (propulsive motor energy, thesis
-  Table 34 definition, summary energy_kwh), e_crossing_prop_kwh / _max_kwh (the same per crossing: the
-  runner's summary "crossings" when it has them, else the run's total / crossings), e_batt_out_kwh
-  (battery discharge energy), e_crossing_kwh / e_crossing_max_kwh (battery discharge per crossing, mean /
-  largest), e_day_kwh (battery discharge per operating day), shore_kwh (charger output
-  energy, summary charge_energy_kwh), shore_connected_s; peak battery discharge / charge power, peak
-  charger power, peak converter power, converter utilisation (mean |P_conv| / installed, peak /
-  installed); C-rates (|I| / pack Ah, thesis Table 18/19); cycle life (cycle_life.py).
-Constraints (ok_* columns, feasible = all): SOC window [soc_min, soc_max]; charger power <= charger.p_max
-and current <= charger.i_max (Table 29); discharge / charge C-rate <= battery.c_rate_max_discharge /
-c_rate_max_charge; converter power <= n_converters x converter.p_rated (Table 24) and no bus load left
-unserved (e_unserved_kwh <= 1 Wh: the DC bus at its floor because the converters were at their limits);
-no protection trip; optional
-life_years >= life_years_min. Peaks are of the recorded samples (record_s), not of every step.
+  Table 34 definition, summary energy_kwh), e_crossing_prop_kwh / _max_kwh (the same per crossing),
+  e_batt_out_kwh (battery discharge energy), e_crossing_kwh / e_crossing_max_kwh (battery discharge per
+  crossing, mean / largest), e_day_kwh (battery discharge per operating day), shore_kwh (charger output
+  energy, summary charge_energy_kwh), shore_connected_s (time the charger delivered current);
+  soc_deficit / e_deficit_kwh (what the run left the pack short of its start: (soc_start - soc_end) x
+  the pack's nominal energy) and shore_day_total_kwh (shore energy per day with the deficit made good -
+  the cost of a day that does not end recharged); peak battery discharge / charge power, peak charger
+  power, peak converter power, converter utilisation (mean |P_conv| / installed, peak / installed);
+  C-rates (|I| / pack Ah, thesis Table 18/19); charger_kw, converter_kw (installed ratings, costs of the
+  Pareto front); cycle life (cycle_life.py).
+Constraints: CHECKS below, one sentence each (the report prints them); `feasible` = all that apply.
+A run of N crossings counts as crossings_per_day / N runs of the operating day (`runs_per_day`).
 """
 from __future__ import annotations
 
@@ -27,6 +28,28 @@ import traceback
 
 TOL = 1e-3      # relative tolerance of the rating checks (recorded samples of a regulated quantity)
 UNSERVED_KWH = 1e-3   # bus load the converters could not carry (plant/dcbus.py p_unserved) a feasible design leaves
+RECHARGED = ("cut_off", "complete")   # how a berth charge that restored the pack ends (runner charge_ends kind)
+
+# The constraint checks: column -> the sentence the report prints for it ({...}: the study's constraints).
+CHECKS = {
+    "ok_soc_window": "SOC within [{soc_min:g}, {soc_max:g}] all day",
+    "ok_charger_power": "charger power within charger.p_max (thesis Table 29: 2.76 MW)",
+    "ok_charger_current": "charger current within charger.i_max (thesis Table 29: 5000 A)",
+    "ok_c_rate_discharge": "discharge C-rate within battery.c_rate_max_discharge (thesis Table 19: 3C)",
+    "ok_c_rate_charge": "charge C-rate within battery.c_rate_max_charge (thesis ch. 5.2.4: 7C)",
+    "ok_converter": "converter power within converter.n_converters x converter.p_rated (thesis Table 24: "
+                    "2 x 300 kW) and no bus load unserved (at most 1 Wh)",
+    "ok_no_trip": "no protection trip",
+    "ok_recharged": "the day ends recharged: the last berth charge reached its end criterion (the rapid "
+                    "charge's cut-off voltage or the full charge's cut-off current, thesis ch. 5.2.4) "
+                    "before the berth ended; checked only when the run covers the whole scenario",
+    "ok_life": "cycle life at least {life_years_min:g} years",
+}
+
+
+def check_sentences(constraints: dict, columns) -> list[str]:
+    """The sentences of the checks among `columns` (those a table has), in CHECKS order."""
+    return [CHECKS[c].format(**constraints) for c in CHECKS if c in columns]
 
 
 def scenario(base: dict, point: dict, params=None):
@@ -38,18 +61,20 @@ def scenario(base: dict, point: dict, params=None):
         prof = load_replay_profile(base["log"], gps_path=base.get("gps"), params=params)
     else:
         prof = load_profile(base["profile"])
-    runs_per_day = 1.0 if max(prof.columns["crossing"]) > 1 else float(base["crossings_per_day"])
+    per_day = float(base["crossings_per_day"])
     if "schedule" in base:
         sch = base["schedule"]
         n = int(point.get("crossings", sch.get("crossings", base["crossings_per_day"])))
         prof = build_day(prof, n, point.get("berth_s", sch.get("berth_s")))
-        runs_per_day = 1.0
+        if "crossings" in point:          # a crossings axis: the point's schedule is its operating day
+            per_day = float(n)
     hotel = point.get("hotel_kw", base.get("hotel_kw"))
     if hotel is not None:
         prof = with_hotel(prof, hotel)
     if base.get("start", 0.0) > 0:
         prof = window(prof, base["start"])
-    return prof, runs_per_day
+    n_run = max(1, len(set(int(c) for c in prof.columns["crossing"])))
+    return prof, per_day / n_run
 
 
 def params_of(base: dict, point: dict):
@@ -85,82 +110,124 @@ def _run(base: dict, point: dict, constraints: dict, days_per_year: float) -> di
                      **({"fast": True, **({"fast_dt": base["fast_dt"]} if "fast_dt" in base else {})}
                         if base.get("fast") else {}))
     until = base.get("until")
-    res = sim.run(min(until, prof.duration) if until else None, progress=False)
+    t_end = min(until, prof.duration) if until else prof.duration
+    res = sim.run(t_end, progress=False)
     res.summary["bus_unserved_kwh"] = sim.plant.energy.bus_unserved / 3.6e6   # load the converters could not carry
-    return reduce(res.summary, res.series, p, prof, base["record_s"], runs_per_day, days_per_year, constraints)
+    res.summary["whole_scenario"] = t_end >= prof.duration - 1e-6
+    curve = base.get("cycle_life")
+    return reduce(res.summary, res.series, p, runs_per_day, days_per_year, constraints, curve=curve)
 
 
-def reduce(summary: dict, series: dict, p, prof, record_s: float, runs_per_day: float, days_per_year: float,
-           constraints: dict) -> dict:
+def reduce(summary: dict, series: dict, p, runs_per_day: float, days_per_year: float, constraints: dict,
+           curve=None) -> dict:
+    """The metrics of one run (module docstring) from its summary (with the runner's `tally`) and series."""
     from .cycle_life import life_summary
-    t = series["t_s"]
     soc = series["soc"]
-    v, i = series["v_batt"], series["i_batt"]
-    ich = series["charger_i_out"]
-    pconv = series["p_conv_kw"]
-    n = len(t)
-    h = record_s / 3600.0
-    p_batt = [v[k] * i[k] / 1e3 for k in range(n)]                # kW, + discharge
-    p_chg = [v[k] * ich[k] / 1e3 for k in range(n)]
-    cap_ah = float(p.battery.module_capacity_Ah) * int(p.battery.n_parallel)
-    n_conv = int(p.converter.n_converters)                         # plant/dcbus.py DCGrid
-    installed_kw = n_conv * float(p.converter.p_rated) / 1e3
-    e_out = sum(x for x in p_batt if x > 0) * h
-    cross = [prof.sample(x).crossing for x in t]
-    per = {}
-    for k in range(n):
-        if p_batt[k] > 0:
-            per[cross[k]] = per.get(cross[k], 0.0) + p_batt[k] * h
-    n_cross = max(1, len(set(cross)))
-    shore_s = sum(record_s for k in range(n) if ich[k] > 0)
-    m = {
-        "sim_s": summary.get("sim_time_s"),
-        "min_soc": min(soc) if soc else math.nan,
-        "soc_end": soc[-1] if soc else math.nan,
-        "e_prop_kwh": round(sum(summary.get("energy_kwh", {}).values()), 6),
-        "e_unserved_kwh": summary.get("bus_unserved_kwh", 0.0),
-        "e_batt_out_kwh": e_out,
-        "e_crossing_kwh": e_out / n_cross,
-        "e_crossing_max_kwh": max(per.values(), default=0.0),
-        "e_day_kwh": e_out * runs_per_day,
-        "shore_kwh": summary.get("charge_energy_kwh", 0.0),
-        "shore_day_kwh": summary.get("charge_energy_kwh", 0.0) * runs_per_day,
-        "shore_connected_s": shore_s,
-        "p_batt_dis_max_kw": max(p_batt, default=0.0),
-        "p_batt_chg_max_kw": -min(p_batt, default=0.0),
-        "p_charger_max_kw": max(p_chg, default=0.0),
-        "i_charger_max_a": max(ich, default=0.0),
-        "p_conv_max_kw": max((abs(x) for x in pconv), default=0.0),
-        "conv_util_mean": (sum(abs(x) for x in pconv) / n / installed_kw) if n else 0.0,
-        "conv_util_peak": max((abs(x) for x in pconv), default=0.0) / installed_kw,
-        "c_rate_dis_max": max(i, default=0.0) / cap_ah,
-        "c_rate_chg_max": -min(i, default=0.0) / cap_ah,
-        "battery_modules": int(p.battery.n_series) * int(p.battery.n_parallel),
-        "battery_kwh": float(p.battery.module_energy_kWh) * int(p.battery.n_series) * int(p.battery.n_parallel),
-        "crossings_in_run": n_cross,
-        "trips": sum(summary.get("protection", {}).get("trips", {}).values()),
-        "energy_balance_rel_error": summary.get("energy_balance_rel_error"),
-    }
-    cs = summary.get("crossings")
-    tot = [c.get("energy_kwh_total") for c in cs] if isinstance(cs, list) else []
+    m = {"sim_s": summary.get("sim_time_s"),
+         "min_soc": min(soc) if soc else math.nan,
+         "soc_end": soc[-1] if soc else math.nan}
+    m.update(_energies(summary, p, runs_per_day))
+    m.update(_peaks(series, p))
+    m.update(_sizes(p))
+    m["trips"] = sum(summary.get("protection", {}).get("trips", {}).values())
+    m["energy_balance_rel_error"] = summary.get("energy_balance_rel_error")
+    m.update(life_summary(soc, runs_per_day, days_per_year, curve))
+    ok = _checks(m, summary, soc, p, constraints)
+    m.update(ok)
+    m["feasible"] = all(ok.values())
+    return {k: (float(x) if isinstance(x, float) else x) for k, x in m.items()}
+
+
+def _energies(summary: dict, p, runs_per_day: float) -> dict:
+    """Energies of the run, per crossing and per day, from the per-step integrals."""
+    tally = summary["tally"]
+    dis = tally["battery_discharge_kwh"]
+    e_out = sum(dis.values())
+    n_cross = max(1, len(dis), len(summary.get("crossings") or ()))
+    soc = summary["soc"]
+    deficit = max(0.0, soc["start"] - soc["end"])
+    e_def = deficit * _battery_kwh(p)
+    shore = summary.get("charge_energy_kwh", 0.0)
+    m = {"e_prop_kwh": round(sum(summary.get("energy_kwh", {}).values()), 6),
+         "e_unserved_kwh": summary.get("bus_unserved_kwh", 0.0),
+         "e_batt_out_kwh": e_out,
+         "e_crossing_kwh": e_out / n_cross,
+         "e_crossing_max_kwh": max(dis.values(), default=0.0),
+         "e_day_kwh": e_out * runs_per_day,
+         "shore_kwh": shore,
+         "shore_day_kwh": shore * runs_per_day,
+         "shore_connected_s": tally["charging_s"],
+         "soc_deficit": deficit,
+         "e_deficit_kwh": e_def,
+         "shore_day_total_kwh": (shore + e_def) * runs_per_day,
+         "conv_util_mean": (tally["converter_abs_energy_kwh"] * 3.6e6 / tally["time_s"] / _installed_w(p))
+         if tally["time_s"] > 0 else 0.0,
+         "crossings_in_run": n_cross,
+         "runs_per_day": runs_per_day}
+    tot = [c.get("energy_kwh_total") for c in summary.get("crossings") or ()]
     if tot and all(isinstance(x, (int, float)) for x in tot):     # the runner's per-crossing accounting
         m["e_crossing_prop_kwh"] = sum(tot) / len(tot)
         m["e_crossing_prop_max_kwh"] = max(tot)
     else:
         m["e_crossing_prop_kwh"] = m["e_prop_kwh"] / n_cross
         m["e_crossing_prop_max_kwh"] = m["e_crossing_prop_kwh"]
-    m.update(life_summary(soc, runs_per_day, days_per_year))
+    return m
+
+
+def _installed_w(p) -> float:
+    return int(p.converter.n_converters) * float(p.converter.p_rated)     # plant/dcbus.py DCGrid
+
+
+def _battery_kwh(p) -> float:
+    b = p.battery
+    return float(b.module_energy_kWh) * int(b.n_series) * int(b.n_parallel)
+
+
+def _peaks(series: dict, p) -> dict:
+    """Peaks of the recorded samples (record_s), not of every step."""
+    v, i, ich, pconv = series["v_batt"], series["i_batt"], series["charger_i_out"], series["p_conv_kw"]
+    p_batt = [a * b / 1e3 for a, b in zip(v, i)]                  # kW, + discharge
+    p_chg = [a * b / 1e3 for a, b in zip(v, ich)]
+    cap_ah = float(p.battery.module_capacity_Ah) * int(p.battery.n_parallel)
+    conv = max((abs(x) for x in pconv), default=0.0)
+    return {"p_batt_dis_max_kw": max(p_batt, default=0.0), "p_batt_chg_max_kw": -min(p_batt, default=0.0),
+            "p_charger_max_kw": max(p_chg, default=0.0), "i_charger_max_a": max(ich, default=0.0),
+            "p_conv_max_kw": conv, "conv_util_peak": conv / (_installed_w(p) / 1e3),
+            "c_rate_dis_max": max(i, default=0.0) / cap_ah, "c_rate_chg_max": -min(i, default=0.0) / cap_ah}
+
+
+def _sizes(p) -> dict:
+    """Pack size and the installed ratings a design pays for."""
+    return {"battery_modules": int(p.battery.n_series) * int(p.battery.n_parallel),
+            "battery_kwh": _battery_kwh(p),
+            "charger_kw": float(p.charger.p_max) / 1e3,
+            "converter_kw": _installed_w(p) / 1e3}
+
+
+def _recharged(summary: dict) -> bool | None:
+    """Did the run end recharged (CHECKS ok_recharged)? None for a partial run."""
+    if not summary.get("whole_scenario", True):
+        return None
+    ends = summary.get("charge_ends") or []
+    if ends:
+        return ends[-1].get("kind") in RECHARGED
+    soc = summary["soc"]
+    return soc["end"] >= soc["start"] - 1e-3       # no charge at all: nothing was spent
+
+
+def _checks(m: dict, summary: dict, soc, p, constraints: dict) -> dict:
     ok = {
         "ok_soc_window": constraints["soc_min"] <= m["min_soc"] and max(soc, default=0) <= constraints["soc_max"],
         "ok_charger_power": m["p_charger_max_kw"] <= float(p.charger.p_max) / 1e3 * (1 + TOL),
         "ok_charger_current": m["i_charger_max_a"] <= float(p.charger.i_max) * (1 + TOL),
         "ok_c_rate_discharge": m["c_rate_dis_max"] <= float(p.battery.c_rate_max_discharge) * (1 + TOL),
         "ok_c_rate_charge": m["c_rate_chg_max"] <= float(p.battery.c_rate_max_charge) * (1 + TOL),
-        "ok_converter": m["p_conv_max_kw"] <= installed_kw * (1 + TOL) and m["e_unserved_kwh"] <= UNSERVED_KWH,
+        "ok_converter": m["p_conv_max_kw"] <= _installed_w(p) / 1e3 * (1 + TOL) and m["e_unserved_kwh"] <= UNSERVED_KWH,
         "ok_no_trip": m["trips"] == 0,
     }
+    rech = _recharged(summary)
+    if rech is not None:
+        ok["ok_recharged"] = rech
     if constraints.get("life_years_min") is not None:
         ok["ok_life"] = m["life_years"] >= constraints["life_years_min"]
-    m.update(ok)
-    m["feasible"] = all(ok.values())
-    return {k: (float(x) if isinstance(x, float) else x) for k, x in m.items()}
+    return ok

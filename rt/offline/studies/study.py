@@ -2,15 +2,18 @@
 
     [study]   name, out (results directory, relative to the study file), days_per_year
     [base]    profile | log (+ gps), start, until, dt, fast, fast_dt, dynamics, damping, soc0, charge, hotel_kw, params,
-              record_s, crossings_per_day; [base.schedule] crossings, berth_s (a day built from a
-              single-crossing profile, rt/offline/studies/schedule.py)
+              record_s, crossings_per_day, cycle_life; [base.schedule] crossings, berth_s (a day built
+              from a single-crossing profile, rt/offline/studies/schedule.py)
     [axes]    "battery.n_parallel" = [16, 20, 24] | { start, stop, num } | { start, stop, step };
               parameter axes are any numeric parameter of the set; special axes: damping, hotel_kw,
               berth_s, crossings, soc0, charge
     [constraints]  soc_min, soc_max, life_years_min (optional)
 
 Points are the Cartesian product of the axes in file order (the last axis varies fastest); each point has
-a key (hash of the resolved base, the point's values and the input files' contents) that names its result in the store.
+a key (hash of the resolved base, the point's effective settings and the input files' contents) that names
+its result in the store. The effective settings are what the point runs with - a parameter value equal to
+the base set's, or a special axis at the base's value, is the same point as one without that axis, and
+gets the same key.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from pathlib import Path
 from rt.base.check import check_choice, check_keys, check_number, suggest
 from rt.base.files import load_toml
 
-SCHEMA = 1                 # bump when a point's result would change for the same key
+SCHEMA = 2                 # bump when a point's result would change for the same key
 DYNAMICS = ("prescribed", "1dof", "3dof")
 DAMPING = ("revised", "linear")
 CHARGE = ("profile", "rapid", "full")
@@ -35,7 +38,7 @@ SPECIAL_AXES = {"damping": "gearbox/PTO damping model (OfflineSim argument): 're
                 "soc0": "initial state of charge (0..1]",
                 "charge": "berth charges: 'profile', 'rapid' or 'full' (OfflineSim argument)"}
 BASE_KEYS = ("profile", "log", "gps", "start", "until", "dt", "fast", "fast_dt", "dynamics", "damping", "soc0",
-             "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "schedule")
+             "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "cycle_life", "schedule")
 SCHEDULE_KEYS = ("crossings", "berth_s")
 STUDY_KEYS = ("name", "out", "days_per_year")
 CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min")
@@ -58,9 +61,34 @@ class Study:
     days_per_year: float
     points: list[dict] = field(default_factory=list)
     fingerprint: str = ""          # digest of the files the scenario reads (inputs(base))
+    base_values: dict = field(default_factory=dict)   # parameter axis -> the base set's value
 
     def key(self, point: dict) -> str:
-        return point_key(self.base, point, self.fingerprint)
+        return point_key(self.base, effective_point(self.base, point, self.base_values), self.fingerprint)
+
+
+def effective_point(base: dict, point: dict, base_values: dict) -> dict:
+    """What a point runs with: the parameter changes that differ from the base set, and every special
+    setting at its effective value (the point's, else the base's) - so that an axis repeating the base
+    value does not make a new point."""
+    changes = {k: v for k, v in point.items() if "." in k and not _same(v, base_values.get(k))}
+    eff = {"params": changes, "damping": point.get("damping", base["damping"]),
+           "charge": point.get("charge", base["charge"]), "soc0": float(point.get("soc0", base["soc0"])),
+           "hotel_kw": point.get("hotel_kw", base.get("hotel_kw"))}
+    if "schedule" in base:
+        sch = base["schedule"]
+        eff["crossings"] = int(point.get("crossings", sch.get("crossings", base["crossings_per_day"])))
+        # a crossings axis makes the schedule the operating day (metrics.scenario)
+        eff["day_crossings"] = eff["crossings"] if "crossings" in point else base["crossings_per_day"]
+        b = point.get("berth_s", sch.get("berth_s"))
+        eff["berth_s"] = None if b is None else float(b)
+    return eff
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
+        return a == b
+    return float(a) == float(b)
 
 
 def point_key(base: dict, point: dict, fingerprint: str = "") -> str:
@@ -75,7 +103,7 @@ def inputs(base: dict) -> list[Path]:
     from plant.params import PARAM_DIR
     from plant.profiles import PROFILE_DIR
     from .cycle_life import CURVE_FILE
-    files = [PARAM_DIR / "klitsa.toml", CURVE_FILE]
+    files = [PARAM_DIR / "klitsa.toml", Path(base.get("cycle_life", CURVE_FILE))]
     if "log" in base:
         files += [Path(base["log"])] + ([Path(base["gps"])] if "gps" in base else [])
     else:
@@ -198,7 +226,6 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     name = str(st.get("name", path.stem))
     days_per_year = _num(f"{fn}: [study] days_per_year", st.get("days_per_year", 365), 1, 366)
     outdir = Path(out) if out is not None else (path.parent / str(st.get("out", f"{path.stem}-results")))
-
     base = _base(fn, path.parent, data.get("base", {}))
     from plant.params import ParameterError
     from rt.base.params import resolve
@@ -206,19 +233,34 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
         pset = resolve(base.get("params"))
     except ParameterError as exc:
         raise StudyError(f"{fn}: [base] params: {exc}") from None
+    axes = _axes(fn, data.get("axes", {}), pset)
+    if ("berth_s" in axes or "crossings" in axes) and "schedule" not in base:
+        base["schedule"] = {}
+    if "schedule" in base:
+        _check_schedule_base(fn, base)
+    n = math.prod(len(v) for v in axes.values())
+    if n > MAX_POINTS:
+        raise StudyError(f"{fn}: {n} design points (more than {MAX_POINTS})")
+    constraints = _constraints(fn, data.get("constraints", {}), pset)
+    study = Study(path, name, outdir, base, axes, constraints, days_per_year, fingerprint=fingerprint(base))
+    study.base_values = {a: getattr(pset, a.partition(".")[0]).get(a.partition(".")[2]) for a in axes if "." in a}
+    names = list(axes)
+    study.points = [dict(zip(names, combo)) for combo in itertools.product(*(axes[a] for a in names))]
+    return study
 
-    axes_in = data.get("axes", {})
+
+def _axes(fn: str, axes_in: dict, pset) -> dict[str, list]:
+    """The [axes] table checked and expanded: axis -> its values."""
     if not axes_in:
         raise StudyError(f"{fn}: [axes] is missing or empty: name at least one parameter to vary")
-    pkeys = _param_keys(pset)
-    known = list(SPECIAL_AXES) + pkeys
-    axes = {}
+    known = list(SPECIAL_AXES) + _param_keys(pset)
     items = []
     for axis, spec in axes_in.items():       # unquoted dotted keys (battery.n_parallel = ...) nest in TOML
         if isinstance(spec, dict) and axis in pset.sections():
             items += [(f"{axis}.{k}", v) for k, v in spec.items()]
         else:
             items.append((axis, spec))
+    axes = {}
     for axis, spec in items:
         where = f"{fn}: [axes] {axis}"
         if axis not in known:
@@ -229,15 +271,10 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
         if len(set(map(repr, vals))) != len(vals):
             raise StudyError(f"{where}: repeated values {vals}")
         axes[axis] = vals
-    if ("berth_s" in axes or "crossings" in axes) and "schedule" not in base:
-        base["schedule"] = {}
-    if "schedule" in base:
-        _check_schedule_base(fn, base)
-    n = math.prod(len(v) for v in axes.values())
-    if n > MAX_POINTS:
-        raise StudyError(f"{fn}: {n} design points (more than {MAX_POINTS})")
+    return axes
 
-    con = data.get("constraints", {})
+
+def _constraints(fn: str, con: dict, pset) -> dict:
     _unknown(f"{fn}: [constraints]", con, CONSTRAINT_KEYS)
     prot = pset.protection
     constraints = {"soc_min": _num(f"{fn}: [constraints] soc_min", con.get("soc_min", prot.batt_soc_min), 0, 1),
@@ -246,61 +283,19 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
                                       _num(f"{fn}: [constraints] life_years_min", con["life_years_min"], 0))}
     if constraints["soc_min"] >= constraints["soc_max"]:
         raise StudyError(f"{fn}: [constraints] soc_min must be below soc_max")
-    study = Study(path, name, outdir, base, axes, constraints, days_per_year, fingerprint=fingerprint(base))
-    names = list(axes)
-    study.points = [dict(zip(names, combo)) for combo in itertools.product(*(axes[a] for a in names))]
-    return study
+    return constraints
 
 
 def _base(fn: str, root: Path, b: dict) -> dict:
+    """The [base] table checked, paths resolved against the study file's folder."""
     where = f"{fn}: [base]"
     _unknown(where, b, BASE_KEYS)
-    out: dict = {}
-    if "log" in b:
-        if "profile" in b:
-            raise StudyError(f"{where}: give either profile or log, not both")
-        out["log"] = str((root / str(b["log"])).resolve())
-        if not Path(out["log"]).exists():
-            raise StudyError(f"{where} log: no such file {out['log']}")
-        try:
-            from rt.offline.replay import load_replay_profile  # noqa: F401  (called per point, lazily)
-        except ImportError as exc:
-            raise StudyError(f"{where} log: replaying a DAQ log needs rt.offline.replay.load_replay_profile, "
-                             f"not available here ({exc})") from None
-        if "gps" in b:
-            out["gps"] = str((root / str(b["gps"])).resolve())
-            if not Path(out["gps"]).exists():
-                raise StudyError(f"{where} gps: no such file {out['gps']}")
-    else:
-        if "gps" in b:
-            raise StudyError(f"{where}: gps needs log (a replayed DAQ log)")
-        prof = str(b.get("profile", "LP1"))
-        if prof.endswith(".csv"):
-            p = (root / prof).resolve()
-            if not p.exists():
-                raise StudyError(f"{where} profile: no such file {p}")
-            prof = str(p)
-        else:
-            from plant.profiles import available
-            if prof not in available():
-                raise StudyError(f"{where} profile: no profile '{prof}'{suggest(prof, available(), 0.5)} "
-                                 f"(available: {', '.join(available())}, or a CSV path)")
-        out["profile"] = prof
+    out: dict = _base_source(where, root, b)
     out["start"] = _num(f"{where} start", b.get("start", 0.0), 0.0)
     if "until" in b:
         out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
     out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
-    if "fast" in b:
-        if not isinstance(b["fast"], bool):
-            raise StudyError(f"{where} fast: {b['fast']!r} must be true or false")
-        if b["fast"]:
-            out["fast"] = True
-    if "fast_dt" in b:
-        if not out.get("fast"):
-            raise StudyError(f"{where} fast_dt: applies only with fast = true")
-        out["fast_dt"] = _num(f"{where} fast_dt", b["fast_dt"], out["dt"], 0.2)
-        if abs(out["fast_dt"] / out["dt"] - round(out["fast_dt"] / out["dt"])) > 1e-9:
-            raise StudyError(f"{where} fast_dt: {out['fast_dt']:g} s must be a multiple of dt {out['dt']:g} s")
+    _base_fast(where, b, out)
     # a replayed log without a GPS track has no speed over ground: the hull computes it (as beips replay)
     dyn0 = "1dof" if "log" in out and "gps" not in out else "prescribed"
     out["dynamics"] = _choice(f"{where} dynamics", b.get("dynamics", dyn0), DYNAMICS)
@@ -312,21 +307,77 @@ def _base(fn: str, root: Path, b: dict) -> dict:
     out["record_s"] = _num(f"{where} record_s", b.get("record_s", 1.0), out["dt"], 60.0)
     out["crossings_per_day"] = _num(f"{where} crossings_per_day", b.get("crossings_per_day", 18), 1, 100,
                                     integer=True)
-    if "params" in b:
-        p = (root / str(b["params"])).resolve()
-        if not p.exists():
-            raise StudyError(f"{where} params: no such file {p}")
-        out["params"] = str(p)
+    for key in ("params", "cycle_life"):
+        if key in b:
+            p = (root / str(b[key])).resolve()
+            if not p.exists():
+                raise StudyError(f"{where} {key}: no such file {p}")
+            out[key] = str(p)
+    if "cycle_life" in out:
+        from .cycle_life import load_curve
+        try:
+            load_curve(out["cycle_life"])
+        except ValueError as exc:
+            raise StudyError(f"{where} cycle_life: {exc}") from None
     if "schedule" in b:
-        s = b["schedule"]
-        if not isinstance(s, dict):
-            raise StudyError(f"{where}: schedule must be a table [base.schedule]")
-        _unknown(f"{where}.schedule", s, SCHEDULE_KEYS)
-        out["schedule"] = {}
-        if "crossings" in s:
-            out["schedule"]["crossings"] = _num(f"{where}.schedule crossings", s["crossings"], 1, 100, integer=True)
-        if "berth_s" in s:
-            out["schedule"]["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, lo_open=True)
+        out["schedule"] = _base_schedule(where, b["schedule"])
+    return out
+
+
+def _base_source(where: str, root: Path, b: dict) -> dict:
+    """profile (a name or a CSV) or log (+ gps): what the base scenario is made of."""
+    out: dict = {}
+    if "log" in b:
+        if "profile" in b:
+            raise StudyError(f"{where}: give either profile or log, not both")
+        out["log"] = str((root / str(b["log"])).resolve())
+        if not Path(out["log"]).exists():
+            raise StudyError(f"{where} log: no such file {out['log']}")
+        if "gps" in b:
+            out["gps"] = str((root / str(b["gps"])).resolve())
+            if not Path(out["gps"]).exists():
+                raise StudyError(f"{where} gps: no such file {out['gps']}")
+        return out
+    if "gps" in b:
+        raise StudyError(f"{where}: gps needs log (a replayed DAQ log)")
+    prof = str(b.get("profile", "LP1"))
+    if prof.endswith(".csv"):
+        p = (root / prof).resolve()
+        if not p.exists():
+            raise StudyError(f"{where} profile: no such file {p}")
+        prof = str(p)
+    else:
+        from plant.profiles import available
+        if prof not in available():
+            raise StudyError(f"{where} profile: no profile '{prof}'{suggest(prof, available(), 0.5)} "
+                             f"(available: {', '.join(available())}, or a CSV path)")
+    out["profile"] = prof
+    return out
+
+
+def _base_fast(where: str, b: dict, out: dict) -> None:
+    if "fast" in b:
+        if not isinstance(b["fast"], bool):
+            raise StudyError(f"{where} fast: {b['fast']!r} must be true or false")
+        if b["fast"]:
+            out["fast"] = True
+    if "fast_dt" in b:
+        if not out.get("fast"):
+            raise StudyError(f"{where} fast_dt: applies only with fast = true")
+        out["fast_dt"] = _num(f"{where} fast_dt", b["fast_dt"], out["dt"], 0.2)
+        if abs(out["fast_dt"] / out["dt"] - round(out["fast_dt"] / out["dt"])) > 1e-9:
+            raise StudyError(f"{where} fast_dt: {out['fast_dt']:g} s must be a multiple of dt {out['dt']:g} s")
+
+
+def _base_schedule(where: str, s) -> dict:
+    if not isinstance(s, dict):
+        raise StudyError(f"{where}: schedule must be a table [base.schedule]")
+    _unknown(f"{where}.schedule", s, SCHEDULE_KEYS)
+    out = {}
+    if "crossings" in s:
+        out["crossings"] = _num(f"{where}.schedule crossings", s["crossings"], 1, 100, integer=True)
+    if "berth_s" in s:
+        out["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, lo_open=True)
     return out
 
 

@@ -46,7 +46,7 @@ def test_grid_and_ranges(tmp_path):
     ('"converter.n_converters" = [0, 2]', "> 0"),
     ('battery.n_parallel = [16.5]', "whole number"),
     ('"charger.p_max" = [-1.0]', "> 0"),
-    ('damping = ["quadratic"]', "choose one of revised, linear"),
+    ('damping = ["quadratic"]', "choose from revised, linear"),
     ('"charger.p_max" = { start = 1.0, stop = 2.0 }', "one of num or step"),
     ('battery.n_parallel = []', "empty list"),
 ])
