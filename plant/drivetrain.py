@@ -17,6 +17,9 @@ Damping T_d lumps gearbox/shaft losses and the hydraulic PTO; the thesis applied
              below w_knee (engine idle, 167.4 prop rpm; the thesis identified the 28 kW only above idle) the
              damping torque is held at P_min / w_knee (Coulomb-like), ramping linearly to zero below
              ramp_fraction * w_knee so the model is regular at standstill.
+  "coulomb": P_d = b w^2 + T_c w                             (linear + Coulomb friction, the form ch. 7.4.2.1
+             suggests after Pivano [79]: T = b w + T_c on the low-speed shaft); the Coulomb torque T_c
+             ramps linearly to zero below ramp_fraction * w_knee, as the revised model's does.
   T_d (motor side) = P_d / omega_m.
 
 Update: semi-implicit Euler (load torques linearised about the current speed, the positive slope taken
@@ -30,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 RPM = 60.0 / (2.0 * math.pi)
+DAMPING_MODELS = ("revised", "linear", "coulomb")      # Drivetrain(damping=...), module docstring
 
 
 @dataclass(slots=True)
@@ -57,8 +61,8 @@ class DrivetrainOut:
 class Drivetrain:
     def __init__(self, params, damping: str = "revised"):
         pd = params.drivetrain
-        if damping not in ("revised", "linear"):
-            raise ValueError("damping must be 'revised' or 'linear'")
+        if damping not in DAMPING_MODELS:
+            raise ValueError(f"damping must be one of {', '.join(DAMPING_MODELS)}")
         self.damping = damping
         jm = params.drive.get("J_motor") if "drive" in params.sections() else None
         self.J_motor_from_default = jm is None
@@ -69,6 +73,7 @@ class Drivetrain:
         self.p_min = float(pd.p_damping_min)
         self.w_knee = float(pd.n_knee_prop_rpm) / RPM * self.N      # motor-side knee speed [rad/s]
         self.w_ramp = float(pd.ramp_fraction) * self.w_knee
+        self.t_coulomb_m = float(pd.get("t_coulomb", 0.0)) / self.N    # Coulomb torque on the motor shaft [N m]
         self.J_eq = self.J_m + self.J_p / self.N ** 2
         self.omega_m = 0.0
         self.omega_p = 0.0
@@ -88,6 +93,11 @@ class Drivetrain:
         k_lin = self.b / (self.N * self.N)                 # b w^2 = b (omega_m/N)^2 -> T = b omega_m / N^2
         if self.damping == "linear":
             return k_lin * omega_m, k_lin
+        if self.damping == "coulomb":
+            tc = self.t_coulomb_m
+            if omega_m >= self.w_ramp:
+                return k_lin * omega_m + tc, k_lin
+            return (k_lin + tc / self.w_ramp) * omega_m, k_lin + tc / self.w_ramp
         if omega_m >= self.w_knee:
             t_lin = k_lin * omega_m
             t_sat = self.p_min / omega_m

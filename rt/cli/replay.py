@@ -29,15 +29,21 @@ examples:
 
 
 def add_arguments(p) -> None:
+    from plant.drivetrain import DAMPING_MODELS
     p.add_argument("log", metavar="LOG", help="CAN log in the DAQ layout (.log, .blf, .asc, ...)")
     p.add_argument("--gps", metavar="TRACK", default=None,
                    help="GPS track: NMEA 0183 (.nmea/.nme/.gps/.txt, RMC sentences) or CSV (t_s or unix_time_s, "
                         "speed_m_s or sog_knots[, surge_u_m_s])")
+    p.add_argument("--gps-offset", type=float, default=None, metavar="S",
+                   help="shift the GPS track by S seconds onto the log (needed for a track that does not overlap "
+                        "the log's time, e.g. a log with relative timestamps)")
     p.add_argument("--record", "--out", dest="record", default=None, metavar="DIR",
                    help="the run\'s output directory (default runs/replay-<log name>; --out is the same)")
     p.add_argument("--dt", type=float, default=0.05, help="plant step [s] (default 0.05; 0.01 as the validation)")
-    p.add_argument("--damping", choices=("revised", "linear"), default="revised",
-                   help="gearbox/PTO damping model (thesis ch. 7.2.1; default revised)")
+    p.add_argument("--fast", action="store_true",
+                   help="the multirate step policy of `beips sim --fast` (macro steps through steady stretches)")
+    p.add_argument("--damping", choices=DAMPING_MODELS, default="revised",
+                   help="gearbox/PTO damping model (thesis ch. 7.2.1, ch. 7.4.2.1; default revised)")
     p.add_argument("--vessel-dynamics", action="store_true",
                    help="compute the speed with the hull model even with a GPS track")
     p.add_argument("--params", default=None, metavar="FILE.toml",
@@ -71,6 +77,10 @@ def run(args) -> int:
             raise ConfigError(f"LOG {args.log}: no such file")
         if args.gps and not Path(args.gps).is_file():
             raise ConfigError(f"--gps {args.gps}: no such file")
+        if args.gps_offset is not None:
+            if not args.gps:
+                raise ConfigError("--gps-offset needs --gps")
+            check_number(args.gps_offset, "--gps-offset", unit="s")
     except ConfigError as exc:
         print(f"beips replay: {exc}", file=sys.stderr)
         return 2
@@ -80,7 +90,8 @@ def run(args) -> int:
         res = run_replay(args.log, args.gps, out_dir=out, dt=args.dt, damping=args.damping, params=args.params,
                          soc0=args.soc0, charge=args.charge, skip_start_s=args.skip_start,
                          min_power_kw=args.min_power, dynamics="1dof" if args.vessel_dynamics else None,
-                         progress=not args.no_progress, figures=not args.no_plot)
+                         progress=not args.no_progress, figures=not args.no_plot, gps_offset_s=args.gps_offset,
+                         fast=args.fast)
     except (DaqLogError, GpsError, ParameterError, ProfileError, ValueError) as exc:
         print(f"beips replay: {exc}", file=sys.stderr)
         return 2
@@ -92,11 +103,13 @@ def run(args) -> int:
 def _terminal(s: dict) -> str:
     from rt.offline.replay.analysis import PHASES
     log = s["log"]
-    bad = {k: sum(h[k] for h in log["messages"].values()) for k in ("wrong_dlc", "out_of_order", "gaps")}
+    bad = {k: sum(h.get(k, 0) for h in log["messages"].values()) for k in ("wrong_dlc", "out_of_order", "gaps", "stray")}
     inv = sum(sum(h["invalid_values"].values()) for h in log["messages"].values())
+    rng = sum(sum(h["out_of_range"].values()) for h in log["messages"].values())
     lines = [f"log: {log['duration_s']:.0f} s, {sum(h['frames'] for h in log['messages'].values())} DAQ frames, "
              f"{log['other_layout_frames']} of other layouts; wrong length {bad['wrong_dlc']}, out of order "
-             f"{bad['out_of_order']}, gaps {bad['gaps']}, invalid values {inv}"]
+             f"{bad['out_of_order']}, gaps {bad['gaps']}, invalid values {inv}, out of range {rng}, "
+             f"stray timestamps {bad['stray']}, segments {len(s['replay'].get('segments') or [1])}"]
     for n in log["notes"] + s["replay"]["notes"]:
         lines.append(f"  note: {n}")
     lines.append(f"{'phase':<12} {'logged kWh':>10} {'model kWh':>10} {'error':>7}   eq. 7-1 mean/max motor 1, motor 2")

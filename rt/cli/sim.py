@@ -29,15 +29,17 @@ examples:
 
 
 def add_arguments(p) -> None:
+    from plant.drivetrain import DAMPING_MODELS
     p.add_argument("--profile", default="LP1",
                    help="LP1, LP2, LP3, day, or a path to a profile CSV (default LP1)")
     p.add_argument("--vessel-dynamics", action="store_true",
                    help="integrate the hull (1-DOF surge; see --dof) instead of prescribing the speed")
     p.add_argument("--dof", type=int, choices=(1, 3), default=None,
                    help="hull model with --vessel-dynamics: 1 = surge (default, as validated), 3 = surge-sway-yaw")
-    p.add_argument("--damping", choices=("revised", "linear"), default="revised",
-                   help="gearbox/PTO damping: 'revised' (linear, saturated below at 28 kW; default) or "
-                        "'linear' (the original 16.6 Nm/(rad/s))")
+    p.add_argument("--damping", choices=DAMPING_MODELS, default="revised",
+                   help="gearbox/PTO damping: 'revised' (linear, saturated below at 28 kW; default), "
+                        "'linear' (the original 16.6 Nm/(rad/s)) or 'coulomb' (linear + Coulomb friction, "
+                        "drivetrain.t_coulomb; docs/calibration.md)")
     p.add_argument("--dt", type=float, default=0.01, help="plant step [s] (default 0.01; 0.001 available)")
     p.add_argument("--fast", action="store_true",
                    help="multirate step policy: --fast-dt macro steps in steady stretches, --dt around events")

@@ -34,18 +34,19 @@ def _params(params):
     return params if params is not None and not isinstance(params, (str, Path)) else resolve(params)
 
 
-def load_replay_profile(log_path, gps_path=None, *, params=None):
+def load_replay_profile(log_path, gps_path=None, *, params=None, gps_offset_s: float | None = None):
     """The log as a plant.profiles.Profile (phases detected, shore connection at each berth)."""
     from rt.offline.replay.profile import build_profile
     log = read_daq_log(log_path)
     trk = read_track(gps_path) if gps_path else None
-    prof, _ = build_profile(log, trk, params=_params(params), name=Path(log_path).stem)
+    prof, _ = build_profile(log, trk, params=_params(params), name=Path(log_path).stem, gps_offset_s=gps_offset_s)
     return prof
 
 
 def run_replay(log_path, gps=None, *, out_dir=None, dt: float = 0.05, damping: str = "revised", params=None,
                soc0: float = 1.0, charge: str = "full", skip_start_s: float = 10.0, min_power_kw: float = 5.0,
-               dynamics: str | None = None, progress: bool = False, figures: bool = True) -> ReplayResult:
+               dynamics: str | None = None, progress: bool = False, figures: bool = True,
+               gps_offset_s: float | None = None, fast: bool = False) -> ReplayResult:
     """Read, check, replay, compare, write. `dynamics` None: prescribed speed with a GPS track, else 1-DOF."""
     from rt.offline.runner import OfflineSim
     from rt.offline.replay.analysis import compare, prediction
@@ -54,17 +55,18 @@ def run_replay(log_path, gps=None, *, out_dir=None, dt: float = 0.05, damping: s
     p = _params(params)
     log = read_daq_log(log_path)
     trk = read_track(gps) if gps else None
-    prof, info = build_profile(log, trk, params=p, name=Path(log_path).stem,
+    prof, info = build_profile(log, trk, params=p, name=Path(log_path).stem, gps_offset_s=gps_offset_s,
                                charge=0 if charge == "none" else CHARGE_FULL if charge == "full" else 1)
     dyn = dynamics or info.dynamics
-    sim = OfflineSim(prof, dt=dt, dynamics=dyn, damping=damping, params=p, soc0=soc0, record_every_s=info.dt)
+    sim = OfflineSim(prof, dt=dt, dynamics=dyn, damping=damping, params=p, soc0=soc0, record_every_s=info.dt,
+                     fast=fast)
     res = sim.run(progress=progress)
     cmp = compare(info, res.series, skip_start_s=skip_start_s, min_power_kw=min_power_kw)
     summary = {
         "log": log.health(), "gps": trk.health() if trk else None,
-        "replay": {"dt_s": dt, "dynamics": dyn, "damping": damping, "soc0": soc0, "charge": charge,
+        "replay": {"dt_s": dt, "fast": fast, "dynamics": dyn, "damping": damping, "soc0": soc0, "charge": charge,
                    "params": {"set": p.name, "changed": dict(p.changes)}, "notes": info.notes,
-                   "log_time_of_t0": info.t0},
+                   "log_time_of_t0": info.t0, "gps_offset_s": gps_offset_s, "segments": info.segments},
         "phases": [{"phase": ph, "start_s": round(a, 1), "end_s": round(b, 1), "crossing": c}
                    for ph, a, b, c in info.phases],
         "comparison": cmp,

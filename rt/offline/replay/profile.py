@@ -37,6 +37,7 @@ PLATEAU_DROP = 0.90         # transit ends below this fraction of the plateau (a
 PLATEAU_REACH = 0.95
 DROP_HOLD_S = 3.0
 CHARGE_FULL = 2             # profile charge_request codes (plant/profiles/__init__.py)
+GPS_MIN_COVER = 0.5         # a track must cover half the log's grid unless shifted (assumption: less is another day's)
 
 
 @dataclass
@@ -47,6 +48,7 @@ class ReplayInfo:
     phases: list = field(default_factory=list)     # (phase, start_s, end_s, crossing)
     notes: list = field(default_factory=list)
     grid: dict = field(default_factory=dict)       # logged series on the grid (numpy arrays)
+    segments: list = field(default_factory=list)   # the log's segments: log_t0/log_t1 and t0_s/t1_s on the profile
 
 
 def _recipe() -> dict:
@@ -71,8 +73,8 @@ def _runs(mask: np.ndarray):
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
-def detect_berths(grid, speed, eng, idle_rpm) -> np.ndarray:
-    dt = grid[1] - grid[0]
+def detect_berths(grid, speed, eng, idle_rpm, dt: float | None = None) -> np.ndarray:
+    dt = grid[1] - grid[0] if dt is None else dt
     if speed is not None:
         rest, need = speed < BERTH_SPEED, BERTH_MIN_S
     else:
@@ -100,9 +102,11 @@ def _transit_end(seg_eng: np.ndarray, dt: float) -> int:
     return len(top)
 
 
-def build_profile(log, track=None, *, params, name: str = "replay", charge: int = CHARGE_FULL):
-    dt = 0.1 if "Eng1_Signals" not in log.messages else _grid_step(log)
-    grid_abs = np.arange(log.t_first, log.t_last + 1e-9, dt)
+def build_profile(log, track=None, *, params, name: str = "replay", charge: int = CHARGE_FULL,
+                  gps_offset_s: float | None = None):
+    """(Profile, ReplayInfo) of a log (module docstring); the log's segments are joined end to start."""
+    dt = _grid_step(log)
+    grid_abs, seg_rows = _grid(log, dt)
     n = len(grid_abs)
     if n < 20:
         raise ValueError(f"{log.path}: {log.duration:.1f} s of DAQ data - too short to replay")
@@ -111,45 +115,19 @@ def build_profile(log, track=None, *, params, name: str = "replay", charge: int 
     az = [np.degrees(np.unwrap(np.radians(_on_grid(s, f"Thrust{j}_Signals.Thrst_Pos_Act", grid_abs, default=0.0))))
           for j in (1, 2)]
     clutch = [_on_grid(s, f"Thrust{j}_Signals.Clutch_Ena", grid_abs, default=1.0, hold=True) for j in (1, 2)]
-    notes = []
+    notes = [] if len(seg_rows) < 2 else [f"{len(seg_rows)} segments (logger off between them) joined end to start"]
     hotel = _on_grid(s, "ElecPower_Signals.Elec_Pwr_Act", grid_abs)
     if hotel is None:
         hotel = np.full(n, float(params.hotel.p_mean) / 1e3)
         notes.append(f"no usable ElecPower_Signals: hotel load held at the mean {params.hotel.p_mean / 1e3:g} kW "
                      "(hotel.p_mean)")
-    speed, surge = None, None
-    if track is not None:
-        tt = track.t if track.absolute else track.t + log.t_first
-        if track.absolute and (tt[-1] < log.t_first - 60 or tt[0] > log.t_last + 60):
-            tt = track.t - track.t[0] + log.t_first
-            notes.append("the GPS track's UTC times do not overlap the log's timestamps: aligned by its first fix "
-                         "to the log's first frame")
-        speed = np.interp(grid_abs, tt, track.speed_m_s)
-        if track.surge_u_m_s is not None:
-            surge = np.interp(grid_abs, tt, track.surge_u_m_s)
+    speed, surge = _track_on_grid(track, log, grid_abs, notes, gps_offset_s)
     idle = float(params.drivetrain.idle_motor_rpm)
-    berth = detect_berths(grid_abs, speed if surge is None else np.abs(surge), eng, idle)
-    phase = np.where(berth, "berth", "transit").astype(object)
-    crossing = np.ones(n, dtype=int)
-    segs = _runs(~berth)
-    signed = np.zeros(n)
-    for c, (a, b) in enumerate(segs, start=1):
-        e = a + _transit_end(eng[:, a:b], dt)
-        phase[e:b] = "manoeuvring"
-        crossing[a:] = c
-        if speed is not None:
-            # thrust along +x: azimuth 0 deg pushes toward -x (plant/thruster.py), thrust ~ n^2
-            thrust_x = sum(-np.cos(np.radians(az[j][a:b])) * eng[j, a:b] ** 2 for j in (0, 1))
-            signed[a:b] = speed[a:b] * (1.0 if thrust_x.sum() >= 0 else -1.0)
+    berth = detect_berths(grid_abs, speed if surge is None else np.abs(surge), eng, idle, dt=dt)
+    phase, crossing, signed = _phases(berth, eng, az, speed, dt)
     if speed is not None and surge is None:
         surge = signed
-    rec = _recipe()
-    shore = np.zeros(n)
-    for a, b in _runs(berth):
-        on = a + int(round(rec["shore_delay"] / dt))
-        off = b - int(round(rec["shore_release"] / dt)) if b < n else b
-        if off > on:
-            shore[on:off] = 1.0
+    shore = _shore(berth, dt)
     cols = {
         "speed_ref_rpm_1": eng[0], "speed_ref_rpm_2": eng[1],
         "azimuth_ref_deg_1": az[0], "azimuth_ref_deg_2": az[1],
@@ -160,16 +138,95 @@ def build_profile(log, track=None, *, params, name: str = "replay", charge: int 
         "shore_connected": shore, "charge_request": shore * charge, "crossing": crossing * 1.0,
     }
     assert set(cols) == set(CONTINUOUS + DISCRETE)
-    t_rel = (grid_abs - grid_abs[0]).round(6)
+    t_rel = (np.arange(n) * dt).round(6)
     prof = Profile(name, list(map(float, t_rel)), list(phase), {k: list(map(float, v)) for k, v in cols.items()})
     info = ReplayInfo(t0=float(grid_abs[0]), dt=dt, dynamics="prescribed" if speed is not None else "1dof",
                       notes=notes)
+    info.segments = [{"log_t0": float(grid_abs[a]), "log_t1": float(grid_abs[b - 1]), "t0_s": float(t_rel[a]),
+                      "t1_s": float(t_rel[b - 1])} for a, b in seg_rows]
     info.phases = _phase_list(t_rel, phase, crossing)
     p_exp = [eng[j] * 2 * math.pi / 60 * _on_grid(s, f"Eng{j + 1}_Signals.Eng{j + 1}_Trq", grid_abs, default=0.0) * FTLB_NM / 1e3
              for j in (0, 1)]
     info.grid = {"t_s": t_rel, "phase": phase, "p_exp_kw_1": p_exp[0], "p_exp_kw_2": p_exp[1],
-                 "eng_rpm_1": eng[0], "eng_rpm_2": eng[1], "speed_m_s": speed, "crossing": crossing}
+                 "eng_rpm_1": eng[0], "eng_rpm_2": eng[1], "speed_m_s": speed, "crossing": crossing,
+                 "log_t": grid_abs, "hotel_kw": hotel}
     return prof, info
+
+
+def _grid(log, dt: float) -> tuple[np.ndarray, list]:
+    """The replay grid in log time: each segment of the log on a dt grid, the segments one after the other
+    (row ranges [(a, b)] of each)."""
+    segs = log.segments or [(log.t_first, log.t_last)]
+    parts, rows, k = [], [], 0
+    for a, b in segs:
+        g = np.arange(a, b + 1e-9, dt)
+        parts.append(g)
+        rows.append((k, k + len(g)))
+        k += len(g)
+    return np.concatenate(parts), rows
+
+
+def _phases(berth, eng, az, speed, dt):
+    """(phase, crossing, signed speed) on the grid: berth / transit / manoeuvring (module docstring)."""
+    n = len(berth)
+    phase = np.where(berth, "berth", "transit").astype(object)
+    crossing = np.ones(n, dtype=int)
+    signed = np.zeros(n)
+    for c, (a, b) in enumerate(_runs(~berth), start=1):
+        e = a + _transit_end(eng[:, a:b], dt)
+        phase[e:b] = "manoeuvring"
+        crossing[a:] = c
+        if speed is not None:
+            # thrust along +x: azimuth 0 deg pushes toward -x (plant/thruster.py), thrust ~ n^2
+            thrust_x = sum(-np.cos(np.radians(az[j][a:b])) * eng[j, a:b] ** 2 for j in (0, 1))
+            signed[a:b] = speed[a:b] * (1.0 if thrust_x.sum() >= 0 else -1.0)
+    return phase, crossing, signed
+
+
+def _shore(berth, dt) -> np.ndarray:
+    """Shore connection: shore_delay after a berth starts to shore_release before it ends (recipe.json)."""
+    rec = _recipe()
+    n = len(berth)
+    shore = np.zeros(n)
+    for a, b in _runs(berth):
+        on = a + int(round(rec["shore_delay"] / dt))
+        off = b - int(round(rec["shore_release"] / dt)) if b < n else b
+        if off > on:
+            shore[on:off] = 1.0
+    return shore
+
+
+def _utc(t: float) -> str:
+    import datetime as _dt
+    if t < 1e8:
+        return f"{t:.1f} s"
+    return _dt.datetime.fromtimestamp(t, tz=_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+def _track_on_grid(track, log, grid_abs, notes: list, offset_s: float | None):
+    """(speed over ground, signed surge or None) of the GPS track on the grid. A track that covers less
+    than GPS_MIN_COVER of the log is refused (GpsError) unless an offset is given."""
+    if track is None:
+        return None, None
+    from rt.offline.replay.gps import GpsError
+    from rt.offline.replay.daqlog import EPOCH_MIN
+    tt = track.t if track.absolute else track.t + log.t_first
+    if offset_s is not None:
+        tt = tt + float(offset_s)
+        notes.append(f"GPS track shifted by {offset_s:+g} s (--gps-offset)")
+    elif track.absolute and log.t_first < EPOCH_MIN:
+        raise GpsError(f"{track.path}: the track has UTC times, the log relative timestamps (from 0 s): give "
+                       "--gps-offset SECONDS (the UTC time of the log's 0 s as epoch seconds, negated) to align them")
+    cover = float(np.mean((grid_abs >= tt[0] - 1.0) & (grid_abs <= tt[-1] + 1.0)))
+    if cover < GPS_MIN_COVER and offset_s is None:
+        raise GpsError(f"{track.path}: the track ({_utc(tt[0])} to {_utc(tt[-1])}) covers {100 * cover:.0f} % of the "
+                       f"log ({_utc(grid_abs[0])} to {_utc(grid_abs[-1])}) - another day's track? Give --gps-offset "
+                       "SECONDS to shift it onto the log")
+    if cover < 0.99:
+        notes.append(f"the GPS track covers {100 * cover:.0f} % of the log; its first / last speed is held beyond it")
+    speed = np.interp(grid_abs, tt, track.speed_m_s)
+    surge = None if track.surge_u_m_s is None else np.interp(grid_abs, tt, track.surge_u_m_s)
+    return speed, surge
 
 
 FTLB_NM = 0.3048 * 4.4482216152605   # 1 ft-lbf in N m (exact: international foot x pound-force)

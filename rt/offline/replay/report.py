@@ -37,32 +37,62 @@ def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f} %"
 
 
+def _counts(d: dict) -> str:
+    """{'unparsable': 2, 'no_fix': 1} -> 'unparsable 2, no fix 1' ('-' if empty)."""
+    return ", ".join(f"{str(k).replace('_', ' ')} {v}" for k, v in d.items()) or "-"
+
+
 def markdown(s: dict) -> str:
-    log, rp, cmp = s["log"], s["replay"], s["comparison"]
+    """report.md: the run, the log's health (every defect counted), phases, the thesis' error metrics, the
+    battery-electric day."""
+    log, rp = s["log"], s["replay"]
     lines = [f"# Replay of {Path(log['file']).name}", "",
-             f"{log['duration_s']:.0f} s of DAQ data; plant step {rp['dt_s'] * 1e3:g} ms, "
+             f"{log['duration_s']:.0f} s of DAQ data; plant step {rp['dt_s'] * 1e3:g} ms"
+             + (" (fast step policy)" if rp.get("fast") else "") + ", "
              f"{'prescribed speed from the GPS track (no vessel dynamics)' if rp['dynamics'] == 'prescribed' else 'vessel dynamics (' + rp['dynamics'] + ', no GPS track)'}, "
              f"{rp['damping']} damping, parameters {rp['params']['set']}"
              + (f" with {len(rp['params']['changed'])} changes" if rp["params"]["changed"] else "") + ".", ""]
-    lines += ["## Log health", "", "| message | frames | wrong DLC | out of order | gaps (s) | invalid values |",
-              "|---|---:|---:|---:|---:|---|"]
+    lines += _health_md(s) + _phases_md(s) + _errors_md(s["comparison"]) + _battery_md(s["battery_electric"])
+    if s.get("figures"):
+        lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in s["figures"]]
+    return "\n".join(lines) + "\n"
+
+
+def _health_md(s: dict) -> list[str]:
+    log, rp = s["log"], s["replay"]
+    lines = ["## Log health", "",
+             "| message | frames | wrong DLC | out of order | stray | gaps (total s, longest s) | invalid values | "
+             "out of range (clamped) |", "|---|---:|---:|---:|---:|---:|---|---|"]
     for name, h in log["messages"].items():
-        inv = ", ".join(f"{k} {v}" for k, v in h["invalid_values"].items()) or "-"
-        lines.append(f"| {name} | {h['frames']} | {h['wrong_dlc']} | {h['out_of_order']} | "
-                     f"{h['gaps']} ({h['gap_s']:.1f}) | {inv} |")
-    lines += ["", f"Frames of other layouts (skipped): {log['other_layout_frames']}; error/remote frames: "
-              f"{log['error_or_remote_frames']}."]
+        lines.append(f"| {name} | {h['frames']} | {h['wrong_dlc']} | {h['out_of_order']} | {h.get('stray', 0)} | "
+                     f"{h['gaps']} ({h['gap_s']:.1f}, {h['longest_gap_s']:.1f}) | {_counts(h['invalid_values'])} | "
+                     f"{_counts(h['out_of_range'])} |")
+    ids = ", ".join(f"{k} x{v}" for k, v in log.get("other_ids", {}).items())
+    lines += ["", f"Frames of other layouts (skipped): {log['other_layout_frames']}" + (f" ({ids})" if ids else "")
+              + f"; error/remote frames: {log['error_or_remote_frames']}; stray timestamps dropped: "
+              f"{log.get('stray_frames', 0)}; time base: {log.get('time_base', '-')}."]
+    segs = rp.get("segments") or []
+    if len(segs) > 1:
+        lines.append("Segments (the logger was off between them; replayed one after the other, the gaps left out): "
+                     + "; ".join(f"log {g['log_t0'] - segs[0]['log_t0']:.1f}..{g['log_t1'] - segs[0]['log_t0']:.1f} s "
+                                 f"-> replay {g['t0_s']:.1f}..{g['t1_s']:.1f} s" for g in segs) + ".")
     if s.get("gps"):
         g = s["gps"]
-        lines.append(f"GPS track: {g['fixes']} fixes ({g['time_base']})"
-                     + (f", skipped {g['skipped']}" if g["skipped"] else "") + ".")
-    for n in log["notes"] + rp["notes"]:
-        lines.append(f"- {n}")
-    lines += ["", "## Phases detected", "", "| crossing | phase | start (s) | end (s) |", "|---:|---|---:|---:|"]
-    lines += [f"| {p['crossing']} | {p['phase']} | {p['start_s']:.1f} | {p['end_s']:.1f} |" for p in s["phases"]]
-    lines += ["", "## Propulsive motor energy per phase (thesis Table 34 form, eq. 7-2)", "",
-              "| phase | time (s) | logged (kWh) | predicted (kWh) | error | motor 1 error | motor 2 error |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
+        lines.append(f"GPS track: {g['fixes']} fixes ({g['time_base']}); skipped: {_counts(g['skipped'])}"
+                     + (f"; shifted by {rp['gps_offset_s']:+g} s" if rp.get("gps_offset_s") is not None else "") + ".")
+    lines += [f"- {n}" for n in log["notes"] + rp["notes"]]
+    return lines
+
+
+def _phases_md(s: dict) -> list[str]:
+    lines = ["", "## Phases detected", "", "| crossing | phase | start (s) | end (s) |", "|---:|---|---:|---:|"]
+    return lines + [f"| {p['crossing']} | {p['phase']} | {p['start_s']:.1f} | {p['end_s']:.1f} |" for p in s["phases"]]
+
+
+def _errors_md(cmp: dict) -> list[str]:
+    lines = ["", "## Propulsive motor energy per phase (thesis Table 34 form, eq. 7-2)", "",
+             "| phase | time (s) | logged (kWh) | predicted (kWh) | error | motor 1 error | motor 2 error |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     for ph in PHASES:
         e = cmp["energy"].get(ph)
         if e:
@@ -80,24 +110,24 @@ def markdown(s: dict) -> str:
     lines += ["", "## Instantaneous relative error (thesis eq. 7-1, Table 32 form)", "",
               f"Samples every {st['grid_s']:g} s; left out: the first {st['skip_start_s']:g} s and samples with "
               f"logged power under {st['min_power_kw']:g} kW.", "",
-              "| phase | motor 1 mean | motor 1 max | motor 2 mean | motor 2 max | samples used |",
+              "| phase | motor 1 mean | motor 1 max | motor 2 mean | motor 2 max | samples used (motor 1 / motor 2) |",
               "|---|---:|---:|---:|---:|---:|"]
     for ph in PHASES:
         r = cmp["instantaneous"].get(ph)
         if r:
             lines.append(f"| {ph} | {_pct(r[0]['mean'])} | {_pct(r[0]['max'])} | {_pct(r[1]['mean'])} | "
                          f"{_pct(r[1]['max'])} | {r[0]['samples']} / {r[1]['samples']} |")
-    be = s["battery_electric"]
+    return lines
+
+
+def _battery_md(be: dict) -> list[str]:
     soc, pk = be["soc"], be["peak_kw"]
-    lines += ["", "## The same day battery-electric", "",
-              f"- SOC {soc['start']:.3f} -> {soc['end']:.3f}, minimum {soc['min']:.3f} "
-              f"(depth of discharge {soc['depth_of_discharge']:.3f})",
-              f"- energy from shore {be['charge_energy_kwh']:.1f} kWh",
-              f"- peak powers: battery {pk['battery_discharge']:.0f} kW out / {pk['battery_charge']:.0f} kW in, "
-              f"charger {pk['charger']:.0f} kW, converters {pk['converters']:.0f} kW, drives (DC) {pk['drives_dc']:.0f} kW"]
-    if s.get("figures"):
-        lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in s["figures"]]
-    return "\n".join(lines) + "\n"
+    return ["", "## The same day battery-electric", "",
+            f"- SOC {soc['start']:.3f} -> {soc['end']:.3f}, minimum {soc['min']:.3f} "
+            f"(depth of discharge {soc['depth_of_discharge']:.3f})",
+            f"- energy from shore {be['charge_energy_kwh']:.1f} kWh",
+            f"- peak powers: battery {pk['battery_discharge']:.0f} kW out / {pk['battery_charge']:.0f} kW in, "
+            f"charger {pk['charger']:.0f} kW, converters {pk['converters']:.0f} kW, drives (DC) {pk['drives_dc']:.0f} kW"]
 
 
 def _figures(out: Path, series: dict, info) -> list[Path]:

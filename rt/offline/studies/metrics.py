@@ -19,6 +19,8 @@ the SOC trace (rainflow) and of the peaks. Metrics:
   C-rates (|I| / pack Ah, thesis Table 18/19); charger_kw, converter_kw (installed ratings, costs of the
   Pareto front); cycle life (cycle_life.py).
 Constraints: CHECKS below, one sentence each (the report prints them); `feasible` = all that apply.
+A day that does not end recharged is not refused by default: its SOC deficit is a cost
+(shore_day_total_kwh); the study's soc_end_min makes it a constraint.
 A run of N crossings counts as crossings_per_day / N runs of the operating day (`runs_per_day`).
 """
 from __future__ import annotations
@@ -28,7 +30,6 @@ import traceback
 
 TOL = 1e-3      # relative tolerance of the rating checks (recorded samples of a regulated quantity)
 UNSERVED_KWH = 1e-3   # bus load the converters could not carry (plant/dcbus.py p_unserved) a feasible design leaves
-RECHARGED = ("cut_off", "complete")   # how a berth charge that restored the pack ends (runner charge_ends kind)
 
 # The constraint checks: column -> the sentence the report prints for it ({...}: the study's constraints).
 CHECKS = {
@@ -40,9 +41,9 @@ CHECKS = {
     "ok_converter": "converter power within converter.n_converters x converter.p_rated (thesis Table 24: "
                     "2 x 300 kW) and no bus load unserved (at most 1 Wh)",
     "ok_no_trip": "no protection trip",
-    "ok_recharged": "the day ends recharged: the last berth charge reached its end criterion (the rapid "
-                    "charge's cut-off voltage or the full charge's cut-off current, thesis ch. 5.2.4) "
-                    "before the berth ended; checked only when the run covers the whole scenario",
+    "ok_recharged": "the day ends recharged: SOC at the end at least {soc_end_min:g} (checked when the study "
+                    "sets soc_end_min; every point's SOC deficit is made good as shore energy in "
+                    "shore_day_total_kwh, the Pareto front's energy cost)",
     "ok_life": "cycle life at least {life_years_min:g} years",
 }
 
@@ -113,7 +114,6 @@ def _run(base: dict, point: dict, constraints: dict, days_per_year: float) -> di
     t_end = min(until, prof.duration) if until else prof.duration
     res = sim.run(t_end, progress=False)
     res.summary["bus_unserved_kwh"] = sim.plant.energy.bus_unserved / 3.6e6   # load the converters could not carry
-    res.summary["whole_scenario"] = t_end >= prof.duration - 1e-6
     curve = base.get("cycle_life")
     return reduce(res.summary, res.series, p, runs_per_day, days_per_year, constraints, curve=curve)
 
@@ -204,17 +204,6 @@ def _sizes(p) -> dict:
             "converter_kw": _installed_w(p) / 1e3}
 
 
-def _recharged(summary: dict) -> bool | None:
-    """Did the run end recharged (CHECKS ok_recharged)? None for a partial run."""
-    if not summary.get("whole_scenario", True):
-        return None
-    ends = summary.get("charge_ends") or []
-    if ends:
-        return ends[-1].get("kind") in RECHARGED
-    soc = summary["soc"]
-    return soc["end"] >= soc["start"] - 1e-3       # no charge at all: nothing was spent
-
-
 def _checks(m: dict, summary: dict, soc, p, constraints: dict) -> dict:
     ok = {
         "ok_soc_window": constraints["soc_min"] <= m["min_soc"] and max(soc, default=0) <= constraints["soc_max"],
@@ -225,9 +214,8 @@ def _checks(m: dict, summary: dict, soc, p, constraints: dict) -> dict:
         "ok_converter": m["p_conv_max_kw"] <= _installed_w(p) / 1e3 * (1 + TOL) and m["e_unserved_kwh"] <= UNSERVED_KWH,
         "ok_no_trip": m["trips"] == 0,
     }
-    rech = _recharged(summary)
-    if rech is not None:
-        ok["ok_recharged"] = rech
+    if constraints.get("soc_end_min") is not None:
+        ok["ok_recharged"] = m["soc_end"] >= constraints["soc_end_min"]
     if constraints.get("life_years_min") is not None:
         ok["ok_life"] = m["life_years"] >= constraints["life_years_min"]
     return ok

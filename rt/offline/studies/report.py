@@ -1,8 +1,10 @@
 """Results of a study: the table (Parquet + CSV, rows in grid order), figures and report.md.
 
-Feasible set: the points whose constraint checks all pass (metrics.py). Pareto front: the feasible points
-not dominated in (battery size: fewer modules better, cycle life: longer better, shore energy per day: less
-better) - a point is dominated when another is at least as good in all three and better in one.
+Feasible set: the points whose constraint checks all pass (metrics.py CHECKS). Pareto front: the feasible
+points not dominated in OBJECTIVES (battery size, cycle life, shore energy per day with any SOC deficit made
+good, charger rating, installed converter rating) - a point is dominated when another is at least as good
+in all of them and better in one. The report's sentences about checks and cycle life are generated from
+the checks that ran (metrics.CHECKS) and the cycle-life curve file the study used.
 """
 from __future__ import annotations
 
@@ -10,7 +12,11 @@ import json
 import math
 from pathlib import Path
 
-OBJECTIVES = (("battery_modules", "min"), ("life_years", "max"), ("shore_day_kwh", "min"))
+OBJECTIVES = (("battery_modules", "min"), ("life_years", "max"), ("shore_day_total_kwh", "min"),
+              ("charger_kw", "min"), ("converter_kw", "min"))
+OBJECTIVE_TEXT = {"battery_modules": "battery size (fewer modules)", "life_years": "cycle life (longer)",
+                  "shore_day_total_kwh": "shore energy per day with any SOC deficit made good (less)",
+                  "charger_kw": "charger rating (smaller)", "converter_kw": "installed converter rating (smaller)"}
 VOLATILE = ("energy_balance_rel_error",)     # kept in the point files, not in the table
 
 
@@ -88,7 +94,8 @@ def figures(df, study, out: Path) -> list[Path]:
     paths = []
     for ycol, label, fn in (("min_soc", "minimum SOC [-]", "min_soc.png"),
                             ("life_years", "estimated cycle life [years]", "cycle_life.png"),
-                            ("shore_day_kwh", "shore energy per day [kWh]", "shore_energy.png")):
+                            ("shore_day_total_kwh", "shore energy per day, SOC deficit made good [kWh]",
+                             "shore_energy.png")):
         if ycol not in ok:
             continue
         fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -121,41 +128,73 @@ def _fmt(v) -> str:
 
 
 def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None = None) -> Path:
-    axes = list(study.axes)
-    n = len(df)
-    ok = df[df["status"] == "ok"]
-    err = df[df["status"] == "error"]
+    ok = df[df["status"] == "ok"] if "status" in df else df
+    err = df[df["status"] == "error"] if "status" in df else df.iloc[0:0]
     lines = [f"# Design study: {study.name}", "",
-             f"Study file `{study.path.name}`; {n} design points over "
+             f"Study file `{study.path.name}`; {len(df)} design points over "
              + ", ".join(f"`{a}` ({len(v)})" for a, v in study.axes.items())
              + f"; {len(ok)} ran, {len(err)} failed.", "",
-             "Base scenario: " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in study.base.items()), "",
-             "Constraints: SOC window [{soc_min:g}, {soc_max:g}], charger power and current within "
-             "charger.p_max / i_max (thesis Table 29), C-rates within battery.c_rate_max_discharge / "
-             "c_rate_max_charge (thesis Table 19, ch. 5.2.4), converter power within 2 x converter.p_rated "
-             "(Table 24), no protection trip".format(**study.constraints)
-             + (f", cycle life >= {study.constraints['life_years_min']:g} years"
-                if study.constraints.get("life_years_min") is not None else "") + ".", "",
-             "Cycle life: rainflow-counted SOC cycles (ASTM E1049) and Miner's rule against the LTO "
-             "DoD / cycle-life curve of rt/offline/studies/lto_cycle_life.toml (30,000 cycles at 20 % DoD, "
-             "thesis ch. 8.1; the other point is a stated assumption); no calendar ageing.", ""]
-    show = axes + ["min_soc", "dod_max", "e_crossing_kwh", "e_day_kwh", "shore_day_kwh", "p_charger_max_kw",
-                   "p_conv_max_kw", "life_years", "feasible"]
+             "Base scenario: " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in study.base.items()), ""]
+    lines += _checks_text(df, study) + _life_text(study)
+    lines += _sets_text(df, study, ok, err)
+    if optimum is not None:
+        lines += _optimum_text(optimum, out)
+    if figs:
+        lines += ["## Figures", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs] + [""]
+    lines += ["Full table: results.parquet / results.csv (one row per point, grid order); per-point "
+              "records: points/<key>.json.", ""]
+    p = out / "report.md"
+    p.write_text("\n".join(lines))
+    return p
+
+
+def _checks_text(df, study) -> list[str]:
+    """The constraint checks that ran (the table's ok_ columns), one sentence each (metrics.CHECKS)."""
+    from .metrics import check_sentences
+    sent = check_sentences(study.constraints, [c for c in df.columns if c.startswith("ok_")])
+    if not sent:
+        return ["Constraints: no point ran, no check to report.", ""]
+    return ["Constraints checked (a feasible point passes all of them):", ""] + [f"- {x}" for x in sent] + [""]
+
+
+def _life_text(study) -> list[str]:
+    """The cycle-life method and the curve file the study used, its points with their sources."""
+    from .cycle_life import CURVE_FILE, load_curve
+    path = Path(study.base.get("cycle_life", CURVE_FILE))
+    pts = load_curve(path)
+    lines = [f"Cycle life: rainflow-counted SOC cycles (ASTM E1049) and Miner's rule against the DoD / "
+             f"cycle-life curve of `{path.name}` (log-log interpolation):", ""]
+    lines += [f"- {100 * d:g} % DoD: {n:,.0f} cycles ({src})" for d, n, src in pts]
+    thesis = [(d, n) for d, n, src in pts if src.lower().startswith("thesis")]
+    for d, n in thesis:
+        lines.append(f"- calibration by construction: the point at {100 * d:g} % DoD is the thesis' own statement, "
+                     f"so a design whose deepest cycle is {100 * d:g} % DoD reproduces the thesis' {n:,.0f} cycles "
+                     "because the curve was made to; that agreement is not a validation of the life estimate.")
+    lines += ["", f"A run of N crossings counts as crossings_per_day / N runs of the operating day "
+              f"(crossings_per_day = {study.base['crossings_per_day']}"
+              + ("; a crossings axis makes each point's schedule its day" if "crossings" in study.axes else "")
+              + "); no calendar ageing.", ""]
+    return lines
+
+
+def _sets_text(df, study, ok, err) -> list[str]:
+    axes = list(study.axes)
+    show = axes + ["min_soc", "soc_end", "dod_max", "e_crossing_kwh", "e_day_kwh", "shore_day_total_kwh",
+                   "p_charger_max_kw", "p_conv_max_kw", "life_years", "feasible"]
     show = [c for c in show if c in df]
     feas = ok[ok["feasible"]] if "feasible" in ok else ok.iloc[0:0]
-    lines += [f"## Feasible set ({len(feas)} of {n})", ""]
+    lines = [f"## Feasible set ({len(feas)} of {len(df)})", ""]
     lines += _md_table(feas, show) if len(feas) else ["No point meets all constraints.", ""]
     front = pareto(df)
     lines += [f"## Pareto front ({len(front)} points)", "",
-              "Feasible points not dominated in battery size (fewer modules), cycle life (longer) and shore "
-              "energy per day (less).", ""]
+              "Feasible points not dominated in " + ", ".join(OBJECTIVE_TEXT[c] for c, _ in OBJECTIVES) + ".", ""]
     lines += _md_table(df[df["index"].isin(front)], show) if front else ["(empty)", ""]
     infeas = ok[~ok["feasible"]] if "feasible" in ok else ok.iloc[0:0]
     if len(infeas):
         lines += ["## Infeasible points", ""]
         checks = [c for c in df.columns if c.startswith("ok_")]
         for _, r in infeas.iterrows():
-            failed = [c[3:] for c in checks if not bool(r[c])]
+            failed = [c[3:] for c in checks if r[c] is not None and r[c] == r[c] and not bool(r[c])]
             lines.append(f"- #{int(r['index'])} " + ", ".join(f"{a}={_fmt(r[a])}" for a in axes)
                          + ": fails " + ", ".join(failed))
         lines.append("")
@@ -165,22 +204,19 @@ def report_md(df, study, out: Path, figs: list[Path], optimum: list[dict] | None
             lines.append(f"- #{int(r['index'])} " + ", ".join(f"{a}={_fmt(r[a])}" for a in axes)
                          + f": {r['error']}")
         lines.append("")
-    if optimum is not None:
-        import pandas as pd
-        pd.DataFrame(optimum).to_csv(out / "optimum.csv", index=False, float_format="%.9g")
-        lines += ["## Smallest battery (--optimize)", "",
-                  "Bisection over battery.n_parallel for each combination of the other axes, assuming a "
-                  "bigger pack never breaks a constraint a smaller one meets (optimum.csv).", ""]
-        cols = [c for c in optimum[0] if c != "key"] if optimum else []
-        lines += ["| " + " | ".join(cols) + " |", "|---" * len(cols) + "|"]
-        lines += ["| " + " | ".join(_fmt(r.get(c)) for c in cols) + " |" for r in optimum] + [""]
-    if figs:
-        lines += ["## Figures", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs] + [""]
-    lines += ["Full table: results.parquet / results.csv (one row per point, grid order); per-point "
-              "records: points/<key>.json.", ""]
-    p = out / "report.md"
-    p.write_text("\n".join(lines))
-    return p
+    return lines
+
+
+def _optimum_text(optimum: list[dict], out: Path) -> list[str]:
+    import pandas as pd
+    pd.DataFrame(optimum).to_csv(out / "optimum.csv", index=False, float_format="%.9g")
+    lines = ["## Smallest battery (--optimize)", "",
+             "Bisection over battery.n_parallel for each combination of the other axes, assuming a "
+             "bigger pack never breaks a constraint a smaller one meets (optimum.csv).", ""]
+    cols = [c for c in optimum[0] if c != "key"] if optimum else []
+    lines += ["| " + " | ".join(cols) + " |", "|---" * len(cols) + "|"]
+    lines += ["| " + " | ".join(_fmt(r.get(c)) for c in cols) + " |" for r in optimum] + [""]
+    return lines
 
 
 def _md_table(df, cols) -> list[str]:

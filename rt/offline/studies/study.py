@@ -7,7 +7,7 @@
     [axes]    "battery.n_parallel" = [16, 20, 24] | { start, stop, num } | { start, stop, step };
               parameter axes are any numeric parameter of the set; special axes: damping, hotel_kw,
               berth_s, crossings, soc0, charge
-    [constraints]  soc_min, soc_max, life_years_min (optional)
+    [constraints]  soc_min, soc_max, life_years_min, soc_end_min (the last two optional)
 
 Points are the Cartesian product of the axes in file order (the last axis varies fastest); each point has
 a key (hash of the resolved base, the point's effective settings and the input files' contents) that names
@@ -24,12 +24,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plant.drivetrain import DAMPING_MODELS as DAMPING
 from rt.base.check import check_choice, check_keys, check_number, suggest
 from rt.base.files import load_toml
 
 SCHEMA = 2                 # bump when a point's result would change for the same key
 DYNAMICS = ("prescribed", "1dof", "3dof")
-DAMPING = ("revised", "linear")
 CHARGE = ("profile", "rapid", "full")
 SPECIAL_AXES = {"damping": "gearbox/PTO damping model (OfflineSim argument): 'revised' or 'linear'",
                 "hotel_kw": "constant AC hotel load [kW] replacing the profile's hotel_kw column",
@@ -41,7 +41,7 @@ BASE_KEYS = ("profile", "log", "gps", "start", "until", "dt", "fast", "fast_dt",
              "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "cycle_life", "schedule")
 SCHEDULE_KEYS = ("crossings", "berth_s")
 STUDY_KEYS = ("name", "out", "days_per_year")
-CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min")
+CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min", "soc_end_min")
 TOP_KEYS = ("study", "base", "axes", "constraints")
 MAX_POINTS = 100000
 
@@ -280,7 +280,9 @@ def _constraints(fn: str, con: dict, pset) -> dict:
     constraints = {"soc_min": _num(f"{fn}: [constraints] soc_min", con.get("soc_min", prot.batt_soc_min), 0, 1),
                    "soc_max": _num(f"{fn}: [constraints] soc_max", con.get("soc_max", prot.batt_soc_max), 0, 1),
                    "life_years_min": (None if "life_years_min" not in con else
-                                      _num(f"{fn}: [constraints] life_years_min", con["life_years_min"], 0))}
+                                      _num(f"{fn}: [constraints] life_years_min", con["life_years_min"], 0)),
+                   "soc_end_min": (None if "soc_end_min" not in con else
+                                   _num(f"{fn}: [constraints] soc_end_min", con["soc_end_min"], 0, 1))}
     if constraints["soc_min"] >= constraints["soc_max"]:
         raise StudyError(f"{fn}: [constraints] soc_min must be below soc_max")
     return constraints

@@ -119,7 +119,7 @@ def test_frames_of_other_layouts_and_wrong_lengths_are_counted(tmp_path):
     ("no_thrust2", "Thrust2_Signals frames: none in the log"),
     ("other_layout", "no frame of the DAQ layout"),
     ("wrong_dlc", "had the wrong length"),
-    ("empty", "the log is empty"),
+    ("empty", "the file is empty"),
 ])
 def test_unusable_logs_are_refused_with_the_reason(tmp_path, case, expect):
     if case == "no_thrust2":
@@ -220,6 +220,7 @@ def _beips(*args):
                           text=True, timeout=120)
 
 
+@pytest.mark.subprocess
 def test_cli_bad_input_is_one_line_exit_2(tmp_path):
     log = write_log(tmp_path / "s.log", frames(3.0, skip=("Eng2_Signals",)))
     for args, text in ((["nope.log"], "no such file"), ([str(log), "--dt", "0"], "--dt"),
@@ -231,6 +232,7 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path):
         assert len(err) == 1 and text in err[0] and "Traceback" not in r.stderr, (args, r.stderr)
 
 
+@pytest.mark.subprocess
 def test_cli_replays_a_short_log(tmp_path):
     """60 s at a constant 1200 rpm in the open (no track: the hull model computes the speed); the report
     names every phase it found and the logged energy is torque x speed x time."""

@@ -154,15 +154,25 @@ def test_rainflow_against_a_known_count():
 
 # -- report ----------------------------------------------------------------------------------------
 def test_pareto_front():
+    """Battery size, cycle life, shore energy with the SOC deficit made good, charger and converter ratings
+    are all objectives: a point is on the front unless another is at least as good in all of them."""
     pd = pytest.importorskip("pandas")
     from rt.offline.studies.report import pareto
-    df = pd.DataFrame({"index": [0, 1, 2, 3, 4],
-                       "battery_modules": [48, 60, 60, 72, 48],
-                       "life_years": [5.0, 8.0, 7.0, 8.0, 9.0],
-                       "shore_day_kwh": [900.0, 800.0, 800.0, 800.0, 950.0],
-                       "feasible": [True, True, True, True, False]})
-    # 2 is dominated by 1 (same size and shore, shorter life), 3 by 1 (bigger, same otherwise); 4 infeasible
-    assert pareto(df) == [0, 1]
+    df = pd.DataFrame({"index": [0, 1, 2, 3, 4, 5, 6],
+                       "battery_modules": [48, 60, 60, 72, 48, 60, 60],
+                       "life_years": [5.0, 8.0, 7.0, 8.0, 9.0, 8.0, 8.0],
+                       "shore_day_total_kwh": [900.0, 800.0, 800.0, 800.0, 950.0, 800.0, 800.0],
+                       "charger_kw": [2760.0] * 5 + [1000.0, 2760.0],
+                       "converter_kw": [600.0] * 6 + [300.0],
+                       "feasible": [True, True, True, True, False, True, True]})
+    # 2 is dominated by 1 (same size and shore, shorter life), 3 by 1 (bigger), 1 by 5 (a smaller charger)
+    # and by 6 (less converter power); 4 infeasible
+    assert pareto(df) == [0, 5, 6]
+    # a day that ends short of charge no longer wins on shore energy: its deficit counts
+    df2 = pd.DataFrame({"index": [0, 1], "battery_modules": [60, 60], "life_years": [5.0, 5.0],
+                        "shore_day_kwh": [700.0, 800.0], "shore_day_total_kwh": [820.0, 800.0],
+                        "charger_kw": [2760.0] * 2, "converter_kw": [600.0] * 2, "feasible": [True, True]})
+    assert pareto(df2) == [1]
 
 
 def test_failing_point_is_recorded():
