@@ -76,8 +76,8 @@ def optimize(study, client, run_points, load_done, *, progress: bool = True) -> 
             p = {**c, SIZE_AXIS: s["H"]}
             m = done.get(study.key(p), {}).get("metrics", {})
             row.update({"n_parallel_min": s["H"], "key": study.key(p),
-                        **{k: m.get(k) for k in ("battery_modules", "battery_kwh", "min_soc", "dod_max",
-                                                 "shore_day_kwh", "life_years")},
+                        **{k: m.get(k) for k in ("battery_modules", "battery_kwh", "min_soc", "soc_end", "dod_max",
+                                                 "shore_day_total_kwh", "c_rate_chg_max", "life_years")},
                         "note": "at the bottom of the range" if s["H"] == lo else ""})
         rows.append(row)
     return rows

@@ -239,3 +239,130 @@ def test_replayed_log_as_base(tmp_path):
     assert a["metrics"]["min_soc"] < b["metrics"]["min_soc"] < 1.0
     # the same energy leaves either pack, to within the difference in its losses
     assert a["metrics"]["e_batt_out_kwh"] == pytest.approx(b["metrics"]["e_batt_out_kwh"], rel=0.01)
+
+
+# -- study numbers -----------------------------------------------------------------------------------
+ENERGY_METRICS = ("e_prop_kwh", "e_crossing_prop_kwh", "e_crossing_prop_max_kwh", "e_batt_out_kwh",
+                  "e_crossing_kwh", "e_crossing_max_kwh", "e_day_kwh", "shore_kwh", "shore_day_kwh",
+                  "e_deficit_kwh", "shore_day_total_kwh")
+
+
+@pytest.mark.slow
+def test_fast_sweep_metrics_match_the_10ms_run_with_records_below_the_macro_step():
+    """The end of LP1's transit, the manoeuvring and the berth with a rapid charge from SOC 0.6, recorded
+    every 0.1 s (below the fast policy's 0.15 s macro step): every energy metric, the charging time and the
+    converter utilisation of the fast point agree with the 10 ms point within the fast mode's 0.1 %
+    criterion (docs/fast-day.md); the energies are integrals over the plant steps, not over records."""
+    from rt.offline.studies.metrics import run_point
+    base = {"profile": "LP1", "start": 1500.0, "dt": 0.01, "dynamics": "prescribed", "damping": "revised",
+            "charge": "rapid", "soc0": 0.6, "record_s": 0.1, "crossings_per_day": 18}
+    con = {"soc_min": 0.0, "soc_max": 1.0}
+    ref = run_point(base, {}, con)["metrics"]
+    fast = run_point({**base, "fast": True}, {}, con)["metrics"]
+    assert ref["shore_kwh"] > 100.0 and ref["e_batt_out_kwh"] > 10.0        # the scenario charges and sails
+    for k in ENERGY_METRICS + ("shore_connected_s", "conv_util_mean"):
+        assert fast[k] == pytest.approx(ref[k], rel=1e-3, abs=1e-9), k
+
+
+def test_energies_do_not_depend_on_the_record_interval():
+    """The issue's case: LP1's first 300 s in fast mode at record_s 0.1 gave two thirds of the battery
+    energy; now the normal step at record_s 1.0 and fast at record_s 0.1 agree (LP1 300 s: 19.18 kWh)."""
+    from rt.offline.studies.metrics import run_point
+    base = {"profile": "LP1", "start": 0.0, "dt": 0.05, "dynamics": "prescribed", "damping": "revised",
+            "charge": "profile", "soc0": 1.0, "record_s": 1.0, "crossings_per_day": 18, "until": 300.0}
+    con = {"soc_min": 0.0, "soc_max": 1.0}
+    a = run_point(base, {}, con)["metrics"]
+    b = run_point({**base, "fast": True, "record_s": 0.1}, {}, con)["metrics"]
+    assert a["e_batt_out_kwh"] == pytest.approx(19.18, abs=0.05)
+    for k in ("e_batt_out_kwh", "e_prop_kwh", "conv_util_mean"):
+        assert b[k] == pytest.approx(a[k], rel=1e-3), k
+
+
+def test_axis_at_the_base_value_is_the_same_point(tmp_path):
+    """An axis that repeats the base value does not change any point's key: the points a study without
+    that axis computed are reused."""
+    s1 = load_study(_study(tmp_path, 'damping = ["revised", "linear"]'))
+    s2 = load_study(_study(tmp_path, 'damping = ["revised", "linear"]\nbattery.n_parallel = [20]\n'
+                                     '"charger.p_max" = [2.76e6]\nsoc0 = [1.0]'))
+    assert [s1.key(p) for p in s1.points] == [s2.key(p) for p in s2.points]
+    s3 = load_study(_study(tmp_path, 'damping = ["revised", "linear"]\nbattery.n_parallel = [19]'))
+    assert not {s1.key(p) for p in s1.points} & {s3.key(p) for p in s3.points}
+
+
+def test_a_run_counts_as_its_share_of_the_operating_day(tmp_path):
+    """Cycle life and per-day figures: a run of N crossings is crossings_per_day / N runs of the day -
+    one LP1 crossing 18, a 2-crossing schedule 9, the 18-crossing day 1; a crossings axis makes the
+    schedule the day."""
+    from rt.offline.studies.metrics import scenario
+    base = {"profile": "LP1", "crossings_per_day": 18, "start": 0.0}
+    assert scenario(base, {})[1] == 18.0
+    assert scenario({**base, "schedule": {"crossings": 2, "berth_s": 600.0}}, {})[1] == 9.0
+    assert scenario({**base, "profile": "day"}, {})[1] == 1.0
+    assert scenario({**base, "schedule": {"berth_s": 600.0}}, {"crossings": 4})[1] == 1.0
+
+
+def test_report_sentences_follow_the_checks_and_the_curve(tmp_path):
+    """report.md states the checks the table has (the converter check as n_converters x p_rated plus
+    unserved energy) and the cycle-life curve file the study names, each point with its source, and labels
+    a point taken from the thesis as calibration by construction."""
+    pd = pytest.importorskip("pandas")
+    from rt.offline.studies.report import report_md
+    curve = tmp_path / "maker.toml"
+    curve.write_text('[[point]]\ndod = 0.1\ncycles = 50000\nsource = "cell maker datasheet X"\n'
+                     '[[point]]\ndod = 1.0\ncycles = 4000\nsource = "cell maker datasheet X"\n')
+    s = load_study(_study(tmp_path, 'damping = ["revised"]', base='profile = "LP1"\ncycle_life = "maker.toml"'))
+    df = pd.DataFrame({"index": [0], "key": ["k"], "damping": ["revised"], "status": ["ok"], "error": [""],
+                       "ok_soc_window": [True], "ok_converter": [True], "feasible": [True]})
+    text = report_md(df, s, tmp_path, []).read_text()
+    assert "converter.n_converters x converter.p_rated" in text and "unserved" in text
+    assert "SOC within [" in text and "charger power" not in text           # only the checks the table has
+    assert "maker.toml" in text and "50,000 cycles (cell maker datasheet X)" in text
+    assert "30,000" not in text and "calibration by construction" not in text
+    s2 = load_study(_study(tmp_path, 'damping = ["revised"]'))
+    text2 = report_md(df, s2, tmp_path, []).read_text()
+    assert "lto_cycle_life.toml" in text2 and "30,000 cycles (thesis ch. 8.1" in text2
+    assert "calibration by construction" in text2
+
+
+def test_study_constraint_soc_end_and_deficit_cost():
+    """A day that ends short of charge pays its SOC deficit as shore energy; soc_end_min makes it a check."""
+    from rt.offline.studies.metrics import _checks, _energies
+    from plant.params import load
+    p = load("klitsa")
+    summary = {"tally": {"battery_discharge_kwh": {"1": 100.0}, "charging_s": 0.0,
+                         "converter_abs_energy_kwh": 0.0, "time_s": 10.0},
+               "soc": {"start": 1.0, "end": 0.8}, "charge_energy_kwh": 50.0, "crossings": []}
+    e = _energies(summary, p, 2.0)
+    assert e["e_deficit_kwh"] == pytest.approx(0.2 * 552.0) and e["shore_day_total_kwh"] == pytest.approx(2 * (50 + 110.4))
+    m = {"min_soc": 0.5, "soc_end": 0.8, "p_charger_max_kw": 0.0, "i_charger_max_a": 0.0, "c_rate_dis_max": 0.0,
+         "c_rate_chg_max": 0.0, "p_conv_max_kw": 0.0, "e_unserved_kwh": 0.0, "trips": 0}
+    ok = _checks(m, summary, [1.0, 0.8], p, {"soc_min": 0.3, "soc_max": 1.0})
+    assert "ok_recharged" not in ok and all(ok.values())
+    ok = _checks(m, summary, [1.0, 0.8], p, {"soc_min": 0.3, "soc_max": 1.0, "soc_end_min": 0.9})
+    assert ok["ok_recharged"] is False
+
+
+@pytest.mark.slow
+def test_smallest_pack_does_not_grow_with_charger_power(tmp_path):
+    """--optimize on a 2-crossing day (LP1 out and back, 300 s berths, CC/CV charges, min SOC 0.45): the
+    charge current follows the pack (5C of its own capacity), so the 2.76 MW charger needs no bigger pack
+    than the 1 MW one. With the old fixed 5000 A the small packs took 7-14C and tripped."""
+    from rt.offline.studies.metrics import run_point
+    from rt.offline.studies.optimize import optimize
+    p = _study(tmp_path, 'battery.n_parallel = [4, 12]\n"charger.p_max" = [1.0e6, 2.76e6]',
+               base='profile = "LP1"\nfast = true\ncharge = "full"\n[base.schedule]\ncrossings = 2\nberth_s = 300',
+               extra="[constraints]\nsoc_min = 0.45\n")
+    s = load_study(p)
+    store = {}
+
+    def run_points(study, todo, client, progress=True):
+        for _, key, pt in todo:
+            store[key] = {"point": pt, **run_point(study.base, pt, study.constraints, study.days_per_year)}
+        return 0
+    rows = optimize(s, None, run_points, lambda out: dict(store), progress=False)
+    n_min = {r["charger.p_max"]: r["n_parallel_min"] for r in rows}
+    assert None not in n_min.values() and 4 < n_min[1.0e6] < 12, n_min
+    assert n_min[2.76e6] <= n_min[1.0e6], n_min
+    for rec in store.values():
+        m = rec["metrics"]
+        assert m["c_rate_chg_max"] <= 5.0 * 1.01 and m["trips"] == 0, rec["point"]
