@@ -156,12 +156,32 @@ class ChargeController:
 
     # ---- step ----------------------------------------------------------------------------------
     def step(self, dt: float, inp: ChargeIn) -> ChargeOut:
-        st = self.state
-        v = inp.v_batt
-        i_ch = -inp.i_batt
+        """One controller step: the state machine of the module docstring, then the active PI loop."""
         i_set = self.i_set if inp.i_set is None else float(inp.i_set)
         hi = i_set if inp.i_avail > i_set else (inp.i_avail if inp.i_avail > 0.0 else 0.0)
+        st = self._enter(inp)
+        if st == ST_CLOSING:
+            st = self._closing(dt, inp)
+        if st in (ST_CC, ST_CV):
+            st = self._charging(dt, inp, i_set, hi)
+        if st == ST_OPENING:
+            st = self._opening(dt, inp)
+        if st == ST_CC:
+            mode = MODE_CC
+        elif st == ST_CV:
+            mode = MODE_CV
+        elif st == ST_FAULT:
+            mode = MODE_FAULT
+        elif self.complete:
+            mode = MODE_COMPLETE
+        else:
+            mode = MODE_OFF
+        return ChargeOut(self.contactor_req, self.u, self.v_limit, mode, st, self.complete,
+                         st == ST_DONE, st == ST_FAULT)
 
+    def _enter(self, inp: ChargeIn) -> int:
+        """IDLE -> CLOSING on a request with shore; DONE / FAULT -> IDLE when the request is withdrawn."""
+        st = self.state
         if st == ST_IDLE:
             self.u = 0.0
             self.contactor_req = False
@@ -177,69 +197,66 @@ class ChargeController:
             if not inp.request:
                 self.state = st = ST_IDLE
                 self.complete = False
+        return st
 
-        if st == ST_CLOSING:
-            self.timer += dt
-            if not inp.request:
-                self.state = ST_IDLE
-                self.contactor_req = False
-            elif not inp.shore_connected or self.timer > self.t_close_timeout:
-                self._to_fault()
-            elif inp.contactor_closed:
-                self.state = st = ST_CC          # PI reset: integrator starts from zero
-                self.xi = 0.0
-                self.u = 0.0
-
-        if st in (ST_CC, ST_CV):
-            if not inp.shore_connected or not inp.contactor_closed or v > self.v_trip:
-                self._to_fault()
-                st = ST_FAULT
-            elif not inp.request:
-                self._to_opening(ST_IDLE)
-                st = ST_OPENING
-            elif st == ST_CC and v >= self.v_limit:
-                if self.full:
-                    # bumpless transfer: the voltage PI starts where the current PI left the output
-                    self.state = st = ST_CV
-                    self.xi = self.u - self.kp_v * (self.v_limit - v)
-                    self.timer = 0.0
-                else:
-                    self._to_opening(ST_DONE)    # rapid mode: cut off at the voltage limit
-                    st = ST_OPENING
-            if st == ST_CC:
-                self.u = self._pi(dt, i_set - i_ch, self.kp_i, self.ki_i, hi)
-            elif st == ST_CV:
-                self.u = self._pi(dt, self.v_limit - v, self.kp_v, self.ki_v, hi)
-                if abs(i_ch) < self.i_cutoff:
-                    self.timer += dt
-                    if self.timer >= self.t_complete_hold:
-                        self.complete = True
-                        self._to_opening(ST_DONE)
-                        st = ST_OPENING
-                else:
-                    self.timer = 0.0
-
-        if st == ST_OPENING:
+    def _closing(self, dt: float, inp: ChargeIn) -> int:
+        """Wait for the contactors; a withdrawn request or a fault shows in the output from the next step."""
+        self.timer += dt
+        st = ST_CLOSING
+        if not inp.request:
+            self.state = ST_IDLE
+            self.contactor_req = False
+        elif not inp.shore_connected or self.timer > self.t_close_timeout:
+            self._to_fault()
+        elif inp.contactor_closed:
+            self.state = st = ST_CC          # PI reset: integrator starts from zero
+            self.xi = 0.0
             self.u = 0.0
-            if self.contactor_req:
-                self.timer += dt
-                if abs(i_ch) < self.i_open or self.timer >= self.t_open_timeout \
-                        or not inp.shore_connected:
-                    self.contactor_req = False
-            if not self.contactor_req and not inp.contactor_closed:
-                self.state = st = self.after_open
-                if st == ST_IDLE:
-                    self.complete = False
+        return st
 
+    def _charging(self, dt: float, inp: ChargeIn, i_set: float, hi: float) -> int:
+        """CC / CV: the transitions, then the active PI loop (bumpless into CV)."""
+        st = self.state
+        v = inp.v_batt
+        i_ch = -inp.i_batt
+        if not inp.shore_connected or not inp.contactor_closed or v > self.v_trip:
+            self._to_fault()
+            return ST_FAULT
+        if not inp.request:
+            self._to_opening(ST_IDLE)
+            return ST_OPENING
+        if st == ST_CC and v >= self.v_limit:
+            if not self.full:
+                self._to_opening(ST_DONE)    # rapid mode: cut off at the voltage limit
+                return ST_OPENING
+            # bumpless transfer: the voltage PI starts where the current PI left the output
+            self.state = st = ST_CV
+            self.xi = self.u - self.kp_v * (self.v_limit - v)
+            self.timer = 0.0
         if st == ST_CC:
-            mode = MODE_CC
-        elif st == ST_CV:
-            mode = MODE_CV
-        elif st == ST_FAULT:
-            mode = MODE_FAULT
-        elif self.complete:
-            mode = MODE_COMPLETE
+            self.u = self._pi(dt, i_set - i_ch, self.kp_i, self.ki_i, hi)
+            return st
+        self.u = self._pi(dt, self.v_limit - v, self.kp_v, self.ki_v, hi)
+        if abs(i_ch) < self.i_cutoff:
+            self.timer += dt
+            if self.timer >= self.t_complete_hold:
+                self.complete = True
+                self._to_opening(ST_DONE)
+                return ST_OPENING
         else:
-            mode = MODE_OFF
-        return ChargeOut(self.contactor_req, self.u, self.v_limit, mode, st, self.complete,
-                         st == ST_DONE, st == ST_FAULT)
+            self.timer = 0.0
+        return st
+
+    def _opening(self, dt: float, inp: ChargeIn) -> int:
+        """Ramp the reference to zero; open once the current is low (or after the timeout)."""
+        st = ST_OPENING
+        self.u = 0.0
+        if self.contactor_req:
+            self.timer += dt
+            if abs(-inp.i_batt) < self.i_open or self.timer >= self.t_open_timeout or not inp.shore_connected:
+                self.contactor_req = False
+        if not self.contactor_req and not inp.contactor_closed:
+            self.state = st = self.after_open
+            if st == ST_IDLE:
+                self.complete = False
+        return st

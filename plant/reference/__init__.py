@@ -1,6 +1,7 @@
 """The thesis' results the bench compares itself with (plant/reference/thesis.toml): Table 34 (propulsive
 energy per phase of LP1-LP3), Table 31 (berth times), Table 32 (the error bars), Table 13 (CFD hull
-resistance) - each once, with its source. Pure data: the model's parameters are plant/params'.
+resistance), Table 33 (the sub-models' uncertainty ranking), Table 29 (the charger and its 5C charge),
+the cycle life of ch. 8.1 - each once, with its source. Pure data: the model's parameters are plant/params'.
 
     from plant import reference
     reference.table34()["LP1"]["model_revised"]     # (transit, manoeuvring, berth) in kWh
@@ -50,3 +51,19 @@ def table13() -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(ship speed [m/s], CFD hull resistance [kN])."""
     t = _data()["table13"]
     return tuple(t["speed_m_s"]), tuple(t["resistance_kn"])
+
+
+def table33() -> dict[str, tuple[str, str]]:
+    """sub-model -> (confidence, description), thesis Table 33."""
+    t = _data()["table33"]
+    return {m: (c, d) for m, c, d in zip(t["sub_models"], t["confidence"], t["description"])}
+
+
+def table29() -> dict:
+    """The charger of Table 29: c_rate, current_a, power_w, cutoff_v."""
+    return {k: v for k, v in _data()["table29"].items() if k != "source"}
+
+
+def cycle_life_ch8_1() -> dict:
+    """ch. 8.1: dod, cycles, years, crossings_per_day."""
+    return {k: v for k, v in _data()["ch8_1_cycle_life"].items() if k != "source"}

@@ -54,21 +54,10 @@ def _check_scheduler(addr: str) -> str:
 
 
 def run(args) -> int:
-    from rt.base.check import ConfigError, check_number, check_record_dir
-    from rt.offline.studies.study import StudyError, load_study
-    try:
-        if args.workers is not None:
-            check_number(args.workers, "--workers", 1, 256)
-        if args.scheduler is not None:
-            args.scheduler = _check_scheduler(args.scheduler)
-        if args.scheduler and args.workers:
-            raise ConfigError("--workers applies to the local cluster; the --scheduler cluster has its own")
-        check_record_dir(args.record)
-        study = load_study(args.study, out=args.record)
-    except (ConfigError, StudyError) as exc:
-        print(f"beips sweep: {exc}", file=sys.stderr)
-        return 2
-    from rt.offline.studies import cluster, report
+    from rt.offline.studies import cluster
+    study = _load(args)
+    if isinstance(study, int):
+        return study
     todo_all = [(i, study.key(pt), pt) for i, pt in enumerate(study.points)]
     done = cluster.load_done(study.out, retry_failed=args.retry_failed)
     todo = [t for t in todo_all if t[1] not in done]
@@ -85,29 +74,59 @@ def run(args) -> int:
             print(f"{i:4d} {key} {state:5s} " + " ".join(f"{k}={v}" for k, v in pt.items()))
         return 0
     study.out.mkdir(parents=True, exist_ok=True)
-    errors = 0
-    optimum = None
+    errors, optimum = 0, None
     if todo or args.optimize:
-        try:
-            client, lc = cluster.open_client(args.scheduler, args.workers, args.dashboard)
-        except OSError as exc:
-            print(f"beips sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
-            return 2
-        try:
-            if args.optimize:
-                from rt.offline.studies.optimize import optimize
-                optimum = optimize(study, client, cluster.run_points,
-                                   lambda out: cluster.load_done(out, retry_failed=args.retry_failed),
-                                   progress=not args.no_progress)
-            else:
-                errors = cluster.run_points(study, todo, client, progress=not args.no_progress)
-        except KeyboardInterrupt:
-            print("beips sweep: interrupted; finished points are stored, rerun to continue", file=sys.stderr)
-            return 130
-        finally:
-            client.close()
-            if lc is not None:
-                lc.close()
+        got = _execute(args, study, todo)
+        if isinstance(got, int):
+            return got
+        errors, optimum = got
+    return _write_results(args, study, errors, optimum)
+
+
+def _load(args):
+    """The study, or the exit status 2 after a one-line message."""
+    from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.offline.studies.study import StudyError, load_study
+    try:
+        if args.workers is not None:
+            check_number(args.workers, "--workers", 1, 256)
+        if args.scheduler is not None:
+            args.scheduler = _check_scheduler(args.scheduler)
+        if args.scheduler and args.workers:
+            raise ConfigError("--workers applies to the local cluster; the --scheduler cluster has its own")
+        check_record_dir(args.record)
+        return load_study(args.study, out=args.record)
+    except (ConfigError, StudyError) as exc:
+        print(f"beips sweep: {exc}", file=sys.stderr)
+        return 2
+
+
+def _execute(args, study, todo):
+    """Run the points (or the --optimize search) on the cluster: (errors, optimum) or an exit status."""
+    from rt.offline.studies import cluster
+    try:
+        client, lc = cluster.open_client(args.scheduler, args.workers, args.dashboard)
+    except OSError as exc:
+        print(f"beips sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        if args.optimize:
+            from rt.offline.studies.optimize import optimize
+            return 0, optimize(study, client, cluster.run_points,
+                               lambda out: cluster.load_done(out, retry_failed=args.retry_failed),
+                               progress=not args.no_progress)
+        return cluster.run_points(study, todo, client, progress=not args.no_progress), None
+    except KeyboardInterrupt:
+        print("beips sweep: interrupted; finished points are stored, rerun to continue", file=sys.stderr)
+        return 130
+    finally:
+        client.close()
+        if lc is not None:
+            lc.close()
+
+
+def _write_results(args, study, errors: int, optimum) -> int:
+    from rt.offline.studies import cluster, report
     done = cluster.load_done(study.out)
     df = report.table(study, done, report.searched_points(study, done) if args.optimize else None)
     pq, csv = report.write_tables(df, study.out)

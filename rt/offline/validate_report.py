@@ -9,6 +9,7 @@ STATUS_TEXT = {
     "calibrated": "the model or the load profile was tuned to this reference: agreement by construction",
     "identity": "physics or numerics the model must satisfy (closed form, Coulomb count, energy balance)",
     "choice": "a documented modelling decision where the thesis is silent or inconsistent",
+    "plausibility": "a sanity check against a thesis figure: its tolerance is a judgement, not a source",
 }
 
 
@@ -29,7 +30,8 @@ def write_markdown(rep) -> Path:
     L = ["# Plant validation report", "",
          f"Written by `beips validate` ({mode}). Each row compares a model result with its source: a thesis table, "
          "equation or statement, physics, or an independent computation made by the check itself (never the model's "
-         "own output). What the statuses mean and how to read the report: docs/validation.md.", "",
+         "own output). Every tolerance names where it comes from; a row whose tolerance is a judgement is a "
+         "plausibility check. What the statuses mean and how to read the report: docs/validation.md.", "",
          "| status | rows | meaning |", "|---|---|---|"]
     L += [f"| {k} | {counts[k]} | {v} |" for k, v in STATUS_TEXT.items()]
     L += ["", f"{len(rows)} rows, {len(rep.failed)} outside their tolerance"
@@ -43,10 +45,11 @@ def write_markdown(rep) -> Path:
         L += [f"## {k}. {sec.name}", ""]
         if sec.name == "Table 34 (LP1-LP3)":
             L += _table34(rep.table34)
-        L += ["| check | model | reference | source | status | result | note |", "|---|---|---|---|---|---|---|"]
+        L += ["| check | model | reference | source | status | result | tolerance | note |",
+              "|---|---|---|---|---|---|---|---|"]
         for r in sec.rows:
             L.append("| " + " | ".join(_cell(x) for x in (r.check, r.model, r.reference, r.source, r.status,
-                                                             _result(r), r.note)) + " |")
+                                                             _result(r), r.tol or "-", r.note)) + " |")
         stem = order.get(sec.name)
         if stem in fig:
             L += ["", f"![{sec.name}]({fig[stem]})"]
@@ -89,7 +92,15 @@ def figures(rep) -> list[Path]:
         plt.close(fig)
         files.append(f)
 
-    b = secs["battery"].figure
+    save(_battery_fig(plt, secs["battery"].figure), "battery.png")
+    save(_drive_fig(plt, secs["drive"].figure), "drive.png")
+    save(_thruster_fig(plt, secs["thruster"].figure), "thruster.png")
+    save(_hull_fig(plt, secs["hull"].figure), "hull.png")
+    save(_table34_fig(plt, rep.table34), "table34.png")
+    return files
+
+
+def _battery_fig(plt, b):
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     a1.plot(b["t"], b["soc"], label="model (Table 15 pack)")
     a1.plot([3000.0], [0.17], "rv", label="thesis: 17 % after 1C (Fig. 90)")
@@ -100,9 +111,11 @@ def figures(rep) -> list[Path]:
     a2.axhline(630.0, color="k", ls="--", lw=0.8)
     a2.set_ylabel("terminal voltage [V]")
     a2.set_xlabel("time [s] (1C discharge, rest, ideal 5C charge to 630 V)")
-    save(fig, "battery.png")
+    return fig
 
-    d = secs["drive"].figure
+
+
+def _drive_fig(plt, d):
     fig, ax = plt.subplots(figsize=(9, 5))
     ax.plot(d["speed"], d["tmax"], label="peak envelope (I_peak)")
     ax.plot(d["speed"], d["tmax_c"], label="continuous envelope (I_cont)")
@@ -119,9 +132,11 @@ def figures(rep) -> list[Path]:
     ax.set_xlabel("motor speed [rpm]")
     ax.set_ylabel("torque [N m]")
     ax.legend(fontsize=8)
-    save(fig, "drive.png")
+    return fig
 
-    t = secs["thruster"].figure
+
+
+def _thruster_fig(plt, t):
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     a1.plot(t["J"], t["kt_poly"], label="Ka4-70/19A polynomial (total)")
     a1.plot(t["J"], t["kt_prop"], "--", label="polynomial, propeller only (KT - KTn)")
@@ -140,19 +155,23 @@ def figures(rep) -> list[Path]:
     a2.set_ylabel("KQ")
     a2.set_xlim(0, 1.0)
     a2.legend(fontsize=7)
-    save(fig, "thruster.png")
+    return fig
 
+
+
+def _hull_fig(plt, h):
     from rt.offline.checks import CFD_R_KN, CFD_U
-    h = secs["hull"].figure
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(h["u"], h["r"], label="model (eq. 4-2)")
     ax.plot(CFD_U, CFD_R_KN, "ko", label="CFD (Table 13)")
     ax.set_xlabel("ship speed [m/s]")
     ax.set_ylabel("resistance [kN]")
     ax.legend()
-    save(fig, "hull.png")
+    return fig
 
-    rows = rep.table34
+
+
+def _table34_fig(plt, rows):
     fig, axs = plt.subplots(1, 3, figsize=(12, 4))
     for k, ph in enumerate(("transit", "manoeuvring", "berth")):
         rr = [r for r in rows if r["phase"] == ph]
@@ -166,5 +185,4 @@ def figures(rep) -> list[Path]:
         ax.set_title(f"{ph} ({rr[0]['status']})" if rr else ph, fontsize=9)
         ax.set_ylabel("kWh")
     axs[0].legend(fontsize=7)
-    save(fig, "table34.png")
-    return files
+    return fig

@@ -265,7 +265,9 @@ def test_cc_level_and_cv_limit_follow_the_pack():
     (thesis Table 29, Table 19); a pack of 8 strings at the same 5C of its own 400 Ah, never above the
     pack's 7C charge rating (ch. 5.2.4); a 2-series pack is cut off at its own 2 x 210 V (Table 18)."""
     from controllers.charge import pack_setpoints
-    assert pack_setpoints(P.battery, P.ctrl_charge) == (I_5C, V_LIM)
+    from plant import reference
+    t29 = reference.table29()
+    assert pack_setpoints(P.battery, P.ctrl_charge) == (t29["current_a"], t29["cutoff_v"]) == (I_5C, V_LIM)
     ctl = ChargeController(P.ctrl_charge, P.battery)
     assert (ctl.i_set, ctl.v_limit) == (I_5C, V_LIM)
     p8 = P.replace(**{"battery.n_parallel": 8})

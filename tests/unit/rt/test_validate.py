@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[3]
-STATUSES = {"validated", "calibrated", "identity", "choice"}
+STATUSES = {"validated", "calibrated", "identity", "choice", "plausibility"}
+COLS = ("check", "model", "reference", "source", "status", "result", "tolerance", "note")
+pytestmark = pytest.mark.subprocess           # `beips validate` runs as a process
 
 
 def _cli(*args):
@@ -32,8 +34,8 @@ def report(tmp_path_factory):
     rows = []
     for line in text.splitlines():
         cells = [c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]]
-        if len(cells) == 7 and cells[0] not in ("check", "---"):
-            rows.append(dict(zip(("check", "model", "reference", "source", "status", "result", "note"), cells)))
+        if len(cells) == len(COLS) and cells[0] not in ("check", "---"):
+            rows.append(dict(zip(COLS, cells)))
     t34 = [dict(zip(("lp", "phase", "model", "revised", "err_rev", "exp", "err_exp", "thesis_err", "bar", "status"),
                     [c.strip() for c in line.split("|")[1:-1]]))
            for line in text.splitlines() if re.match(r"\| LP[123] \| (transit|manoeuvring|berth) \|", line)]
@@ -47,7 +49,22 @@ def test_every_row_has_a_source_and_a_status(report):
         assert r["source"] and r["source"] != "-", r
         assert r["status"] in STATUSES, r
         assert r["result"] in ("ok", "-"), r                      # nothing outside its tolerance
+        if r["result"] != "-":                                    # a tolerance says where it comes from
+            assert r["tolerance"] not in ("", "-"), r
+            assert (r["status"] == "plausibility") == r["tolerance"].startswith("plausibility"), r
     assert "checks (" in stdout and "report.md" in stdout
+
+
+def test_wide_battery_tolerances_are_plausibility_checks(report):
+    """The 5C cut-off SOC (0.86 against the thesis' 0.92) and the SOC restored pass only a judged +-0.10:
+    plausibility, not validation; the 17 % and the 8 minutes are held to the precision the thesis states."""
+    rows = report[2]
+    claim = [r for r in rows if "against the thesis' claim" in r["check"] or "SOC restored" in r["check"]]
+    assert len(claim) == 2 and all(r["status"] == "plausibility" for r in claim), claim
+    fig = [r for r in rows if "against the thesis' figure" in r["check"]][0]
+    assert fig["status"] == "validated" and "0.005" in fig["tolerance"]
+    t8 = [r for r in rows if "time to the cut-off" in r["check"]][0]
+    assert t8["status"] == "validated" and "0.5 min" in t8["tolerance"]
 
 
 @pytest.mark.parametrize("needle, source", [
