@@ -35,6 +35,7 @@ COMMANDS = {
     "fmu": "rt.cli.fmu",
     "replay": "rt.cli.replay",
     "sweep": "rt.cli.sweep",
+    "calibrate": "rt.cli.calibrate",
 }
 
 

@@ -21,10 +21,12 @@ def on_grid(series: dict, name: str, t: np.ndarray) -> np.ndarray:
 
 
 def compare(info, series: dict, *, skip_start_s: float = 10.0, min_power_kw: float = 5.0) -> dict:
+    """Energy (eq. 7-2) and instantaneous (eq. 7-1) errors per phase, and both per crossing and phase."""
     g = info.grid
     t, phase, dt = g["t_s"], g["phase"], info.dt
     p_mod = [on_grid(series, f"p_shaft_kw_{j}", t) for j in (1, 2)]
     p_exp = [g["p_exp_kw_1"], g["p_exp_kw_2"]]
+    keep = [(t >= skip_start_s) & (p_exp[j] >= min_power_kw) for j in (0, 1)]
     energy, inst = {}, {}
     for ph in PHASES:
         sel = phase == ph
@@ -38,16 +40,7 @@ def compare(info, series: dict, *, skip_start_s: float = 10.0, min_power_kw: flo
                       "rel_error": _rel(tot_exp, tot_mod),
                       "per_motor": [{"logged_kwh": round(e_exp[j], 3), "predicted_kwh": round(e_mod[j], 3),
                                      "rel_error": _rel(e_exp[j], e_mod[j])} for j in (0, 1)]}
-        rows = []
-        for j in (0, 1):
-            use = sel & (t >= skip_start_s) & (p_exp[j] >= min_power_kw)
-            if not use.any():
-                rows.append({"samples": 0, "omitted": int(sel.sum()), "mean": None, "max": None})
-                continue
-            e = np.abs(p_exp[j][use] - p_mod[j][use]) / p_exp[j][use]
-            rows.append({"samples": int(use.sum()), "omitted": int(sel.sum() - use.sum()),
-                         "mean": round(float(e.mean()), 4), "max": round(float(e.max()), 4)})
-        inst[ph] = rows
+        inst[ph] = [_inst(p_exp[j], p_mod[j], sel, keep[j]) for j in (0, 1)]
     per_crossing = []
     for c in np.unique(g["crossing"]):
         row = {"crossing": int(c)}
@@ -55,10 +48,21 @@ def compare(info, series: dict, *, skip_start_s: float = 10.0, min_power_kw: flo
             sel = (g["crossing"] == c) & (phase == ph)
             if sel.any():
                 row[ph] = {"logged_kwh": round(float((p_exp[0][sel] + p_exp[1][sel]).sum() * dt / 3600.0), 3),
-                           "predicted_kwh": round(float((p_mod[0][sel] + p_mod[1][sel]).sum() * dt / 3600.0), 3)}
+                           "predicted_kwh": round(float((p_mod[0][sel] + p_mod[1][sel]).sum() * dt / 3600.0), 3),
+                           "instantaneous": [_inst(p_exp[j], p_mod[j], sel, keep[j]) for j in (0, 1)]}
         per_crossing.append(row)
     return {"energy": energy, "instantaneous": inst, "crossings": per_crossing,
             "settings": {"skip_start_s": skip_start_s, "min_power_kw": min_power_kw, "grid_s": dt}}
+
+
+def _inst(p_exp, p_mod, sel, keep) -> dict:
+    """Eq. 7-1 |P_exp - P_model| / P_exp over the samples of `sel` that `keep` allows: mean, max, counts."""
+    use = sel & keep
+    if not use.any():
+        return {"samples": 0, "omitted": int(sel.sum()), "mean": None, "max": None}
+    e = np.abs(p_exp[use] - p_mod[use]) / p_exp[use]
+    return {"samples": int(use.sum()), "omitted": int(sel.sum() - use.sum()),
+            "mean": round(float(e.mean()), 4), "max": round(float(e.max()), 4)}
 
 
 def _rel(exp: float, mod: float):
