@@ -37,9 +37,9 @@ def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f} %"
 
 
-def _counts(d: dict) -> str:
-    """{'unparsable': 2, 'no_fix': 1} -> 'unparsable 2, no fix 1' ('-' if empty)."""
-    return ", ".join(f"{str(k).replace('_', ' ')} {v}" for k, v in d.items()) or "-"
+def _counts(d: dict, words: bool = False) -> str:
+    """{'Eng1_Trq': 10} -> 'Eng1_Trq 10'; words: {'no_fix': 1} -> 'no fix 1' ('-' if empty)."""
+    return ", ".join(f"{str(k).replace('_', ' ') if words else k} {v}" for k, v in d.items()) or "-"
 
 
 def markdown(s: dict) -> str:
@@ -78,7 +78,7 @@ def _health_md(s: dict) -> list[str]:
                                  f"-> replay {g['t0_s']:.1f}..{g['t1_s']:.1f} s" for g in segs) + ".")
     if s.get("gps"):
         g = s["gps"]
-        lines.append(f"GPS track: {g['fixes']} fixes ({g['time_base']}); skipped: {_counts(g['skipped'])}"
+        lines.append(f"GPS track: {g['fixes']} fixes ({g['time_base']}); skipped: {_counts(g['skipped'], words=True)}"
                      + (f"; shifted by {rp['gps_offset_s']:+g} s" if rp.get("gps_offset_s") is not None else "") + ".")
     lines += [f"- {n}" for n in log["notes"] + rp["notes"]]
     return lines

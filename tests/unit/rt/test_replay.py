@@ -276,3 +276,112 @@ def test_a_day_of_two_crossings(tmp_path):
     u = np.asarray(prof.columns["surge_u_m_s"])
     t = np.asarray(prof.t)
     assert u[(t > 100) & (t < 150)].min() > 2.9 and u[(t > 250) & (t < 300)].max() < -2.9
+
+
+# -- timestamps, segments, the track's time base ---------------------------------------------------------
+def test_a_frame_stamped_far_outside_the_log_is_dropped_and_counted(tmp_path):
+    """One frame stamped +1e7 s (115 days) after a 60 s log: dropped as a stray timestamp, counted, the grid
+    keeps the log's 60 s (it used to be 1e8 samples)."""
+    from rt.offline.replay.profile import build_profile
+    from plant.params import load
+    msgs = frames(60.0)
+    stray = msgs[100]
+    msgs.append(can.Message(timestamp=T0 + 1e7, arbitration_id=stray.arbitration_id, is_extended_id=False,
+                            data=stray.data))
+    log = read_daq_log(write_log(tmp_path / "stray.blf", msgs))
+    assert log.stray_frames == 1 and log.duration == pytest.approx(59.9, abs=0.01)
+    name = next(n for n, m in log.messages.items() if m.stray)
+    assert log.messages[name].stray == 1 and log.messages[name].out_of_order == 0
+    assert any("stray" in n for n in log.notes)
+    prof, info = build_profile(log, None, params=load("klitsa"))
+    assert len(prof.t) == 600 and len(info.segments) == 1
+
+
+def test_a_logger_off_gap_is_a_new_segment_not_a_berth(tmp_path):
+    """Two 120 s pieces of sailing at 1200 rpm with the logger off for 3 h between them: two segments,
+    replayed back to back (240 s, not 3 h of berth), the logged energy that of the frames alone."""
+    from rt.offline.replay import run_replay
+    a = frames(120.0)
+    b = [can.Message(timestamp=m.timestamp + 3 * 3600.0 + 120.0, arbitration_id=m.arbitration_id,
+                     is_extended_id=False, data=m.data) for m in frames(120.0)]
+    log = read_daq_log(write_log(tmp_path / "gap.blf", a + b))
+    assert len(log.segments) == 2 and log.segments[1][0] - log.segments[0][1] == pytest.approx(3 * 3600.0 + 0.1, abs=0.01)
+    r = run_replay(tmp_path / "gap.blf", dt=0.05, figures=False, out_dir=tmp_path / "out")
+    s = r.summary
+    assert sum(p["end_s"] - p["start_s"] for p in s["phases"]) == pytest.approx(240.0, abs=1.0)
+    assert "berth" not in s["comparison"]["energy"]
+    total = sum(v["logged_kwh"] for v in s["comparison"]["energy"].values())
+    assert total == pytest.approx(2 * 1000 * FTLBF_NM * 1200 * 2 * math.pi / 60 / 1e3 * 240.0 / 3600.0, rel=0.01)
+    assert any("logger off for 3.00 h" in n for n in s["log"]["notes"])
+    assert "Segments (the logger was off" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_asc_timestamps_follow_the_date_header(tmp_path):
+    """An ASC file's times are read against its header (absolute), so its frames line up with the track's UTC."""
+    log = read_daq_log(write_log(tmp_path / "d.asc", frames(5.0)))
+    assert log.t_first == pytest.approx(T0, abs=2e-3)
+    assert log.health()["time_base"] == "epoch (UTC)"
+
+
+def _day_track(tmp_path, name, t0):
+    t = np.arange(0.0, 40.0, 0.5)
+    return write_nmea(tmp_path / name, t0 + t, [48.65] * len(t), [-123.55] * len(t), [2.0] * len(t), [90.0] * len(t))
+
+
+def test_a_track_of_another_day_is_refused_unless_shifted(tmp_path, capsys):
+    from rt.offline.replay.profile import build_profile
+    from plant.params import load
+    log = read_daq_log(write_log(tmp_path / "l.blf", frames(40.0)))
+    other = read_track(_day_track(tmp_path, "other.nmea", T0 + 86400.0))
+    with pytest.raises(GpsError, match=r"covers 0 % of the log.*--gps-offset"):
+        build_profile(log, other, params=load("klitsa"))
+    prof, info = build_profile(log, other, params=load("klitsa"), gps_offset_s=-86400.0)
+    assert info.dynamics == "prescribed" and abs(prof.columns["surge_u_m_s"][200]) == pytest.approx(2.0, abs=0.01)
+    assert any("shifted by -86400 s" in n for n in info.notes)
+    same = read_track(_day_track(tmp_path, "same.nmea", T0))
+    build_profile(log, same, params=load("klitsa"))            # the day's own track is accepted as is
+    from rt.cli import main
+    assert main(["replay", str(tmp_path / "l.blf"), "--gps", str(tmp_path / "other.nmea"), "--out",
+                 str(tmp_path / "o"), "--no-progress"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("beips replay: reading")]
+    assert len(err) == 1 and "--gps-offset" in err[0]
+
+
+def test_report_lists_every_counted_defect(tmp_path):
+    """Out-of-range azimuths, not-available torques, wrong lengths, stray stamps and the GPS sentences
+    skipped all appear in report.md, in words; the eq. 7-1 sample counts say which motor is which."""
+    from rt.offline.replay import run_replay
+
+    def mutate(name, t, raw):
+        if name == "Thrust1_Signals" and 10.0 <= t < 12.0:
+            raw["Thrst_Pos_Act"] = 3700                 # 370 deg: outside the DBC range 0..360
+            return True
+        if name == "Eng1_Signals" and 20.0 <= t < 21.0:
+            raw["Eng1_Trq"] = 255
+            return True
+        return False
+    msgs = frames(40.0, mutate=mutate)
+    msgs.append(can.Message(timestamp=T0 + 5.0, arbitration_id=0x101, is_extended_id=False, data=b"\x00"))
+    msgs.sort(key=lambda m: m.timestamp)
+    log = write_log(tmp_path / "d.blf", msgs)
+    trk = _day_track(tmp_path, "t.nmea", T0)
+    trk.write_bytes(trk.read_bytes() + b"$GPRMC,garbage*00\r\n")
+    run_replay(log, trk, dt=0.05, figures=False, out_dir=tmp_path / "out")
+    md = (tmp_path / "out" / "report.md").read_text()
+    row = next(ln for ln in md.splitlines() if ln.startswith("| Thrust1_Signals |"))
+    assert "Thrst_Pos_Act 20" in row
+    assert "Eng1_Trq 10" in next(ln for ln in md.splitlines() if ln.startswith("| Eng1_Signals |"))
+    assert "| Eng2_Signals | 401 | 1 |" in md
+    assert "samples used (motor 1 / motor 2)" in md and "skipped: unparsable 1" in md and "{" not in md
+
+
+def test_empty_and_truncated_blf_are_refused_in_one_line(tmp_path):
+    e = tmp_path / "empty.blf"
+    e.write_bytes(b"")
+    with pytest.raises(DaqLogError, match="the file is empty"):
+        read_daq_log(e)
+    t = tmp_path / "short.blf"
+    t.write_bytes(b"LOGG" + bytes(20))
+    with pytest.raises(DaqLogError) as ei:
+        read_daq_log(t)
+    assert "short.blf" in str(ei.value) and "unpack requires" not in str(ei.value)
