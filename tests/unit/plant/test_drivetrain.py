@@ -114,3 +114,15 @@ def test_energy_balance():
         e_l += (o.p_prop + o.p_damping) * dt
     ke1 = 0.5 * d.J_eq * d.omega_m ** 2
     assert e_m == pytest.approx(e_l + ke1 - ke0, rel=5e-3)
+
+
+@pytest.mark.parametrize("motor_rpm", [650.0, 1000.0, 1500.0, 2200.0])
+def test_coulomb_damping_is_linear_plus_a_constant_torque(motor_rpm):
+    """'coulomb' (thesis ch. 7.4.2.1): P = b w^2 + T_c w on the low-speed shaft; its default T_c gives the
+    revised model's 28 kW at engine idle (650 rpm = 167.4 prop rpm)."""
+    d = Drivetrain(P, "coulomb")
+    wp = motor_rpm / N / RPM
+    t_c = P.drivetrain.t_coulomb
+    assert d.damping_power(motor_rpm / RPM) == pytest.approx(16.6 * wp * wp + t_c * wp, rel=1e-9)
+    assert Drivetrain(P, "coulomb").damping_power(650.0 / RPM) == pytest.approx(28e3, rel=2e-3)
+    assert d.damping_torque(0.0)[0] == 0.0 and d.damping_torque(0.5 / RPM)[0] < t_c / N
