@@ -119,6 +119,9 @@ def run(args) -> int:
     except OSError as exc:
         print(f"beips calibrate: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("beips calibrate: interrupted", file=sys.stderr)
+        return 130
     print(_terminal(rec))
     print(f"\nwritten to {out}/report.md, calibration.json, calibration.toml")
     return 0 if rec.get("fit", {}).get("status") != "interrupted" else 130
@@ -127,7 +130,7 @@ def run(args) -> int:
 def _terminal(rec: dict) -> str:
     lines = []
     for e in rec["estimates"]:
-        ci = "" if e["ci95_multiplier"] is None else f" +- {100 * e['ci95_multiplier'] / e['multiplier']:.1f} %"
+        ci = "" if e.get("tolerance") is None else f" +- {100 * e['tolerance'] / e['multiplier']:.1f} %"
         tag = "" if e["identifiable"] else f"  NOT IDENTIFIABLE: {e['why']}"
         lines.append(f"{e['knob']:<26} x {e['multiplier']:.4f}{ci}{tag}")
     lines += [f"warning: {w}" for w in rec["warnings"]]

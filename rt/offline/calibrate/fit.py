@@ -8,6 +8,13 @@ residuals 1 s apart are not independent). The 95 % interval is +-1.96 sigma.
 A knob is reported not identifiable when the data do not constrain it: its Jacobian column is (nearly)
 zero, its 95 % interval is wider than IDENT_REL of its value, or it correlates beyond IDENT_CORR with
 another knob (only their combination is learnt).
+
+Closure test (`closure`): the interval covers the noise, not what the replay chain itself does to an
+estimate (the logged speed drives the model's speed loop, which lags it; the logged angles drive the
+thrusters' slew). So the fitted model is itself "logged" on the fit crossings - its motor speeds and
+angles become the references, its shaft power and speed the data - and fitted again from the estimate:
+without any noise the chain should return the estimate; what it returns instead is the chain's bias at
+this point. The stated tolerance of an estimate is its 95 % interval plus |that bias|.
 """
 from __future__ import annotations
 
@@ -68,6 +75,7 @@ class FitResult:
     estimates: list = field(default_factory=list)   # per knob: dict (value, ci95, se, identifiable, why)
     corr: list = field(default_factory=list)
     wall_s: float = 0.0
+    closure_bias: np.ndarray | None = None          # the closure test's estimate minus this fit's (closure())
 
 
 class Problem:
@@ -137,11 +145,12 @@ def _soft_l1(z):
     return 2.0 * (np.sqrt(1.0 + z) - 1.0)
 
 
-def run_fit(problem: Problem, max_evals: int) -> FitResult:
-    """least_squares with bounds and the soft-L1 loss; Ctrl-C keeps the best point so far."""
+def run_fit(problem: Problem, max_evals: int, x0=None) -> FitResult:
+    """least_squares with bounds and the soft-L1 loss from x0 (default: the parameter set, all 1);
+    Ctrl-C keeps the best point so far."""
     from scipy.optimize import least_squares
     knobs = problem.knobs
-    x0 = np.ones(len(knobs))
+    x0 = np.ones(len(knobs)) if x0 is None else np.asarray(x0, dtype=float)
     lo = np.array([k.lo for k in knobs])
     hi = np.array([k.hi for k in knobs])
     t0 = time.perf_counter()
@@ -198,3 +207,23 @@ def uncertainty(fit: FitResult, knobs, n_channels: int, n_crossings: int) -> Non
                 why.append(f"correlated {corr[i, j]:+.3f} with {k2.name}: only their combination is learnt")
         fit.estimates.append({"x": float(fit.x[i]), "se": float(se[i]), "ci95": float(Z95 * se[i]),
                               "identifiable": not why, "why": "; ".join(why)})
+
+
+def closure(fit: FitResult, knobs, params, spec, crossings, settings: dict, use_speed: bool, make_executor,
+            max_evals: int, bar=None) -> np.ndarray:
+    """The closure test (module docstring): the re-fit's estimate minus fit.x."""
+    import dataclasses
+
+    from .knobs import changes
+    from .objective import pseudo_log
+    ch = changes(params, knobs, fit.x)
+    ex = make_executor([c.window for c in crossings])
+    logs = ex.run(pseudo_log, [(i, spec, ch, {**settings, "t": c.t}) for i, c in enumerate(crossings)])
+    ccx = [dataclasses.replace(c, index=i + 1, window=lg["window"], p_exp=lg["p_exp"],
+                               speed=None if c.speed is None else lg["speed"]) for i, (c, lg) in enumerate(zip(crossings, logs))]
+    ex2 = make_executor([c.window for c in ccx])
+    prob = Problem(knobs, params, ccx, ex2, settings, use_speed, bar, params_spec=spec)
+    n = len(knobs)
+    f2 = run_fit(prob, max(3 * (n + 1), max_evals // 2), x0=fit.x)
+    fit.closure_bias = np.asarray(f2.x) - np.asarray(fit.x)
+    return fit.closure_bias

@@ -22,16 +22,44 @@ def _params(spec):
     return resolve(spec)
 
 
-def simulate(window, params_spec, changes: dict, settings: dict) -> dict:
-    """The window's motor shaft powers and ship speed at its samples (`params_spec`: the --params the
-    calibration started from, resolved here; `settings`: dt, fast, dynamics, damping, t - the sample
-    times). Runs in a worker: plain arrays back."""
+def _run(window, params_spec, changes: dict, settings: dict):
     from rt.offline.runner import OfflineSim
     params = _params(params_spec)
     p = params.replace(**changes) if changes else params
     sim = OfflineSim(window, dt=settings["dt"], dynamics=settings["dynamics"], damping=settings["damping"],
                      params=p, soc0=1.0, record_every_s=0.1, charge="profile", fast=settings["fast"])
-    res = sim.run(None, progress=False)
+    return sim.run(None, progress=False)
+
+
+def pseudo_log(window, params_spec, changes: dict, settings: dict) -> dict:
+    """What the DAQ would have logged of the model itself on this window: its motor speeds and thruster
+    angles as the references of a new window, its shaft powers and speed at the samples (the closure test
+    of rt.offline.calibrate.fit)."""
+    from plant.profiles import Profile
+    res = _run(window, params_spec, changes, settings)
+    s = res.series
+    ts = np.asarray(s["t_s"], dtype=float)
+    tw = np.asarray(window.t, dtype=float)
+    cols = {k: list(v) for k, v in window.columns.items()}
+    for j in (1, 2):
+        cols[f"speed_ref_rpm_{j}"] = list(np.interp(tw, ts, np.asarray(s[f"speed_rpm_{j}"], dtype=float)))
+        az = np.degrees(np.unwrap(np.radians(np.asarray(s[f"azimuth_deg_{j}"], dtype=float))))
+        cols[f"azimuth_ref_deg_{j}"] = list(np.interp(tw, ts, az))
+    u = np.interp(tw, ts, np.asarray(s["ship_speed_m_s"], dtype=float))
+    if settings["dynamics"] != "prescribed":
+        cols["surge_u_m_s"], cols["ship_speed_m_s"] = list(u), list(np.abs(u))
+    t = settings["t"]
+    return {"window": Profile(window.name + "-closure", list(tw), list(window.phase), cols),
+            "p_exp": np.vstack([np.maximum(np.interp(t, ts, np.asarray(s[f"p_shaft_kw_{j}"], dtype=float)), 0.0)
+                                for j in (1, 2)]),
+            "speed": np.interp(t, ts, np.abs(np.asarray(s["ship_speed_m_s"], dtype=float)))}
+
+
+def simulate(window, params_spec, changes: dict, settings: dict) -> dict:
+    """The window's motor shaft powers and ship speed at its samples (`params_spec`: the --params the
+    calibration started from, resolved here; `settings`: dt, fast, dynamics, damping, t - the sample
+    times). Runs in a worker: plain arrays back."""
+    res = _run(window, params_spec, changes, settings)
     s = res.series
     ts = np.asarray(s["t_s"], dtype=float)
     t = settings["t"]

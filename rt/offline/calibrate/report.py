@@ -110,7 +110,7 @@ def _source(rec: dict, e: dict, errors) -> str:
     s = (f"calibrated from {logs}: crossings {', '.join(map(str, fit))} fitted"
          + (f", {', '.join(map(str, hold))} held out (fold {rq['fold']} of {rq['folds']})" if hold else ", none held out")
          + f"; {rq['damping']} damping, {rq['dynamics']}; multiplier {e['multiplier']:.4g}"
-         + (f" +- {e['ci95_multiplier']:.2g} (95 %)" if e.get("ci95_multiplier") is not None else ""))
+         + (f" +- {e['tolerance']:.2g} (95 % interval + closure bias)" if e.get("tolerance") is not None else ""))
     if errors:
         b, a = errors["before"]["sets"], errors["after"]["sets"]
         which = "hold-out" if hold else "fit"
@@ -168,13 +168,19 @@ def _logs_md(rec: dict) -> list[str]:
 
 
 def _estimates_md(rec: dict) -> list[str]:
-    lines = ["## Estimates", "", "| knob | parameters: base -> calibrated | multiplier | 95 % interval | "
-             "identifiable | learnt from |", "|---|---|---:|---:|---|---|"]
+    lines = ["## Estimates", "",
+             "Multipliers of the parameter set's values. Tolerance = the 95 % interval (noise, from the Jacobian) "
+             "+ |closure bias| (what the replay chain itself does to the estimate: the fitted model logged and "
+             "fitted again).", "",
+             "| knob | parameters: base -> calibrated | multiplier | 95 % interval | closure bias | tolerance | "
+             "identifiable | learnt from |", "|---|---|---:|---:|---:|---:|---|---|"]
     for e in rec["estimates"]:
         par = "; ".join(f"{k} {_v(v['base'])} -> {_v(v['value'])} {v['unit']}".strip() for k, v in e["parameters"].items())
-        ci = "-" if e["ci95_multiplier"] is None else f"+-{e['ci95_multiplier']:.3g} ({100 * e['ci95_multiplier'] / e['multiplier']:.1f} %)"
+        ci = "-" if e["ci95_multiplier"] is None else f"+-{e['ci95_multiplier']:.3g}"
+        cb = "-" if e.get("closure_bias") is None else f"{e['closure_bias']:+.3g}"
+        tol = "-" if e.get("tolerance") is None else f"+-{e['tolerance']:.3g} ({100 * e['tolerance'] / e['multiplier']:.1f} %)"
         ident = "yes" if e["identifiable"] else f"**no**: {e['why']}"
-        lines.append(f"| {e['knob']} | {par} | {e['multiplier']:.4g} | {ci} | {ident} | {e['learnt_from']} |")
+        lines.append(f"| {e['knob']} | {par} | {e['multiplier']:.4g} | {ci} | {cb} | {tol} | {ident} | {e['learnt_from']} |")
     lines.append("")
     cor = rec.get("correlation")
     if cor and len(cor["knobs"]) > 1 and cor["matrix"]:
@@ -212,13 +218,18 @@ def _errors_md(rec: dict) -> list[str]:
             m = [f"{_pct(x['eq7_1_mean'][j])} -> {_pct(y['eq7_1_mean'][j])}" if "eq7_1_mean" in x else "-" for j in (0, 1)]
             lines.append(f"| {s} | {ph} | {x['logged_kwh']:.2f} | {x['predicted_kwh']:.2f} -> {y['predicted_kwh']:.2f} | "
                          f"{_pct(x['eq7_2'])} -> {_pct(y['eq7_2'])} | {m[0]} | {m[1]} |")
-    lines += ["", "Per crossing (eq. 7-2 before -> after):", "", "| crossing | set | " + " | ".join(PHASES) + " |",
-              "|---:|---|" + "---:|" * len(PHASES)]
+    lines += ["", "Per crossing, before -> after: eq. 7-2; eq. 7-1 mean of motor 1 / motor 2:", "",
+              "| crossing | set | " + " | ".join(PHASES) + " |", "|---:|---|" + "---|" * len(PHASES)]
     for rb, ra in zip(b["crossings"], a["crossings"]):
-        cells = [f"{_pct(_e(rb[ph]))} -> {_pct(_e(ra[ph]))}" if ph in rb and ph in ra else "-" for ph in PHASES]
+        cells = [f"{_pct(_e(rb[ph]))} -> {_pct(_e(ra[ph]))}; {_i(rb[ph])} -> {_i(ra[ph])}" if ph in rb and ph in ra
+                 else "-" for ph in PHASES]
         lines.append(f"| {rb['index']} | {rb['set']} | " + " | ".join(cells) + " |")
     return lines + [""]
 
 
 def _e(row) -> float | None:
     return None if row["logged_kwh"] <= 0 else abs(row["logged_kwh"] - row["predicted_kwh"]) / row["logged_kwh"]
+
+
+def _i(row) -> str:
+    return " / ".join(_pct(m["mean"]) for m in row["instantaneous"])

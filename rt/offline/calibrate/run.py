@@ -53,8 +53,12 @@ def calibrate(logs, gps, *, groups, damping, folds, fold, dt, fast, params, dyna
         rec["fit"] = {"status": fit.status, "message": str(fit.message), "cost_before": fit.cost0,
                       "cost_after": fit.cost, "evaluations": fit.evaluations, "iterations": fit.nfev,
                       "residual_lag1_autocorrelation": fit.rho, "wall_s": round(fit.wall_s, 1)}
-        rec["estimates"] += _estimates(sim_knobs, p, fit.x, fit.estimates)
+        rec["estimates"] += _estimates(sim_knobs, p, fit.x, fit.estimates, fit.closure_bias)
         rec["correlation"] = {"knobs": [k.name for k in sim_knobs], "matrix": fit.corr}
+        if fit.status == "interrupted":
+            replays = False
+            rec["warnings"].append("the fit was interrupted: the best point so far, without intervals (so not in "
+                                   "the overlay) and without the before / after replays")
     if any(k.group == "hotel" for k in knobs):
         rec["estimates"] += _hotel(p, fit_cx, [k for k in knobs if k.group == "hotel"][0])
     from .report import write_all
@@ -63,7 +67,7 @@ def calibrate(logs, gps, *, groups, damping, folds, fold, dt, fast, params, dyna
 
 def _fit(knobs, p, spec, cx, fit_cx, settings, use_speed, executor, workers, scheduler, max_evals, progress):
     from rt.base.progress import progress as _progress
-    from .fit import DaskMap, Problem, SerialMap, run_fit, uncertainty
+    from .fit import DaskMap, Problem, SerialMap, closure, run_fit, uncertainty
     windows = [c.window for c in cx]
     client = lc = None
     if executor == "dask":
@@ -75,10 +79,14 @@ def _fit(knobs, p, spec, cx, fit_cx, settings, use_speed, executor, workers, sch
     n = len(knobs)
     bar = _progress(max_evals, unit="eval", desc=f"calibrate {n} knob(s) on {len(fit_cx)} crossing(s)",
                     enabled=progress)
+    def make_executor(wins):
+        return DaskMap(client, wins) if client is not None else SerialMap(wins)
     try:
         problem = Problem(knobs, p, fit_cx, ex, settings, use_speed, bar, params_spec=spec)
         fit = run_fit(problem, max_evals)
         uncertainty(fit, knobs, 3 if use_speed else 2, len(fit_cx))
+        if fit.status != "interrupted":
+            closure(fit, knobs, p, spec, fit_cx, settings, use_speed, make_executor, max_evals, bar)
     finally:
         bar.close()
         ex.close()
@@ -89,14 +97,19 @@ def _fit(knobs, p, spec, cx, fit_cx, settings, use_speed, executor, workers, sch
     return fit
 
 
-def _estimates(knobs, p, x, est) -> list[dict]:
+def _estimates(knobs, p, x, est, bias) -> list[dict]:
+    """Per knob: the estimate, its 95 % interval, the closure bias and the stated tolerance (their sum)."""
     from .knobs import changes
     out = []
-    for k, xi, e in zip(knobs, x, est):
+    for i, (k, xi, e) in enumerate(zip(knobs, x, est)):
         ch = changes(p, [k], [xi])
+        b = None if bias is None else float(bias[i])
+        ci = e.get("ci95")
         out.append({"knob": k.name, "group": k.group, "text": k.text, "learnt_from": k.learnt_from,
                     "bounds": [k.lo, k.hi], "bound_source": k.bound_source, "multiplier": float(xi),
-                    "ci95_multiplier": e.get("ci95"), "identifiable": e.get("identifiable"), "why": e.get("why", ""),
+                    "ci95_multiplier": ci, "closure_bias": b,
+                    "tolerance": None if ci is None else ci + (abs(b) if b is not None else 0.0),
+                    "identifiable": e.get("identifiable"), "why": e.get("why", ""),
                     "parameters": {key: {"base": getattr(p, key.partition('.')[0]).get(key.partition('.')[2]),
                                          "value": v, "unit": getattr(p, key.partition('.')[0]).units.get(
                                              key.partition('.')[2], "")} for key, v in ch.items()}})
@@ -119,7 +132,7 @@ def _hotel(p, fit_cx, knob) -> list[dict]:
     ok = Z95 * se < 0.5 * x
     return [{"knob": knob.name, "group": "hotel", "text": knob.text, "learnt_from": knob.learnt_from,
              "bounds": [knob.lo, knob.hi], "bound_source": knob.bound_source, "multiplier": x,
-             "ci95_multiplier": Z95 * se, "identifiable": ok, "why": "" if ok else "the logged load scatters too much",
+             "ci95_multiplier": Z95 * se, "closure_bias": 0.0, "tolerance": Z95 * se, "identifiable": ok, "why": "" if ok else "the logged load scatters too much",
              "parameters": {"hotel.p_mean": {"base": float(p.hotel.p_mean), "value": x * float(p.hotel.p_mean),
                                              "unit": p.hotel.units.get("p_mean", "")}}}]
 

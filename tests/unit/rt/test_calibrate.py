@@ -3,8 +3,9 @@ the truth is the offline plant with the vessel dynamics and the changed paramete
 noise, the DBC's quantisation and the defects `beips replay` counts - dropouts, not-available torques, a wrong
 length, an out-of-order stamp, frames of another network, a bad NMEA checksum).
 
-What must hold: the fit recovers every identifiable value within the 95 % interval it states (and that
-interval is much narrower than the perturbation, so the check can fail); the hold-out error (eq. 7-2, eq. 7-1)
+What must hold: the fit recovers every identifiable value within the tolerance it states (its 95 % interval
+plus the closure test's bias of the replay chain; the tolerance much narrower than the perturbation, so
+the check can fail); the hold-out error (eq. 7-2, eq. 7-1)
 falls; the overlay it writes reproduces its "after" numbers in `beips replay`; a parameter the data cannot
 determine is reported as such. The fit machinery is also checked against independent computations: the
 interval of a linear least-squares problem, and Ctrl-C keeping the best point.
@@ -74,8 +75,9 @@ def test_fit_recovers_the_true_values_within_the_stated_tolerance(calibrated):
     for name, x in X_TRUE.items():
         e = est[name]
         assert e["identifiable"], (name, e["why"])
-        assert abs(e["multiplier"] - x) <= e["ci95_multiplier"], (name, e["multiplier"], x, e["ci95_multiplier"])
-        assert e["ci95_multiplier"] < 0.25 * abs(x - 1.0), (name, e["ci95_multiplier"])   # the test can fail
+        assert e["tolerance"] == pytest.approx(e["ci95_multiplier"] + abs(e["closure_bias"]))
+        assert abs(e["multiplier"] - x) <= e["tolerance"], (name, e["multiplier"], x, e["tolerance"])
+        assert e["tolerance"] < 0.25 * abs(x - 1.0), (name, e["tolerance"])   # narrower than the perturbation
     assert rec["fit"]["status"] == "converged" and rec["fit"]["cost_after"] < 0.5 * rec["fit"]["cost_before"]
     cor = rec["correlation"]
     assert len(cor["matrix"]) == 4 and all(abs(cor["matrix"][i][i] - 1.0) < 1e-6 for i in range(4))
@@ -150,6 +152,19 @@ def test_surge_inertia_from_transit_only_data_is_reported_not_identifiable(trans
     assert any("transit-only" in w for w in rec["warnings"]), rec["warnings"]
     assert rec["overlay_changes"] == []
     assert "**no**" in (tmp_path / "report.md").read_text()
+
+
+def test_hotel_mean_is_the_logged_mean(transit_log, tmp_path):
+    """The hotel group: a constant fitted to the logged AC load - its value is the mean of the ElecPower
+    frames of the fit crossings (an independent reading of the log), within the DBC's 0.132 kW resolution."""
+    from rt.offline.calibrate import run_calibration
+    from rt.offline.replay.daqlog import read_daq_log
+    log, gps = transit_log
+    rec = run_calibration([log], [gps], groups=("hotel",), folds=1, out_dir=tmp_path, replays=False)
+    e = rec["estimates"][0]
+    _, kw = read_daq_log(log).series["ElecPower_Signals.Elec_Pwr_Act"]
+    assert e["identifiable"] and e["parameters"]["hotel.p_mean"]["value"] / 1e3 == pytest.approx(kw[100:].mean(), abs=0.132)
+    assert "fit" not in rec                                     # no simulation needed
 
 
 @pytest.mark.subprocess
