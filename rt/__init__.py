@@ -5,7 +5,7 @@ room above or beside it (tests/unit/rt/test_layers.py checks it, and that no roo
 
     rt.cli        the `beips` command line: one module per command
     rt.bench      the processes of a run: launcher, supervision, test bench, in-process bench, multi-host
-    rt.offline    the offline world: runner, plots, checks and validation, replay, studies, export
+    rt.offline    the offline world: runner, plots, checks and validation, replay, calibration, studies, export
     rt.fmi        FMUs: the importer (an FMU as a controller node), the plant FMU (core, slave, export)
     rt.nodes      the bus nodes: the plant node (plant/) and the controller nodes (ctrl/)
     rt.telemetry  the observer: frames to Rerun

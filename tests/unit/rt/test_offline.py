@@ -302,6 +302,7 @@ def test_step_size_independence_lp1(cli_lp1):
 
 
 # ----------------------------------------------------------------------------------------- CLI
+@pytest.mark.subprocess
 def test_cli_summary_and_series(cli_lp1):
     out, s, stdout = cli_lp1
     assert set(s["energy_kwh"]) >= set(PHASES)
@@ -323,6 +324,7 @@ def test_cli_summary_and_series(cli_lp1):
     assert "transit" in stdout and "summary.json" in stdout
 
 
+@pytest.mark.subprocess
 def test_cli_plot_writes_pngs(tmp_path, short_profile):
     out = tmp_path / "plot"
     r = _cli("--profile", str(short_profile), "--until", "60", "--out", str(out), "--plot", "--no-progress")
@@ -334,6 +336,7 @@ def test_cli_plot_writes_pngs(tmp_path, short_profile):
     assert (out / "summary.json").exists() and (out / "series.csv").exists()
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("args, needle", [
     (("--profile", "LP9"), "LP9"),
     (("--profile", "/nonexistent/x.csv"), "x.csv"),
@@ -352,6 +355,7 @@ def test_cli_bad_arguments(tmp_path, args, needle):
     assert not (tmp_path / "o" / "summary.json").exists()
 
 
+@pytest.mark.subprocess
 def test_cli_malformed_profile(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("t_s,phase\n0,transit\n")
