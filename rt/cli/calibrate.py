@@ -137,7 +137,7 @@ def _terminal(rec: dict) -> str:
     if rec.get("errors"):
         for s in ("fit", "hold-out"):
             b, a = rec["errors"]["before"]["sets"][s], rec["errors"]["after"]["sets"][s]
-            if "all" in b and b["all"]["eq7_2"] is not None:
+            if "all" in b and b["all"]["eq7_2"] is not None and a["all"]["eq7_2"] is not None:
                 lines.append(f"{s:<9} eq. 7-2 (all phases) {100 * b['all']['eq7_2']:.2f} % -> "
                              f"{100 * a['all']['eq7_2']:.2f} %")
     if rec.get("fit"):

@@ -91,6 +91,8 @@ def _set_errors(rows) -> dict:
             inst.append(None if n == 0 else m / n)
         out[ph] = {"logged_kwh": round(e_log, 3), "predicted_kwh": round(e_mod, 3),
                    "eq7_2": None if e_log <= 0 else abs(e_log - e_mod) / e_log, "eq7_1_mean": inst}
+    if not out:
+        return out                                  # no crossing in this set (no hold-out with one fold)
     tot_l = sum(v["logged_kwh"] for v in out.values())
     tot_m = sum(v["predicted_kwh"] for v in out.values())
     out["all"] = {"logged_kwh": round(tot_l, 3), "predicted_kwh": round(tot_m, 3),
@@ -115,7 +117,7 @@ def _source(rec: dict, e: dict, errors) -> str:
         b, a = errors["before"]["sets"], errors["after"]["sets"]
         which = "hold-out" if hold else "fit"
         parts = [f"{ph} {_pct(b[which][ph]['eq7_2'])} -> {_pct(a[which][ph]['eq7_2'])}"
-                 for ph in PHASES if ph in b[which] and ph in a[which]]
+                 for ph in PHASES if ph in b.get(which, {}) and ph in a.get(which, {})]
         s += f"; {which} eq. 7-2 error " + ", ".join(parts)
     return s
 
