@@ -2,15 +2,18 @@
 
     [study]   name, out (results directory, relative to the study file), days_per_year
     [base]    profile | log (+ gps), start, until, dt, fast, fast_dt, dynamics, damping, soc0, charge, hotel_kw, params,
-              record_s, crossings_per_day; [base.schedule] crossings, berth_s (a day built from a
-              single-crossing profile, rt/offline/studies/schedule.py)
+              record_s, crossings_per_day, cycle_life; [base.schedule] crossings, berth_s (a day built
+              from a single-crossing profile, rt/offline/studies/schedule.py)
     [axes]    "battery.n_parallel" = [16, 20, 24] | { start, stop, num } | { start, stop, step };
               parameter axes are any numeric parameter of the set; special axes: damping, hotel_kw,
               berth_s, crossings, soc0, charge
-    [constraints]  soc_min, soc_max, life_years_min (optional)
+    [constraints]  soc_min, soc_max, life_years_min, soc_end_min (the last two optional)
 
 Points are the Cartesian product of the axes in file order (the last axis varies fastest); each point has
-a key (hash of the resolved base, the point's values and the input files' contents) that names its result in the store.
+a key (hash of the resolved base, the point's effective settings and the input files' contents) that names
+its result in the store. The effective settings are what the point runs with - a parameter value equal to
+the base set's, or a special axis at the base's value, is the same point as one without that axis, and
+gets the same key.
 """
 from __future__ import annotations
 
@@ -21,13 +24,13 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plant.drivetrain import DAMPING_MODELS as DAMPING
 from plant.profiles import RANGES
 from rt.base.check import check_choice, check_keys, check_number, shown, suggest
 from rt.base.files import load_toml
 
-SCHEMA = 1                 # bump when a point's result would change for the same key
+SCHEMA = 2                 # bump when a point's result would change for the same key
 DYNAMICS = ("prescribed", "1dof", "3dof")
-DAMPING = ("revised", "linear")
 CHARGE = ("profile", "rapid", "full")
 SPECIAL_AXES = {"damping": "gearbox/PTO damping model (OfflineSim argument): 'revised' or 'linear'",
                 "hotel_kw": "constant AC hotel load [kW] replacing the profile's hotel_kw column",
@@ -36,10 +39,10 @@ SPECIAL_AXES = {"damping": "gearbox/PTO damping model (OfflineSim argument): 're
                 "soc0": "initial state of charge (0..1]",
                 "charge": "berth charges: 'profile', 'rapid' or 'full' (OfflineSim argument)"}
 BASE_KEYS = ("profile", "log", "gps", "start", "until", "dt", "fast", "fast_dt", "dynamics", "damping", "soc0",
-             "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "schedule")
+             "charge", "hotel_kw", "params", "record_s", "crossings_per_day", "cycle_life", "schedule")
 SCHEDULE_KEYS = ("crossings", "berth_s")
 STUDY_KEYS = ("name", "out", "days_per_year")
-CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min")
+CONSTRAINT_KEYS = ("soc_min", "soc_max", "life_years_min", "soc_end_min")
 TOP_KEYS = ("study", "base", "axes", "constraints")
 MAX_POINTS = 100000
 HOTEL_KW_MAX = RANGES["hotel_kw"][1]    # a constant hotel load: the profile column's range (plant/profiles)
@@ -61,9 +64,34 @@ class Study:
     days_per_year: float
     points: list[dict] = field(default_factory=list)
     fingerprint: str = ""          # digest of the files the scenario reads (inputs(base))
+    base_values: dict = field(default_factory=dict)   # parameter axis -> the base set's value
 
     def key(self, point: dict) -> str:
-        return point_key(self.base, point, self.fingerprint)
+        return point_key(self.base, effective_point(self.base, point, self.base_values), self.fingerprint)
+
+
+def effective_point(base: dict, point: dict, base_values: dict) -> dict:
+    """What a point runs with: the parameter changes that differ from the base set, and every special
+    setting at its effective value (the point's, else the base's) - so that an axis repeating the base
+    value does not make a new point."""
+    changes = {k: v for k, v in point.items() if "." in k and not _same(v, base_values.get(k))}
+    eff = {"params": changes, "damping": point.get("damping", base["damping"]),
+           "charge": point.get("charge", base["charge"]), "soc0": float(point.get("soc0", base["soc0"])),
+           "hotel_kw": point.get("hotel_kw", base.get("hotel_kw"))}
+    if "schedule" in base:
+        sch = base["schedule"]
+        eff["crossings"] = int(point.get("crossings", sch.get("crossings", base["crossings_per_day"])))
+        # a crossings axis makes the schedule the operating day (metrics.scenario)
+        eff["day_crossings"] = eff["crossings"] if "crossings" in point else base["crossings_per_day"]
+        b = point.get("berth_s", sch.get("berth_s"))
+        eff["berth_s"] = None if b is None else float(b)
+    return eff
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
+        return a == b
+    return float(a) == float(b)
 
 
 def point_key(base: dict, point: dict, fingerprint: str = "") -> str:
@@ -78,7 +106,7 @@ def inputs(base: dict) -> list[Path]:
     from plant.params import PARAM_DIR
     from plant.profiles import PROFILE_DIR
     from .cycle_life import CURVE_FILE
-    files = [PARAM_DIR / "klitsa.toml", CURVE_FILE]
+    files = [PARAM_DIR / "klitsa.toml", Path(base.get("cycle_life", CURVE_FILE))]
     if "log" in base:
         files += [Path(base["log"])] + ([Path(base["gps"])] if "gps" in base else [])
     else:
@@ -201,7 +229,6 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     name = str(st.get("name", path.stem))
     days_per_year = _num(f"{fn}: [study] days_per_year", st.get("days_per_year", 365), 1, 366)
     outdir = Path(out) if out is not None else (path.parent / str(st.get("out", f"{path.stem}-results")))
-
     base = _base(fn, path.parent, data.get("base", {}))
     from plant.params import ParameterError
     from rt.base.params import resolve
@@ -209,7 +236,6 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
         pset = resolve(base.get("params"))
     except ParameterError as exc:
         raise StudyError(f"{fn}: [base] params: {exc}") from None
-
     axes = _axes(fn, data.get("axes", {}), pset)
     if ("berth_s" in axes or "crossings" in axes) and "schedule" not in base:
         base["schedule"] = {}
@@ -218,33 +244,26 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
     n = math.prod(len(v) for v in axes.values())
     if n > MAX_POINTS:
         raise StudyError(f"{fn}: {n} design points (more than {MAX_POINTS})")
-
-    con = data.get("constraints", {})
-    _unknown(f"{fn}: [constraints]", con, CONSTRAINT_KEYS)
-    prot = pset.protection
-    constraints = {"soc_min": _num(f"{fn}: [constraints] soc_min", con.get("soc_min", prot.batt_soc_min), 0, 1),
-                   "soc_max": _num(f"{fn}: [constraints] soc_max", con.get("soc_max", prot.batt_soc_max), 0, 1),
-                   "life_years_min": (None if "life_years_min" not in con else
-                                      _num(f"{fn}: [constraints] life_years_min", con["life_years_min"], 0))}
-    if constraints["soc_min"] >= constraints["soc_max"]:
-        raise StudyError(f"{fn}: [constraints] soc_min must be below soc_max")
+    constraints = _constraints(fn, data.get("constraints", {}), pset)
     study = Study(path, name, outdir, base, axes, constraints, days_per_year, fingerprint=fingerprint(base))
+    study.base_values = {a: getattr(pset, a.partition(".")[0]).get(a.partition(".")[2]) for a in axes if "." in a}
     names = list(axes)
     study.points = [dict(zip(names, combo)) for combo in itertools.product(*(axes[a] for a in names))]
     return study
 
 
 def _axes(fn: str, axes_in: dict, pset) -> dict[str, list]:
-    """The [axes] table: axis -> its checked values (StudyError naming the axis and the value)."""
+    """The [axes] table checked and expanded: axis -> its values."""
     if not axes_in:
         raise StudyError(f"{fn}: [axes] is missing or empty: name at least one parameter to vary")
     known = list(SPECIAL_AXES) + _param_keys(pset)
-    axes, items = {}, []
+    items = []
     for axis, spec in axes_in.items():       # unquoted dotted keys (battery.n_parallel = ...) nest in TOML
         if isinstance(spec, dict) and axis in pset.sections():
             items += [(f"{axis}.{k}", v) for k, v in spec.items()]
         else:
             items.append((axis, spec))
+    axes = {}
     for axis, spec in items:
         where = f"{fn}: [axes] {axis}"
         if axis not in known:
@@ -258,9 +277,60 @@ def _axes(fn: str, axes_in: dict, pset) -> dict[str, list]:
     return axes
 
 
-def _source(where: str, root: Path, b: dict) -> dict:
-    """The scenario's source: a load profile (by name, or a CSV file read bounded and checked), or a
-    replayed DAQ log with its GPS track."""
+def _constraints(fn: str, con: dict, pset) -> dict:
+    _unknown(f"{fn}: [constraints]", con, CONSTRAINT_KEYS)
+    prot = pset.protection
+    constraints = {"soc_min": _num(f"{fn}: [constraints] soc_min", con.get("soc_min", prot.batt_soc_min), 0, 1),
+                   "soc_max": _num(f"{fn}: [constraints] soc_max", con.get("soc_max", prot.batt_soc_max), 0, 1),
+                   "life_years_min": (None if "life_years_min" not in con else
+                                      _num(f"{fn}: [constraints] life_years_min", con["life_years_min"], 0)),
+                   "soc_end_min": (None if "soc_end_min" not in con else
+                                   _num(f"{fn}: [constraints] soc_end_min", con["soc_end_min"], 0, 1))}
+    if constraints["soc_min"] >= constraints["soc_max"]:
+        raise StudyError(f"{fn}: [constraints] soc_min must be below soc_max")
+    return constraints
+
+
+def _base(fn: str, root: Path, b: dict) -> dict:
+    """The [base] table checked, paths resolved against the study file's folder."""
+    where = f"{fn}: [base]"
+    _unknown(where, b, BASE_KEYS)
+    out: dict = _base_source(where, root, b)
+    out["start"] = _num(f"{where} start", b.get("start", 0.0), 0.0)
+    if "until" in b:
+        out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
+    out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
+    _base_fast(where, b, out)
+    # a replayed log without a GPS track has no speed over ground: the hull computes it (as beips replay)
+    dyn0 = "1dof" if "log" in out and "gps" not in out else "prescribed"
+    out["dynamics"] = _choice(f"{where} dynamics", b.get("dynamics", dyn0), DYNAMICS)
+    out["damping"] = _choice(f"{where} damping", b.get("damping", "revised"), DAMPING)
+    out["charge"] = _choice(f"{where} charge", b.get("charge", "profile"), CHARGE)
+    out["soc0"] = _num(f"{where} soc0", b.get("soc0", 1.0), 0.0, 1.0, lo_open=True)
+    if "hotel_kw" in b:
+        out["hotel_kw"] = _num(f"{where} hotel_kw", b["hotel_kw"], 0.0, HOTEL_KW_MAX)
+    out["record_s"] = _num(f"{where} record_s", b.get("record_s", 1.0), out["dt"], 60.0)
+    out["crossings_per_day"] = _num(f"{where} crossings_per_day", b.get("crossings_per_day", 18), 1, 100,
+                                    integer=True)
+    for key in ("params", "cycle_life"):
+        if key in b:
+            p = (root / str(b[key])).resolve()
+            if not p.exists():
+                raise StudyError(f"{where} {key}: no such file {p}")
+            out[key] = str(p)
+    if "cycle_life" in out:
+        from .cycle_life import load_curve
+        try:
+            load_curve(out["cycle_life"])
+        except ValueError as exc:
+            raise StudyError(f"{where} cycle_life: {exc}") from None
+    if "schedule" in b:
+        out["schedule"] = _base_schedule(where, b["schedule"])
+    return out
+
+
+def _base_source(where: str, root: Path, b: dict) -> dict:
+    """profile (a name or a CSV) or log (+ gps): what the base scenario is made of."""
     out: dict = {}
     if "log" in b:
         if "profile" in b:
@@ -277,35 +347,28 @@ def _source(where: str, root: Path, b: dict) -> dict:
             out["gps"] = str((root / str(b["gps"])).resolve())
             if not Path(out["gps"]).exists():
                 raise StudyError(f"{where} gps: no such file {out['gps']}")
+        return out
+    if "gps" in b:
+        raise StudyError(f"{where}: gps needs log (a replayed DAQ log)")
+    prof = str(b.get("profile", "LP1"))
+    if prof.endswith(".csv"):
+        prof = str((root / prof).resolve())
+        from rt.base.check import ConfigError
+        from rt.base.files import load_profile
+        try:
+            load_profile(prof, f"{where} profile")          # bounded, every value in its range
+        except ConfigError as exc:
+            raise StudyError(str(exc)) from None
     else:
-        if "gps" in b:
-            raise StudyError(f"{where}: gps needs log (a replayed DAQ log)")
-        prof = str(b.get("profile", "LP1"))
-        if prof.endswith(".csv"):
-            prof = str((root / prof).resolve())
-            from rt.base.check import ConfigError
-            from rt.base.files import load_profile
-            try:
-                load_profile(prof, f"{where} profile")          # bounded, every value in its range
-            except ConfigError as exc:
-                raise StudyError(str(exc)) from None
-        else:
-            from plant.profiles import available
-            if prof not in available():
-                raise StudyError(f"{where} profile: no profile {shown(prof)}{suggest(prof, available(), 0.5)} "
-                                 f"(available: {', '.join(available())}, or a CSV path)")
-        out["profile"] = prof
+        from plant.profiles import available
+        if prof not in available():
+            raise StudyError(f"{where} profile: no profile {shown(prof)}{suggest(prof, available(), 0.5)} "
+                             f"(available: {', '.join(available())}, or a CSV path)")
+    out["profile"] = prof
     return out
 
 
-def _base(fn: str, root: Path, b: dict) -> dict:
-    where = f"{fn}: [base]"
-    _unknown(where, b, BASE_KEYS)
-    out: dict = _source(where, root, b)
-    out["start"] = _num(f"{where} start", b.get("start", 0.0), 0.0)
-    if "until" in b:
-        out["until"] = _num(f"{where} until", b["until"], 0.0, lo_open=True)
-    out["dt"] = _num(f"{where} dt", b.get("dt", 0.05), 1e-4, 0.1)
+def _base_fast(where: str, b: dict, out: dict) -> None:
     if "fast" in b:
         if not isinstance(b["fast"], bool):
             raise StudyError(f"{where} fast: {shown(b['fast'])} must be true or false")
@@ -317,33 +380,17 @@ def _base(fn: str, root: Path, b: dict) -> dict:
         out["fast_dt"] = _num(f"{where} fast_dt", b["fast_dt"], out["dt"], 0.2)
         if abs(out["fast_dt"] / out["dt"] - round(out["fast_dt"] / out["dt"])) > 1e-9:
             raise StudyError(f"{where} fast_dt: {out['fast_dt']:g} s must be a multiple of dt {out['dt']:g} s")
-    # a replayed log without a GPS track has no speed over ground: the hull computes it (as beips replay)
-    dyn0 = "1dof" if "log" in out and "gps" not in out else "prescribed"
-    out["dynamics"] = _choice(f"{where} dynamics", b.get("dynamics", dyn0), DYNAMICS)
-    out["damping"] = _choice(f"{where} damping", b.get("damping", "revised"), DAMPING)
-    out["charge"] = _choice(f"{where} charge", b.get("charge", "profile"), CHARGE)
-    out["soc0"] = _num(f"{where} soc0", b.get("soc0", 1.0), 0.0, 1.0, lo_open=True)
-    if "hotel_kw" in b:
-        out["hotel_kw"] = _num(f"{where} hotel_kw", b["hotel_kw"], 0.0, HOTEL_KW_MAX)
-    out["record_s"] = _num(f"{where} record_s", b.get("record_s", 1.0), out["dt"], 60.0)
-    out["crossings_per_day"] = _num(f"{where} crossings_per_day", b.get("crossings_per_day", 18), 1, 100,
-                                    integer=True)
-    if "params" in b:
-        p = (root / str(b["params"])).resolve()
-        if not p.exists():
-            raise StudyError(f"{where} params: no such file {p}")
-        out["params"] = str(p)
-    if "schedule" in b:
-        s = b["schedule"]
-        if not isinstance(s, dict):
-            raise StudyError(f"{where}: schedule must be a table [base.schedule]")
-        _unknown(f"{where}.schedule", s, SCHEDULE_KEYS)
-        out["schedule"] = {}
-        if "crossings" in s:
-            out["schedule"]["crossings"] = _num(f"{where}.schedule crossings", s["crossings"], 1, 100, integer=True)
-        if "berth_s" in s:
-            out["schedule"]["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, BERTH_S_MAX,
-                                              lo_open=True)
+
+
+def _base_schedule(where: str, s) -> dict:
+    if not isinstance(s, dict):
+        raise StudyError(f"{where}: schedule must be a table [base.schedule]")
+    _unknown(f"{where}.schedule", s, SCHEDULE_KEYS)
+    out = {}
+    if "crossings" in s:
+        out["crossings"] = _num(f"{where}.schedule crossings", s["crossings"], 1, 100, integer=True)
+    if "berth_s" in s:
+        out["berth_s"] = _num(f"{where}.schedule berth_s", s["berth_s"], 0.0, BERTH_S_MAX, lo_open=True)
     return out
 
 

@@ -302,6 +302,7 @@ def test_step_size_independence_lp1(cli_lp1):
 
 
 # ----------------------------------------------------------------------------------------- CLI
+@pytest.mark.subprocess
 def test_cli_summary_and_series(cli_lp1):
     out, s, stdout = cli_lp1
     assert set(s["energy_kwh"]) >= set(PHASES)
@@ -335,6 +336,7 @@ def test_cli_plot_writes_pngs(tmp_path, short_profile):
     assert (out / "summary.json").exists() and (out / "series.csv").exists()
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("args, needle", [
     (("--profile", "LP9"), "LP9"),
     (("--profile", "/nonexistent/x.csv"), "x.csv"),
