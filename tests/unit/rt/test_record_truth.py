@@ -118,7 +118,7 @@ def test_two_string_faults_the_pack_cannot_take_are_refused_not_a_crash(tmp_path
         blind.add("string_lost", value=19, start=0.0)
         blind.update(0.0, rig.node.plant)
         assert rig.node.plant.battery.np == 1
-        assert [f.refused is not None for f in blind.faults] == [False, True]
+        assert [f.refused is not None for f in blind.all()] == [False, True]
         assert "refused" in blind.summary()["log"][-1]
         rig.run(0.5)                                # the plant runs on with its last string
         assert rig.out.battery.soc > 0
