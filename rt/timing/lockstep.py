@@ -70,6 +70,10 @@ ACK_NODE: dict[str, str] = {v: k for k, v in ACK_MESSAGE.items()}
 COMMAND_MESSAGES: dict[str, tuple[str, ...]] = _command_table(_DB, ACK_MESSAGE)
 #: the nodes that take part in lockstep as controllers, in acknowledge-identifier order
 CONTROLLER_NODES: tuple[str, ...] = tuple(ACK_MESSAGE)
+#: acknowledge message -> the modulus of its alive counter (16 for the 4-bit counters)
+ACK_COUNTER_MOD: dict[str, int] = {
+    a: 1 << database.counter_signal(_DB.get_message_by_name(a)).length for a in ACK_NODE
+    if database.counter_signal(_DB.get_message_by_name(a)) is not None}
 
 
 def _cycle_ms(msg) -> float | None:
@@ -222,6 +226,13 @@ class AckTracker:
     (cannot happen with the protocol, but costs nothing); older ones are counted as `late`; a second ack
     of the same node and step as `duplicate`; acks of nodes not expected as `unexpected`.
     ``faults`` maps the nodes that acknowledged the current step to their Fault flag.
+
+    The alive counter (`on_decoded`): a node's acknowledges form one sequence - it sends the next one only
+    after the plant advanced, and sends a lost one again byte for byte (same counter). So an acknowledge is
+    used only when its counter is the node's previous one + 1; the first acknowledge of a node, and its
+    first after `restart(node)` (its Hello: a new process), starts the sequence. Any other (a replayed
+    frame, a counter jump) is counted as `bad_counter`, ignored, and leaves the sequence as it was: the
+    genuine node's next acknowledge is used as if it had not been there.
     """
 
     MAX_EARLY = 256          # acknowledges of future steps kept at most
@@ -235,8 +246,9 @@ class AckTracker:
         self.faults: dict[str, bool] = {}
         self._early: dict[tuple[str, int], bool] = {}
         self._t_expect = 0.0
+        self._counter: dict[str, int] = {}     # node -> alive counter of its last acknowledge in sequence
         self.stats = {"steps": 0, "acks": 0, "late": 0, "early": 0, "early_dropped": 0, "duplicate": 0,
-                      "unexpected": 0, "fault_acks": 0}
+                      "unexpected": 0, "fault_acks": 0, "bad_counter": 0}
 
     def expect(self, step: int, nodes: Iterable[str], now: float | None = None) -> None:
         """Start waiting for the acknowledges of `step` from `nodes` (the timeout starts now)."""
@@ -281,12 +293,23 @@ class AckTracker:
         return True
 
     def on_decoded(self, d) -> bool:
-        """Feed a `rt.frames.codec.Decoded`; True if it is an acknowledge message (of any step), else False."""
+        """Feed a `rt.frames.codec.Decoded`; True if it is an acknowledge message (of any step, used or not:
+        one whose counter is out of sequence is counted and ignored, see the class docstring), else False."""
         node = ACK_NODE.get(d.name)
         if node is None:
             return False
+        if d.counter is not None:
+            last = self._counter.get(node)
+            if last is not None and d.counter != (last + 1) % ACK_COUNTER_MOD.get(d.name, 16):
+                self.stats["bad_counter"] += 1
+                return True
+            self._counter[node] = d.counter
         self.on_ack(node, int(d.signals["StepIndex"]), bool(d.signals.get("Fault", 0)))
         return True
+
+    def restart(self, node: str) -> None:
+        """`node` (re)started (its Hello arrived): its next acknowledge starts a new counter sequence."""
+        self._counter.pop(node, None)
 
     @property
     def complete(self) -> bool:

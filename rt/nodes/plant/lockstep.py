@@ -49,11 +49,12 @@ class Join:
         self.ids = frozenset(codec.frame_id(m) for m in join.HELLO_NODE)
         self.syncs = 0
 
-    def hello(self, msg: can.Message) -> None:
-        """A <Node>_Hello arrived: join or refuse the node, and answer with Plant_Sync."""
+    def hello(self, msg: can.Message) -> str | None:
+        """A <Node>_Hello arrived: join or refuse the node, and answer with Plant_Sync. Returns the node
+        when it joined (None: refused, or not a valid Hello)."""
         d = self.codec.decode(msg)
         if d is None or not d.ok:
-            return
+            return None
         node = join.HELLO_NODE[d.name]
         why = join.check_hello(d.signals)
         self.info[node] = {"protocol": int(d.signals["Protocol"]),
@@ -63,6 +64,7 @@ class Join:
         else:
             self.joined.setdefault(node, "hello")
         self.sync()
+        return None if why is not None else node
 
     def acked(self, nodes) -> None:
         for n in nodes:

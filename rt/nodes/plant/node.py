@@ -206,12 +206,11 @@ class PlantNode:
 
     def _handle(self, msg: can.Message) -> None:
         fid = msg.arbitration_id
-        if fid in self._ack_ids and not msg.is_extended_id:
-            data = bytes(msg.data)
-            if self._last_ack.get(fid) == data:   # an acknowledge sent again (Plant_Sync.AckMissing) that
-                self.faults["acks_resent"] += 1   # had arrived: no news, not recorded (logs stay canonical)
-                return
-            self._last_ack[fid] = data
+        if fid in self._ack_ids and not msg.is_extended_id and self._last_ack.get(fid) == bytes(msg.data):
+            # the acknowledge used last, sent again byte for byte (Plant_Sync.AckMissing) after it had
+            # arrived: no news, not recorded (the log stays canonical)
+            self.faults["acks_resent"] += 1
+            return
         if not msg.is_extended_id and (why := self.sender_check.why(msg)) is not None:
             self.faults["spoofed"] += 1
             if self.faults["spoofed"] <= 20:
@@ -219,7 +218,10 @@ class PlantNode:
             self.frames.received(msg)  # in the record, as received; never used
             return
         if msg.arbitration_id in self.join.ids and not msg.is_extended_id:
-            self.join.hello(msg)       # join frames: answered, not recorded (the log is the simulation's)
+            node = self.join.hello(msg)    # join frames: answered, not recorded (the log is the simulation's)
+            if node is not None:           # a (new) process of that node: its acknowledges' counter
+                self.tracker.restart(node)     # sequence starts again
+                self._last_ack.pop(self.codec.frame_id(lockstep.ACK_MESSAGE[node]), None)
             return
         self.frames.received(msg)
         d = self.codec.decode(msg)
@@ -229,8 +231,13 @@ class PlantNode:
             self.commands.receive(d, self.t)
         elif self.cfg.mode == "lockstep":
             # acknowledges only matter in lockstep (in real time the tracker never expects a step, and
-            # feeding it would keep every acknowledge as 'early' - unbounded memory)
+            # feeding it would keep every acknowledge as 'early' - unbounded memory); one out of counter
+            # sequence is counted and never used (AckTracker), a byte-identical copy of a used one is a
+            # re-send (above)
+            bad = self.tracker.stats["bad_counter"]
             self.tracker.on_decoded(d)
+            if self.tracker.stats["bad_counter"] == bad:
+                self._last_ack[fid] = bytes(msg.data)
         elif d.ok and d.signals.get("Fault"):
             # real time: count the acknowledges that report a fault (input timeout or implausible
             # input, rt/nodes/ctrl/node.py), as the lockstep path does from the tracker
