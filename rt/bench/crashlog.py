@@ -40,9 +40,14 @@ class _Integral:
         self.t, self.v = t, v
 
 
-def crash_figures(run_dir: str | Path) -> dict | None:
-    """The figures of the run in `run_dir` read from its CAN log, or None without a readable log."""
+def crash_figures(run_dir: str | Path, budget_s: float | None = None) -> dict | None:
+    """The figures of the run in `run_dir` read from its CAN log, or None without a readable log.
+    `budget_s`: stop reading after that many seconds (a long run's log takes minutes; the launcher
+    stopping on Ctrl-C has seconds) - the figures then cover the log up to where reading stopped, and
+    `note` says so."""
+    import time
     from rt.frames.database import default_database
+    end = None if budget_s is None else time.monotonic() + budget_s
     run_dir = Path(run_dir)
     path, reader = _reader(run_dir)
     if reader is None:
@@ -52,9 +57,13 @@ def crash_figures(run_dir: str | Path) -> dict | None:
            for n in ("SimClock", "Batt_Status", "Drv1_Status", "Drv2_Status")}
     batt, shaft = _Integral(), (_Integral(), _Integral())
     frames, bad, t_sim, soc = 0, 0, None, []
+    note = None
     try:
         for msg in reader:
             frames += 1
+            if end is not None and not frames % 4096 and time.monotonic() > end:
+                note = f"read for {budget_s:g} s only: the figures cover the log up to sim time {t_sim} s"
+                break
             m = ids.get(msg.arbitration_id)
             if m is None or msg.is_extended_id:
                 continue
@@ -74,8 +83,6 @@ def crash_figures(run_dir: str | Path) -> dict | None:
     except Exception as exc:           # the reader gave up on the file (a truncated BLF container)
         bad += 1
         note = f"reading stopped early: {exc}"
-    else:
-        note = None
     out = {"log": path.name, "frames": frames, "undecodable": bad, "sim_time_s": t_sim,
            "soc_first": soc[0] if soc else None, "soc_last": soc[-1] if soc else None,
            "battery_energy_kwh": round(batt.total / J_PER_KWH, 3),

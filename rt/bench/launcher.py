@@ -28,7 +28,8 @@ def free_port() -> int:
 
 
 # the example ECUs shipped in examples/ (docs/ecu.md), printed for the node they play
-EXAMPLE_ECUS = {"DRV1_CTRL": "examples/ecu_drive1.py", "CHG_CTRL": "examples/ecu_charger.py"}
+EXAMPLE_ECUS = {"DRV1_CTRL": "examples/ecu_drive1.py", "CHG_CTRL": "examples/ecu_charger.py",
+                "CONV_CTRL": "examples/ecu_converter.py"}
 
 PLANT_TAG = "PLANT"
 
@@ -64,6 +65,36 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
     return f"{url}&lane={lane}" if lane else f"{url}&accept_from={PLANT_TAG}"
 
 
+def external_connections(cfg: RunConfig, node_url: str) -> dict[str, dict]:
+    """Per --external node, how it connects: `bus` (a bus URL for `beips gateway`, `beips ctrl`), `can_bus`
+    (the python-can keyword arguments), `tag` and `accept_from` (None on a bus the user gave: as given).
+    On the private bus a node publishes under its DBC name and takes only the plant's frames (and the
+    helm's, when HELM is external too), as the built-in controllers do."""
+    from rt.bus.urls import parse_bus_url
+    out = {}
+    for node in cfg.external:
+        if cfg.bus is not None:
+            url, tag, accept = cfg.bus, None, None
+        else:
+            tag = node
+            accept = [PLANT_TAG] + (["HELM"] if "HELM" in cfg.external and node != "HELM" else [])
+            if node == "HELM":
+                accept = None             # the helm reads the controllers' frames too (faults, acknowledges)
+            url = f"{node_url}&tag={tag}" + (f"&accept_from={','.join(accept)}" if accept else "")
+        spec = parse_bus_url(url)
+        out[node] = {"node": node, "bus": url, "can_bus": spec.kwargs(), "tag": tag, "accept_from": accept}
+    return out
+
+
+def write_connect_file(path: Path, info: dict[str, dict], record: Path) -> None:
+    """The --connect-file: {"version": 1, "record": DIR, "nodes": {NODE: {...}}}, written whole (a reader
+    never sees half a file)."""
+    doc = {"version": 1, "record": str(record), "nodes": info}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    tmp.replace(path)
+
+
 # The telemetry node is an observer. At normal priority it runs at nice +10: it yields the CPU to the plant
 # and the controllers when they compete for it and catches up in their idle time. With the nodes at
 # SCHED_FIFO (the default) it gets their priority too: below them it would get only what they leave, fall
@@ -71,6 +102,14 @@ def controller_url(node_url: str, node: str, *, private_bus: bool, external: tup
 # (docs/benchmarks.md). It records from t = 0: the plant waits for it to subscribe.
 TELEMETRY_NICE = 10
 TELEMETRY_JOIN_S = 120.0    # how long the plant waits for it to subscribe to the log stream (Rerun import)
+# Ctrl-C / SIGTERM to the launcher: every process gets SIGTERM (the telemetry node SIGINT too: it skips
+# its compaction) and STOP_S to end before SIGKILL; reading a killed plant's CAN log for the summary gets
+# what is left of STOP_TOTAL_S after the signal. The launcher is gone within 5 s in every state
+# (tests/integration/test_stop.py, beside CPU hogs).
+# The launcher runs at the nodes' SCHED_FIFO priority (where permitted) so that nodes keeping every core
+# busy - its own, or another bench's - cannot starve it of the moment it needs to stop them.
+STOP_S = 2.5
+STOP_TOTAL_S = 3.5
 
 
 class Launcher:
@@ -82,9 +121,12 @@ class Launcher:
         self.record.mkdir(parents=True, exist_ok=True)
         self._stop = False
         self._stopping = False
+        self._t_signal: float | None = None      # when the first Ctrl-C / SIGTERM came
         self.died: list[str] = []
 
     def _on_signal(self, signum, frame):
+        if self._t_signal is None:
+            self._t_signal = time.monotonic()
         if self._stopping:     # a second Ctrl-C / SIGTERM while the nodes finish: tell them to hurry
             self.sup.signal_all(signal.SIGTERM)   # (the telemetry node then keeps its unoptimized .rrd)
         self._stop = True
@@ -142,7 +184,8 @@ class Launcher:
             self.echo(f"[launcher] fault control: beips fault --bus-control {ep} --channel bench inject KIND ...")
 
     def say_external(self, node_url: str) -> None:
-        """Where an external ECU connects (docs/ecu.md); the plant then prints whom it waits for."""
+        """Where an external ECU connects (docs/ecu.md), printed and, with --connect-file, written as JSON;
+        the plant then prints whom it waits for."""
         nodes = ", ".join(self.cfg.external)
         if self.cfg.rt_priority > 0 and self.cfg.mode == "realtime":
             # the bench's nodes preempt everything at normal priority: an ECU process there gets only what
@@ -150,16 +193,18 @@ class Launcher:
             self.echo(f"[launcher] the bench runs at SCHED_FIFO priority {self.cfg.rt_priority}: run your ECU at "
                       f"the same priority (e.g. `chrt -f {self.cfg.rt_priority} python my_ecu.py`), or start "
                       f"the bench with --rt-priority 0, or its commands may time out on a busy machine")
+        info = external_connections(self.cfg, node_url)
+        if self.cfg.connect_file:
+            write_connect_file(Path(self.cfg.connect_file), info, self.record)
         if self.cfg.bus is not None:
             self.echo(f"[launcher] {nodes} left to your ECU: connect it to the bus {self.cfg.bus}")
             return
-        ep = node_url.split("connect=", 1)[1].split("&", 1)[0]
+        ep = info[self.cfg.external[0]]["can_bus"]["connect"][0]
         self.echo(f"[launcher] {nodes} left to your ECU: connect it to zenoh channel 'bench' at {ep}")
-        for tag in self.cfg.external:     # this bus takes a node's frames only from its tag: its DBC name
-            self.echo(f"[launcher]   {tag}: python-can can.Bus(interface=\"zenoh\", channel=\"bench\", "
-                      f"connect=[\"{ep}\"], tag=\"{tag}\")")
-            self.echo(f"[launcher]   {tag} on a real CAN interface: beips gateway --a \"{node_url}&tag={tag}\" "
-                      f"--b socketcan:can0")
+        for tag, c in info.items():       # this bus takes a node's frames only from its tag: its DBC name
+            kw = ", ".join(f"{k}={json.dumps(v)}" for k, v in c["can_bus"].items())
+            self.echo(f"[launcher]   {tag}: python-can can.Bus({kw})")
+            self.echo(f"[launcher]   {tag} on a real CAN interface: beips gateway --a \"{c['bus']}\" --b socketcan:can0")
         for tag in self.cfg.external:
             ex = EXAMPLE_ECUS.get(tag)
             if ex:
@@ -173,9 +218,22 @@ class Launcher:
         tmp.write_text(json.dumps(pids))
         tmp.replace(self.record / "pids.json")
 
+    def catch_signals(self):
+        """Ctrl-C / SIGTERM from now on stop the run (`supervise` acts on them; a signal during `start`
+        stops it as soon as supervision begins). Returns the previous handlers (`restore_signals`)."""
+        return signal.signal(signal.SIGINT, self._on_signal), signal.signal(signal.SIGTERM, self._on_signal)
+
+    @staticmethod
+    def restore_signals(old) -> None:
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
+
+    def stop_started(self) -> None:
+        """A start that failed half-way: stop what it started, as on Ctrl-C."""
+        self._stopping = True
+        self.sup.stop_all(order=["PLANT"], within_s=STOP_S, hurry=("TELEMETRY",))
+
     def supervise(self) -> int:
-        old_int = signal.signal(signal.SIGINT, self._on_signal)
-        old_term = signal.signal(signal.SIGTERM, self._on_signal)
         rc = 0
         try:
             while True:
@@ -210,10 +268,11 @@ class Launcher:
                 time.sleep(0.2)
         finally:
             self._stopping = True
-            self._say_telemetry_compacts()
-            self.sup.stop_all(order=["PLANT"])
-            signal.signal(signal.SIGINT, old_int)
-            signal.signal(signal.SIGTERM, old_term)
+            if self._stop:
+                self.sup.stop_all(order=["PLANT"], within_s=STOP_S, hurry=("TELEMETRY",))
+            else:
+                self._say_telemetry_compacts()
+                self.sup.stop_all(order=["PLANT"])
         for p in self.sup.procs.values():
             if p.name != "PLANT" and p.essential and p.returncode not in (0, -signal.SIGTERM, None) \
                     and not self.cfg.restart and f"{p.name}: {describe_exit(p.returncode)}" not in self.died:
@@ -244,7 +303,10 @@ class Launcher:
             from rt.bench.crashlog import crash_figures
             s = {"profile": self.cfg.profile, "exit": f"plant died: {describe_exit(plant.returncode)}",
                  "faults": {}, "partial": "the plant wrote no summary: its accounting is lost"}
-            log = crash_figures(self.record)
+            budget = None
+            if self._t_signal is not None:   # stopping on a signal: what is left of the launcher's time
+                budget = STOP_TOTAL_S - (time.monotonic() - self._t_signal)
+            log = crash_figures(self.record, budget_s=budget) if budget is None or budget > 0.2 else None
             if log is not None:
                 s["from_can_log"] = log
                 s["partial"] += (f"; from {log['log']}: sim time {log['sim_time_s']} s, battery "
@@ -275,9 +337,19 @@ def run(cfg: RunConfig, echo=print) -> int:
     la = Launcher(cfg, echo=echo)
     echo(f"[launcher] profile {cfg.profile}, {cfg.mode}, bus {cfg.bus or 'zenoh (loopback, private port)'}, "
          f"record {la.record}")
-    la.start()
-    rc = la.supervise()
-    s = la.write_summary(rc)
+    from rt.timing.realtime import process_priority
+    old = la.catch_signals()
+    try:
+        with process_priority(cfg.rt_priority):
+            try:
+                la.start()
+            except BaseException:
+                la.stop_started()
+                raise
+            rc = la.supervise()
+            s = la.write_summary(rc)
+    finally:
+        la.restore_signals(old)
     if s is not None and "energy_kwh" not in s:
         echo(f"[launcher] {s['exit']}; record: {la.record}/summary.json ({s['partial']})")
         rc = rc or 1

@@ -128,21 +128,25 @@ class Supervisor:
                 except ProcessLookupError:
                     pass
 
-    def stop_all(self, order: list[str] | None = None) -> None:
-        """SIGTERM everything (in `order` first), wait, then SIGKILL what is left."""
+    def stop_all(self, order: list[str] | None = None, *, within_s: float | None = None,
+                 hurry: tuple[str, ...] = ()) -> None:
+        """SIGTERM everything (in `order` first), wait, then SIGKILL what is left. `within_s`: wait at
+        most that long for any process (a user's Ctrl-C), whatever its own stop timeout; `hurry`: those
+        processes get SIGINT too, their "stop at once" (the telemetry node then skips its compaction)."""
         names = list(order or []) + [n for n in self.procs if n not in (order or [])]
         for n in names:
             p = self.procs.get(n)
             if p and p.popen is not None and p.popen.poll() is None:
-                try:
-                    p.popen.send_signal(signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
+                for sig in (signal.SIGTERM, signal.SIGINT) if n in hurry else (signal.SIGTERM,):
+                    try:
+                        p.popen.send_signal(sig)
+                    except ProcessLookupError:
+                        pass
         t0 = time.monotonic()
         for p in self.procs.values():
             if p.popen is None:
                 continue
-            limit = self._stop_timeout(p)
+            limit = self._stop_timeout(p) if within_s is None else min(within_s, self._stop_timeout(p))
             try:
                 p.returncode = p.popen.wait(max(0.0, t0 + limit - time.monotonic()))
             except subprocess.TimeoutExpired:

@@ -11,7 +11,8 @@ thrusters, vessel track, plant timing, faults) is sent with the recording.
 Sinks (any combination; at least one):
   --save FILE.rrd      write a recording file (valid after SIGINT/SIGTERM: the node flushes and closes it;
                        written without footer (constant memory) and compacted with its footer added
-                       at exit by `rerun rrd optimize` (--no-optimize skips that; --footer writes it live))
+                       at exit by `rerun rrd optimize` (--no-optimize skips that; --footer writes it live;
+                       a second SIGINT/SIGTERM stops at once, without the compaction))
   --spawn              start the desktop viewer (needs DISPLAY or WAYLAND_DISPLAY), bound to 127.0.0.1
   --connect URL        stream to a running viewer/server, e.g. rerun+http://127.0.0.1:9876/proxy
   --serve              host the web viewer (--web-port, default 9090) and a gRPC server (--grpc-port,
@@ -71,12 +72,10 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    import json
     import os
     import signal
     import sys
     import threading
-    import time
 
     from rt.telemetry.sinks import analytics_off_env, has_display
 
@@ -85,9 +84,7 @@ def _run(args) -> int:
     os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
     import rerun  # noqa: F401
 
-    from rt.bus.urls import BusOpenError, BusURLError
-    from rt.telemetry.node import TelemetryNode
-    from rt.telemetry.sinks import new_recording, open_sinks
+    from rt.telemetry.sinks import new_recording
 
     spawn = args.spawn
     if not (args.save or args.spawn or args.connect or args.serve):
@@ -99,68 +96,90 @@ def _run(args) -> int:
             return 2
 
     stop = threading.Event()
-
-    signalled = []
+    signalled: list[int] = []
 
     def _on_signal(signum, _frame):
-        if signalled:        # re-entrant Event.set from a second signal would deadlock
-            return
         signalled.append(signum)
-        stop.set()
+        if len(signalled) == 1:  # (a re-entrant Event.set from a second signal would deadlock)
+            stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     rec = new_recording(args.app_id, args.recording_id)
-    sinks = None
-    node = None
+    run = {"sinks": None, "node": None}
     try:
-        try:
-            sinks = open_sinks(rec, save=args.save, spawn=spawn, connect=args.connect, serve=args.serve,
-                               web_port=args.web_port, grpc_port=args.grpc_port, viewer_port=args.viewer_port,
-                               server_memory_limit=args.server_memory_limit, write_footer=args.footer)
-        except (OSError, RuntimeError, TimeoutError) as exc:
-            print(f"beips telemetry: cannot open the Rerun sink: {exc}", file=sys.stderr)
-            return 1
-        for m in sinks.messages:
-            print(f"beips telemetry: {m}", file=sys.stderr, flush=True)
-        if not (sinks.save or sinks.grpc_url):
-            print("beips telemetry: no usable sink", file=sys.stderr)
-            return 2
-        try:
-            node = TelemetryNode(args.bus, rec, flush_hz=args.flush_hz, track_hz=args.track_hz,
-                                 events_file=args.events)
-        except (BusURLError, BusOpenError) as exc:
-            print(f"beips telemetry: {exc}", file=sys.stderr)
-            return 2
-        node.start()
-        print(f"beips telemetry: listening on {args.bus}" + (f", saving to {sinks.save}" if sinks.save else ""),
-              file=sys.stderr, flush=True)
-        end = None if args.duration is None else time.monotonic() + args.duration     # checked in run()
-        while not stop.is_set():
-            if end is not None and time.monotonic() >= end:
-                break
-            if node.error is not None or (node._thread is not None and not node._thread.is_alive()):
-                print(f"beips telemetry: listener died: {node.error!r}", file=sys.stderr)
-                break
-            stop.wait(0.2)
-        return 0
+        return _listen(args, rec, spawn, stop, run)
     finally:
-        if node is not None:
-            # frames still queued (a reader that fell behind has up to the transport's buffers, ~10 MB, of
-            # the log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
-            st = node.stop(drain_s=120.0, quiet_s=0.5)
-            if args.stats:
-                print(json.dumps(st, indent=2))
-            print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
-                  f"undecodable, {st['rows']} rows, {st['flushes']} flushes", file=sys.stderr)
-        try:
-            rec.flush(timeout_sec=10.0)
-        finally:
-            rec.disconnect()
-            if sinks is not None:
-                sinks.close()
-            for s, h in old.items():
-                signal.signal(s, h)
-        if not args.no_optimize and sinks is not None and sinks.save:
+        _finish(args, rec, run["sinks"], run["node"], hurry=lambda: len(signalled) > 1, restore=old)
+
+
+def _listen(args, rec, spawn: bool, stop, run: dict) -> int:
+    """Open the sinks and the node (into `run`), then log until `stop` is set, --duration has passed or the
+    listener died. The exit status."""
+    import sys
+    import time
+
+    from rt.bus.urls import BusOpenError, BusURLError
+    from rt.telemetry.node import TelemetryNode
+    from rt.telemetry.sinks import open_sinks
+    try:
+        sinks = run["sinks"] = open_sinks(
+            rec, save=args.save, spawn=spawn, connect=args.connect, serve=args.serve, web_port=args.web_port,
+            grpc_port=args.grpc_port, viewer_port=args.viewer_port, server_memory_limit=args.server_memory_limit,
+            write_footer=args.footer)
+    except (OSError, RuntimeError, TimeoutError) as exc:
+        print(f"beips telemetry: cannot open the Rerun sink: {exc}", file=sys.stderr)
+        return 1
+    for m in sinks.messages:
+        print(f"beips telemetry: {m}", file=sys.stderr, flush=True)
+    if not (sinks.save or sinks.grpc_url):
+        print("beips telemetry: no usable sink", file=sys.stderr)
+        return 2
+    try:
+        node = run["node"] = TelemetryNode(args.bus, rec, flush_hz=args.flush_hz, track_hz=args.track_hz,
+                                           events_file=args.events)
+    except (BusURLError, BusOpenError) as exc:
+        print(f"beips telemetry: {exc}", file=sys.stderr)
+        return 2
+    node.start()
+    print(f"beips telemetry: listening on {args.bus}" + (f", saving to {sinks.save}" if sinks.save else ""),
+          file=sys.stderr, flush=True)
+    end = None if args.duration is None else time.monotonic() + args.duration     # checked in run()
+    while not stop.is_set():
+        if end is not None and time.monotonic() >= end:
+            break
+        if node.error is not None or (node._thread is not None and not node._thread.is_alive()):
+            print(f"beips telemetry: listener died: {node.error!r}", file=sys.stderr)
+            break
+        stop.wait(0.2)
+    return 0
+
+
+def _finish(args, rec, sinks, node, *, hurry, restore: dict) -> None:
+    """Log what is still queued, close the recording and the sinks, then compact the .rrd - unless the node
+    was stopped twice (`hurry()`: the launcher's Ctrl-C sends SIGTERM and SIGINT), which means at once."""
+    import json
+    import signal
+    import sys
+    if node is not None:
+        # frames still queued (a reader that fell behind has up to the transport's buffers, ~10 MB, of the
+        # log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
+        st = node.stop(drain_s=0.5 if hurry() else 120.0, quiet_s=0.5)
+        if args.stats:
+            print(json.dumps(st, indent=2))
+        print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
+              f"undecodable, {st['rows']} rows, {st['flushes']} flushes", file=sys.stderr)
+    try:
+        rec.flush(timeout_sec=2.0 if hurry() else 10.0)
+    finally:
+        rec.disconnect()
+        if sinks is not None:
+            sinks.close()
+        for s, h in restore.items():
+            signal.signal(s, h)
+    if not args.no_optimize and sinks is not None and sinks.save:
+        if hurry():
+            print("beips telemetry: stopped twice: not compacting (the unoptimized file is kept)", file=sys.stderr)
+        else:
             _optimize(sinks.save)
 
 

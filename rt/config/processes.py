@@ -366,6 +366,8 @@ class RunConfig:
     telemetry: bool = True
     restart: bool = False
     ack_timeout: float = 30.0
+    join_timeout: float = 300.0       # lockstep: how long the plant waits for every controller to join
+    connect_file: str | None = None   # where to write how an external ECU connects (JSON, docs/ecu.md)
     soc0: float = 1.0                 # initial state of charge, 0..1
     params: str | None = None         # parameter overlay (or vessel) for the plant and the controllers
     formats: str = "blf,log"          # CAN log formats of the record (rt/bus/recorder.py)
@@ -397,6 +399,13 @@ class RunConfig:
         p.add_argument("--ack-timeout", type=float, default=30.0,
                        help="lockstep: seconds to wait for an acknowledge once every controller has joined (default "
                             "30; a controller process that dies ends the run at once)")
+        p.add_argument("--join-timeout", type=float, default=300.0, metavar="S",
+                       help="lockstep: seconds the plant waits before the first step for every controller (an "
+                            "--external ECU too) to join, naming whom it waits for (default 300)")
+        p.add_argument("--connect-file", default=None, metavar="FILE.json",
+                       help="with --external: write how your ECU connects to this JSON file once the bench waits "
+                            "for it (per node: the bus URL, the python-can arguments, tag, accept_from; "
+                            "docs/ecu.md), so that a script need not read the launcher's output")
         p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge, 0..1 (default 1.0)")
         p.add_argument("--params", default=None, metavar="FILE.toml",
                        help="parameter overlay on the Klitsa set, for the plant and the built-in controllers "
@@ -425,7 +434,7 @@ class RunConfig:
 
     _OPTIONS = (("profile", "--profile"), ("bus", "--bus"), ("mode", "--mode"), ("speed", "--speed"),
                 ("rate", "--rate"), ("until", "--until"), ("record", "--record"), ("ack_timeout", "--ack-timeout"),
-                ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"),
+                ("join_timeout", "--join-timeout"), ("connect_file", "--connect-file"), ("soc0", "--soc0"), ("params", "--params"), ("formats", "--formats"), ("faults", "--faults"),
                 ("log_epoch", "--log-epoch"))
     _FLAGS = (("telemetry", "--no-telemetry", False), ("restart", "--restart", True),
               ("progress", "--no-progress", False), ("vessel_dynamics", "--vessel-dynamics", True))
@@ -442,13 +451,29 @@ class RunConfig:
         return cfg
 
     def validate(self) -> None:
-        """Every check of the values, the plant's included; ConfigError (one line) on the first that fails."""
+        """Every check of the values, each child process's included (the plant's and every controller's
+        configuration, the bus URL they open): ConfigError (one line) on the first that fails, before the
+        launcher starts anything."""
         check_choices(self, self._OPTIONS, command_parser(self.add_arguments))
         check_number(self.rate, "--rate", 1.0, 10000.0, unit="Hz")
+        if self.bus is not None:
+            from rt.bus.urls import BusURLError, parse_bus_url
+            try:
+                parse_bus_url(self.bus)
+            except BusURLError as exc:
+                raise ConfigError(f"--bus: {exc}") from None
+        if self.connect_file is not None and not self.external:
+            raise ConfigError("--connect-file says how an --external ECU connects: give --external NODE too")
+        if self.connect_file is not None and not Path(self.connect_file).resolve().parent.is_dir():
+            raise ConfigError(f"--connect-file {self.connect_file}: no such directory "
+                              f"{str(Path(self.connect_file).resolve().parent)!r}")
         self.fmu_nodes()
         if not 0 <= self.rt_priority <= 99:
             raise ConfigError(f"--rt-priority {self.rt_priority} outside 0..99")
         self.plant_config(self.bus or "zenoh:bench", Path(self.record or ".")).validate()
+        for spec in registry.builtin():
+            if spec.node not in self.external:
+                self.ctrl_config(spec, self.bus or "zenoh:bench").validate()
 
     def plant_config(self, bus: str, record: Path, wait_log_s: float = 0.0):
         """The plant process of this run: `beips plant` with the run's options (rt/config/processes.py)."""
@@ -456,6 +481,7 @@ class RunConfig:
         return PlantNodeConfig.for_command(
             bus=bus, profile=self.profile, mode=self.mode, speed=self.speed,
             dt=1.0 / plant_rate_hz(self.mode, self.rate), record_dir=str(record), ack_timeout_s=self.ack_timeout,
+            join_timeout_s=self.join_timeout,
             until=self.until, external=tuple(self.external), progress=self.progress, soc0=self.soc0,
             params=self.params, faults=self.faults, log_epoch=self.log_epoch, record_formats=tuple(f.strip() for f in self.formats.split(",") if f.strip()),
             dynamics="1dof" if self.vessel_dynamics else DEFAULT_DYNAMICS,
