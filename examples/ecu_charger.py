@@ -12,20 +12,21 @@ What it does, in the order of docs/ecu.md section 3:
 
 1. Join: ChgCtrl_Hello (Protocol 2, DbcHash = CRC-32 of beips_hil.dbc with LF line endings) at start and
    every 0.5 s until Plant_Sync lists CHG_CTRL (bit 3) in Joined or the first SimClock arrives. Bit 3 in
-   Refused, or a Plant_Sync with another DbcHash/Protocol: exit 3.
+   Refused: exit 3; a Plant_Sync with another DbcHash/Protocol: the Hello once more (the plant then names
+   both hashes), exit 3.
 2. Keep the latest inputs: DcBus_Status, Batt_Status, Helm_ShoreCmd, Batt_Limits, Chg_Status, decoded
    with the DBC; each stamped with the sim time of the SimClock it came before.
 3. On each SimClock whose SimTime is a multiple of Chg_Cmd's cycle time (100 ms): step the CC/CV state
    machine, send Chg_Cmd, then ChgCtrl_Ack(StepIndex, Fault, Overrun = 0). Not due: nothing. The same
    StepIndex again: a repeat, not stepped.
-4. Plant_Sync with bit 3 in AckMissing after this step was acknowledged: the same acknowledge again,
-   with the next counter.
+4. Plant_Sync with bit 3 in AckMissing after this step was acknowledged: the same acknowledge frame again,
+   byte for byte (same counter and CRC).
 5. Every Chg_Cmd / ChgCtrl_Ack carries a 4-bit alive counter and CRC-8/SAE-J1850.
 
 Safe command (before the inputs arrive, or when one is older than three of its cycle times):
 ContactorReq = OPEN, IRef = 0, Mode = OFF, with Fault = 1 in the acknowledge.
 
-The charge (thesis ch. 5.2.4, as docs/validation.md and `beips sim --help` describe it): on a shore
+The charge (thesis ch. 5.2.4, docs/ecu.md section 10): on a shore
 connection request with ChargeModeReq RAPID or FULL and the shore connected, close the contactor and
 charge at constant current (5C = 5000 A, the charger's rating, never above Batt_Limits.IChgMax) with the
 output voltage limited to the 630 V cut-off. RAPID: at the cut-off the charge is complete, contactor
@@ -171,7 +172,7 @@ class ChargerEcu:
         self.joined = False
         self.clock_seen = False
         self.last_step: int | None = None   # StepIndex of the last acknowledge
-        self.last_ack: dict | None = None
+        self.last_ack: can.Message | None = None   # sent again as it is when the plant missed it
         self.steps = self.faults = 0
         self.last_mode: int | None = None
 
@@ -184,13 +185,15 @@ class ChargerEcu:
     def on_sync(self, data: bytes) -> None:
         s = self.sync.decode(data, decode_choices=False)
         if s["Refused"] & NODE_BIT or s["DbcHash"] != self.hash or s["Protocol"] != PROTOCOL:
+            if not s["Refused"] & NODE_BIT:
+                self.send_hello()  # the plant may have missed our first Hello: now it names both hashes
             raise Refused(f"{NODE}: refused by the plant (its DbcHash 0x{s['DbcHash']:08X}, protocol "
                      f"{s['Protocol']}; mine 0x{self.hash:08X}, {PROTOCOL}): give both the same DBC files")
         if s["Joined"] & NODE_BIT and not self.joined:
             self.joined = True
             self.log("joined")
         if s["AckMissing"] & NODE_BIT and self.last_ack is not None:
-            self.send_ack(self.last_ack)  # the plant lost our acknowledge: the same one, next counter
+            self.bus.send(self.last_ack)  # the plant lost our acknowledge: the same frame, byte for byte
 
     # -- inputs -------------------------------------------------------------------------------------
     def on_input(self, msg_def, data: bytes) -> None:
@@ -238,17 +241,14 @@ class ChargerEcu:
             cmd, fault = self.ctrl.step(x), 0
         self.bus.send(self.cmd.frame(cmd))  # the command first, ...
         self.last_step = k
-        self.last_ack = {"StepIndex": k, "Fault": fault, "Overrun": 0}
-        self.send_ack(self.last_ack)        # ... then the acknowledge of this step
+        self.last_ack = self.ack.frame({"StepIndex": k, "Fault": fault, "Overrun": 0})
+        self.bus.send(self.last_ack)        # ... then the acknowledge of this step
         self.steps += 1
         self.faults += fault
         if self.verbose and (self.steps % 100 == 0 or cmd["Mode"] != self.last_mode):
             self.log(f"t={t:8.1f} s step {k}: mode {cmd['Mode']} IRef {cmd['IRef']:.0f} A "
                      f"contactor {cmd['ContactorReq']} fault {fault}")
         self.last_mode = cmd["Mode"]
-
-    def send_ack(self, ack: dict) -> None:
-        self.bus.send(self.ack.frame(ack))
 
     # -- main loops ---------------------------------------------------------------------------------
     def run_lockstep(self, idle_timeout: float) -> int:

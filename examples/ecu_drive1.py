@@ -12,7 +12,7 @@ What it does (docs/lockstep.md):
   * keeps the latest Drv1_Status.Speed and Helm_Cmd.Drv1SpeedRef;
   * on each SimClock: a speed PI with a q-axis-only current reference (Id = 0: below base speed MTPA of
     this motor is close to it), then Drv1_Cmd (alive counter + CRC-8/SAE-J1850) and Drv1Ctrl_Ack;
-  * sends its last acknowledge again when a Plant_Sync names it in AckMissing;
+  * sends its last acknowledge frame again, byte for byte, when a Plant_Sync names it in AckMissing;
   * exits when no frame has come for --idle seconds (default 120: a plant on a loaded machine, or in an
     emulated VM while the other nodes start, can be silent for tens of seconds) - the plant has finished.
 """
@@ -96,11 +96,12 @@ while time.monotonic() - last < (args.idle if last_step is not None else max(arg
         ref = M["Helm_Cmd"].decode(m.data)["Drv1SpeedRef"]
     elif fid == M["Plant_Sync"].frame_id:
         s = M["Plant_Sync"].decode(m.data)
-        if s["Refused"] & MY_BIT or s["DbcHash"] != DBC_HASH:
+        if s["Refused"] & MY_BIT or s["DbcHash"] != DBC_HASH:    # our Hello once more: the plant names both
+            bus.send(frame("Drv1Ctrl_Hello", {"Protocol": 2, "SwMajor": 1, "SwMinor": 0, "DbcHash": DBC_HASH}))
             raise SystemExit(f"the plant refused this ECU (its DBC hash 0x{s['DbcHash']:08X}, ours 0x{DBC_HASH:08X})")
         joined = joined or bool(s["Joined"] & MY_BIT)
         if s["AckMissing"] & MY_BIT and last_ack is not None:
-            bus.send(frame("Drv1Ctrl_Ack", last_ack))          # the plant did not get it: again
+            bus.send(last_ack)                                  # the plant did not get it: the same frame
     elif fid == M["SimClock"].frame_id:
         k = M["SimClock"].decode(m.data)["StepIndex"]
         if k == last_step:
@@ -109,8 +110,8 @@ while time.monotonic() - last < (args.idle if last_step is not None else max(arg
         integ = max(-3000.0, min(3000.0, integ + ki * e * 0.01))
         torque = max(-3000.0, min(3000.0, kp * e + integ))
         bus.send(frame("Drv1_Cmd", {"IdRef": 0.0, "IqRef": torque / kt, "Enable": 1, "Mode": 2}))
-        last_ack, last_step = {"StepIndex": k, "Fault": 0, "Overrun": 0}, k
-        bus.send(frame("Drv1Ctrl_Ack", last_ack))
+        last_ack, last_step = frame("Drv1Ctrl_Ack", {"StepIndex": k, "Fault": 0, "Overrun": 0}), k
+        bus.send(last_ack)
 print(f"ecu_drive1: no frame for {time.monotonic() - last:.0f} s after step {last_step}: the plant has finished",
       file=sys.stderr)
 bus.shutdown()

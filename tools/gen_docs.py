@@ -12,6 +12,12 @@ docs/architecture.md holds the controller <-> plant contract between the markers
 `<!-- /contract -->`: one table per controller of rt/contract/wiring.py (controller field, the DBC signal,
 the plant output or input, the note), the plant side shown as the expression the table gives.
 
+docs/ecu.md, the guide for an ECU of your own, holds three generated regions: `<!-- ecu-signals -->` (per
+node: the messages it needs, their cycle times and when they count as missing, the signals the built-in
+controller reads; what it sends), `<!-- ecu-safe -->` (the safe commands of rt/contract/wiring.py, with the
+parameter set's set-points) and `<!-- ecu-plausibility -->` (the rules of rt/nodes/ctrl/plausibility.toml
+with their limits computed from plant/params/klitsa.toml).
+
 docs/benchmarks.md is one table from a `tools/bench.py --json FILE` run: the rows that run printed
 (figure | ours | baseline | ratio), with the machine, the date and the load averages of that run. The
 JSON is copied to docs/benchmarks.json, so that --check can rebuild the page from it.
@@ -35,6 +41,7 @@ CLI_PAGE = DOCS / "cli.md"
 BENCH_PAGE = DOCS / "benchmarks.md"
 BENCH_JSON = DOCS / "benchmarks.json"
 ARCH_PAGE = DOCS / "architecture.md"
+ECU_PAGE = DOCS / "ecu.md"
 WIDTH = "100"
 REGENERATE = ".venv/bin/python tools/gen_docs.py"
 
@@ -288,9 +295,123 @@ def _safe(c):
     return c.safe(resolve(None))
 
 
-def _spliced(page: Path, marker: str, body: str) -> str:
-    """The text of `page` with the region between `<!-- marker -->` and `<!-- /marker -->` replaced."""
-    text = page.read_text()
+# --------------------------------------------------------------------------------------------------
+# docs/ecu.md: each node's messages, the safe commands, the plausibility rules
+def _db():
+    from rt.frames.database import default_database
+    return default_database()
+
+
+def _ms(msg) -> str:
+    return f"{msg.cycle_time:g} ms" if msg.cycle_time else "event"
+
+
+def render_ecu_signals() -> str:
+    """Per controller node: the input messages of its contract (each missing once older than three of its
+    own cycle times), the signals the built-in controller reads from them, and the frames it sends."""
+    from rt.contract.wiring import CONTRACTS
+    from rt.timing import join, lockstep
+    db = _db()
+    out = []
+    for node, c in CONTRACTS.items():
+        period = lockstep.controller_period_ms(node)
+        out += [f"**{node}** steps every {period} ms (the cycle time of {', '.join(f'`{m}`' for m in c.commands)}).",
+                "", "| it needs | id | cycle | missing after | signals the built-in controller reads |",
+                "|---|---|---|---|---|"]
+        for m in c.messages:
+            msg = db.get_message_by_name(m)
+            reads = "; ".join(f"{', '.join(f'`{s.partition(chr(46))[2]}`' for s in r.signals if s.startswith(m + '.'))}"
+                              f" -> `{r.field}`" + (f" ({_cell(r.note)})" if r.note else "")
+                              for r in c.inputs if any(s.startswith(m + ".") for s in r.signals))
+            e2e = " Counter and CRC: check them." if any(s.name == "CRC" for s in msg.signals) else ""
+            out.append(f"| `{m}` | 0x{msg.frame_id:03X} | {_ms(msg)} | {3 * msg.cycle_time:g} ms | {reads}.{e2e} |")
+        out += ["", "| it sends | id | when | signals |", "|---|---|---|---|"]
+        for m in c.commands:
+            msg = db.get_message_by_name(m)
+            sigs = ", ".join(f"`{s.name}`" for s in msg.signals if s.name not in ("Counter", "CRC"))
+            out.append(f"| `{m}` | 0x{msg.frame_id:03X} | every {_ms(msg)} | {sigs}; `Counter`, `CRC` |")
+        ack = db.get_message_by_name(lockstep.ACK_MESSAGE[node])
+        hello = db.get_message_by_name(join.HELLO_MESSAGE[node])
+        out += [f"| `{ack.name}` | 0x{ack.frame_id:03X} | after each command | `StepIndex`, `Fault`, `Overrun`; "
+                "`Counter`, `CRC` |",
+                f"| `{hello.name}` | 0x{hello.frame_id:03X} | every {join.HELLO_PERIOD_S:g} s until joined | "
+                "`Protocol`, `SwMajor`, `SwMinor`, `DbcHash` |", ""]
+    return "\n".join(out)
+
+
+def _value(msg, signal: str, v) -> str:
+    """A signal value with its unit or its DBC value label: `750 V`, `1 (STANDBY)`."""
+    sig = msg.get_signal_by_name(signal)
+    label = (sig.choices or {}).get(int(v)) if float(v) == int(v) else None
+    if label is not None:
+        return f"{v:g} ({label})"
+    return f"{v:g} {sig.unit}".rstrip()
+
+
+def render_ecu_safe() -> str:
+    """The safe command of each node (rt/contract/wiring.py with the Klitsa set-points)."""
+    from rt.contract.wiring import CONTRACTS
+    db = _db()
+    out = ["| node | safe command | once a valid command was sent | the controller meanwhile |",
+           "|---|---|---|---|"]
+    for node, c in CONTRACTS.items():
+        cmd = "; ".join(f"`{m}`: " + ", ".join(f"`{k}` = {_value(db.get_message_by_name(m), k, v)}"
+                                                for k, v in s.items()) for m, s in _safe(c).items())
+        after = "the last valid command again (next counter)" if c.hold_last else "the same"
+        ctrl = (("stepped with " + ", ".join(f"`{k}` = {v!r}" for k, v in c.safe_input.items()))
+                if c.safe_input else "not stepped (its state is kept)")
+        out.append(f"| `{node}` | {cmd} | {after} | {ctrl} |")
+    return "\n".join(out) + "\n"
+
+
+def _check(r) -> str:
+    """What a plausibility rule checks, with its limits' values (rt/nodes/ctrl/plausibility.py)."""
+    lim = {k: f"{v:.4g} {'' if u in ('1', '-') else u}".strip() for k, (v, u, _src) in r.limits.items()}
+    x = f"`{r.signal}`"
+    if r.kind == "rate":
+        dy = f" + {lim['gain']} x d`{r.comp}`" if r.comp else ""
+        tol = f" + {lim['gain_tol']} x abs(d`{r.comp}`)" if r.comp else ""
+        text = (f"between two samples dt apart (dt at least the cycle time): abs(d{x}{dy}) <= {lim['max_rate']} x dt"
+                f" + {lim['quant']}{tol}")
+        if r.relax:
+            text += (f"; {lim['relax_extra']} more within {lim['relax_s']} after `{'.'.join(r.relax)}` = "
+                     f"{r.relax_value:g}")
+        return text
+    if r.kind == "pair":
+        scaled = x if (r.scale, r.offset) == (1.0, 0.0) else f"{r.scale:g} x {x} + {r.offset:g}"
+        if r.clamp_min is not None:
+            scaled = f"max({scaled}, {r.clamp_min:g})"
+        rel = f" + {lim['rel_tol']} x abs(y)" if "rel_tol" in r.limits and r.rel_tol else ""
+        when = f", while `{r.partner}.{r.cond}` = {r.cond_value:g}" if r.cond else ""
+        return (f"y = `{r.partner}.{r.psignal}`: abs({scaled} - y) <= {lim['tol']}{rel}, the smallest difference "
+                f"of the {x} samples within {lim['skew_s']} of each y sample{when}")
+    text = (f"not unchanged (bit for bit) over {lim['min_samples']} while `{r.partner}.{r.psignal}` moved by more "
+            f"than {lim['threshold']}")
+    if r.relax:
+        text += f"; not judged within {lim['relax_s']} after `{'.'.join(r.relax)}` = {r.relax_value:g}"
+    return text
+
+
+def render_ecu_plausibility() -> str:
+    """The plausibility rules of the built-in controllers, their limits computed as the nodes compute them."""
+    from rt.contract.wiring import CONTRACTS
+    from rt.nodes.ctrl.plausibility import DEFAULT_RULES, load_rules
+    rules, recover_s = load_rules()
+    out = [f"A message with a violation counts as invalid (safe command, `Fault` = 1) until {recover_s:g} s have "
+           f"passed without one. A partner message the node does not need (`Eng1_Signals`, the DAQ rest-bus) is "
+           f"read when it arrives; without it its rules do not run. Rules from `{DEFAULT_RULES.name}`, limits "
+           f"computed from the Klitsa parameter set:", "",
+           "| message | rule | checks | used by |", "|---|---|---|---|"]
+    for r in rules:
+        users = ", ".join(f"`{n}`" for n, c in CONTRACTS.items() if r.message in c.messages)
+        out.append(f"| `{r.message}` | {r.kind} `{r.signal}` | {_cell(_check(r))} | {users or '-'} |")
+    return "\n".join(out) + "\n"
+
+
+def _spliced(page: Path, marker: str, body: str, text: str | None = None) -> str:
+    """The text of `page` (or `text`) with the region between `<!-- marker -->` and `<!-- /marker -->`
+    replaced."""
+    text = page.read_text() if text is None else text
     a, b = f"<!-- {marker} -->", f"<!-- /{marker} -->"
     if a not in text or b not in text:
         raise SystemExit(f"gen_docs: {_rel(page)} has no {a} ... {b} region")
@@ -299,7 +420,11 @@ def _spliced(page: Path, marker: str, body: str) -> str:
 
 
 def _expected(bench_json: Path | None) -> dict[Path, str]:
-    pages = {CLI_PAGE: render_cli(), ARCH_PAGE: _spliced(ARCH_PAGE, "contract", render_contract())}
+    ecu = ECU_PAGE.read_text()
+    for marker, fn in (("ecu-signals", render_ecu_signals), ("ecu-safe", render_ecu_safe),
+                       ("ecu-plausibility", render_ecu_plausibility)):
+        ecu = _spliced(ECU_PAGE, marker, fn(), ecu)
+    pages = {CLI_PAGE: render_cli(), ARCH_PAGE: _spliced(ARCH_PAGE, "contract", render_contract()), ECU_PAGE: ecu}
     src = bench_json or (BENCH_JSON if BENCH_JSON.exists() else None)
     if src is not None:
         pages[BENCH_PAGE] = render_benchmarks(json.loads(src.read_text()))

@@ -255,10 +255,12 @@ class ControllerNode:
         """Plant_Sync arrived: note whether this node joined; stop if the plant refused it or speaks another
         protocol/DBC; send the last acknowledge again if the plant names it missing. Returns frames to send."""
         why = join.check_sync(signals)
-        if why is None and self.node in join.nodes(signals.get("Refused", 0)):
-            why = "the plant refused this node (the plant's output says why)"
-        if why is not None:
-            self.refused = why
+        if why is not None:                 # another DBC or protocol: the Hello once more, then stop - a
+            self.refused = why              # plant that missed the first Hello then names both hashes
+            self.stop()
+            return [self.hello()]
+        if self.node in join.nodes(signals.get("Refused", 0)):
+            self.refused = "the plant refused this node (the plant's output says why)"
             self.stop()
             return []
         if self.node in join.nodes(signals.get("Joined", 0)):

@@ -109,13 +109,17 @@ class AckWait:
         self.resend()
 
     def wait(self) -> None:
-        """Until every controller due has acknowledged (LockstepTimeout past the tracker's timeout)."""
+        """Until every controller due has acknowledged (LockstepTimeout past the tracker's timeout). A Hello
+        refused meanwhile (a node that joined by its acknowledge, then told its other DBC) ends the run
+        (JoinRefused) as at the join."""
         tr = self.tracker
         resend = time.monotonic() + self.cfg.resend_s
         while not tr.complete:
             m = self.bus.recv(min(0.2, max(tr.remaining(), 1e-3)))
             if m is not None:
                 self.handle(m)
+                if self.join.refused:
+                    raise JoinRefused(self.join.refused)
             elif self.stopped():
                 raise Stopped
             elif time.monotonic() >= resend and not tr.complete:

@@ -143,3 +143,78 @@ def test_readme_python_compiles():
     assert blocks
     for body in blocks:
         compile(body, "README.md", "exec")
+
+
+# ------------------------------------------------------------------------------------------------ docs/ecu.md
+def test_ecu_page_is_current(gen):
+    page = REPO / "docs" / "ecu.md"
+    assert page.read_text() == gen._expected(None)[gen.ECU_PAGE], f"docs/ecu.md is out of date: run {REGENERATE}"
+
+
+def _ecu_section(node: str) -> str:
+    """The generated part of docs/ecu.md section 5 about `node` (up to the next node's heading)."""
+    text = (REPO / "docs" / "ecu.md").read_text()
+    text = text[text.index("<!-- ecu-signals -->"):text.index("<!-- /ecu-signals -->")]
+    part = text[text.index(f"**{node}**"):]
+    nxt = part.find("**", len(node) + 4)
+    return part[:nxt] if nxt > 0 else part
+
+
+def _nodes():
+    from rt.contract import registry
+    return registry.builtin()
+
+
+def test_ecu_safe_table_is_what_each_node_sends():
+    """Independent of the generator: a built-in node stepped before any input arrived sends its safe command
+    with Fault = 1; its row in docs/ecu.md section 6 names every value it sent."""
+    import cantools
+
+    import dbc
+    from rt.nodes.ctrl.node import ControllerNode
+    db = cantools.database.load_file(str(dbc.HIL))
+    text = (REPO / "docs" / "ecu.md").read_text()
+    table = text[text.index("<!-- ecu-safe -->"):text.index("<!-- /ecu-safe -->")]
+    for spec in _nodes():
+        row = next(ln for ln in table.splitlines() if ln.startswith(f"| `{spec.node}` |"))
+        node = ControllerNode(spec.make_adapter(), plausibility=False)
+        frames = node.step(0.0, 0)
+        *cmds, ack = frames
+        assert db.get_message_by_frame_id(ack.arbitration_id).decode(ack.data, decode_choices=False)["Fault"] == 1
+        for f in cmds:
+            msg = db.get_message_by_frame_id(f.arbitration_id)
+            for sig, v in msg.decode(f.data, decode_choices=False).items():
+                if sig not in ("Counter", "CRC"):
+                    assert f"`{sig}` = {v:g}" in row, (spec.node, sig, v, row)
+
+
+def test_ecu_input_timeouts_are_what_each_node_does():
+    """Section 5's 'missing after' column against a built-in node: every input received once at t = 0 is
+    still there at that age and missing 1 ms later - for each input its own cycle times, not the node's."""
+    import re
+
+    from rt.frames.codec import Codec
+    from rt.nodes.ctrl.node import ControllerNode
+    for spec in _nodes():
+        rows = re.findall(r"^\| `(\w+)` \| 0x[0-9A-F]+ \| [\d.]+ ms \| ([\d.]+) ms \|", _ecu_section(spec.node), re.M)
+        node = ControllerNode(spec.make_adapter(), plausibility=False)
+        assert sorted(m for m, _ in rows) == sorted(node.inputs), spec.node
+        codec = Codec()
+        frames = []
+        for m, _ in rows:
+            sigs = {s.name: s.minimum or 0 for s in codec.db.get_message_by_name(m).signals
+                    if s.name not in ("Counter", "CRC")}
+            frames.append(codec.encode(m, sigs, clamp=True))
+        node.apply(frames, now=0.0)
+        for m, age_ms in rows:
+            age = float(age_ms) / 1000.0
+            assert m not in node.invalid_inputs(age), (spec.node, m, age)
+            assert m in node.invalid_inputs(age + 0.001), (spec.node, m, age)
+
+
+def test_ecu_page_points_into_no_python_source():
+    """An ECU author reads docs/ecu.md and the DBC, not the bench's Python: no pointer into rt/ or
+    controllers/ (tests and examples are named as such)."""
+    import re
+    text = (REPO / "docs" / "ecu.md").read_text()
+    assert not re.findall(r"(?<![\w/])(?:rt|controllers|plant)/[\w/]+\.py", text)

@@ -108,3 +108,17 @@ def test_plant_join_timeout_names_every_node_that_never_joined():
     assert all(n in msg for n in BIT)
     node.close()
     node.bus.shutdown()
+
+
+def test_controller_with_another_dbc_says_hello_once_more_before_it_stops():
+    """A plant that missed the node's Hellos (sent before it listened) learns the node's hash from the Hello
+    the node sends when it sees the plant's other hash: the plant can then name both (docs/ecu.md)."""
+    with bench("converter") as (node, plant):
+        _sync(plant.bus, joined=BIT["CONV_CTRL"])
+        time.sleep(0.3)
+        assert node.joined
+        _frames(plant, 0.6)                                       # silent now
+        _sync(plant.bus, joined=BIT["CONV_CTRL"], dbc_hash=HASH ^ 0x1)
+        hellos = [s for n, s in _frames(plant, 1.0) if n == "ConvCtrl_Hello"]
+        assert [h["DbcHash"] for h in hellos] == [HASH]
+        assert node.refused
