@@ -108,8 +108,8 @@ TELEMETRY_JOIN_S = 120.0    # how long the plant waits for it to subscribe to th
 # (tests/integration/test_stop.py, beside CPU hogs).
 # The launcher runs at the nodes' SCHED_FIFO priority (where permitted) so that nodes keeping every core
 # busy - its own, or another bench's - cannot starve it of the moment it needs to stop them.
-STOP_S = 2.5
-STOP_TOTAL_S = 3.5
+STOP_S = 2.0
+STOP_TOTAL_S = 3.0
 
 
 class Launcher:
@@ -140,11 +140,9 @@ class Launcher:
         self.plant_url, self.node_url = plant_url, node_url
         logs = self.record
         telemetry = cfg.telemetry
-        if telemetry:
-            try:
-                import rt.telemetry.node  # noqa: F401 - needs rerun-sdk
-            except ModuleNotFoundError:
-                telemetry = False
+        if telemetry:                # it needs rerun-sdk (looked for, not imported: the launcher stays light)
+            import importlib.util
+            telemetry = importlib.util.find_spec("rerun") is not None
         # on the private bus the telemetry node reads the plant's log stream, which carries only what is sent
         # after it subscribed: the plant waits for it (it starts at nice +10, importing Rerun). The plant, the
         # built-in controllers and the telemetry node run at one SCHED_FIFO priority (where permitted): none
@@ -277,7 +275,8 @@ class Launcher:
             if p.name != "PLANT" and p.essential and p.returncode not in (0, -signal.SIGTERM, None) \
                     and not self.cfg.restart and f"{p.name}: {describe_exit(p.returncode)}" not in self.died:
                 self.echo(f"[launcher] {p.name} ended with {describe_exit(p.returncode)}")
-                rc = 1
+                if not self._stop:          # (stopping on Ctrl-C, a process killed at the deadline is no failure)
+                    rc = 1
         if self._stop:
             rc = rc or 130
         return rc
