@@ -142,15 +142,20 @@ def wait_port(port: int, proc=None, timeout: float = 15.0) -> None:
 
 @dataclass
 class Sinks:
-    """What open_sinks() set up: URLs to print and child processes to stop at the end."""
+    """What open_sinks() set up: URLs to print, child processes and servers to stop at the end."""
     save: str | None = None
     grpc_url: str | None = None       # where the recording is streamed (spawned viewer / server / --connect)
     web_url: str | None = None        # served web viewer, with ?url= pointing at the gRPC server
     procs: list = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
+    servers: list = field(default_factory=list)     # the loopback web viewer (rt/telemetry/webview.py)
 
     def close(self, timeout: float = 5.0) -> None:
-        """Stop the `rerun --serve-web` child (a spawned desktop viewer is left to the user)."""
+        """Stop the web viewer's server and the `rerun --serve-web` child (a spawned desktop viewer is left to
+        the user)."""
+        for srv in self.servers:
+            srv.close()
+        self.servers.clear()
         for p, keep in self.procs:
             if keep or p.poll() is not None:
                 continue
@@ -176,13 +181,9 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
     connect: GrpcSink to a running viewer/server (``rerun+http://127.0.0.1:9876/proxy``).
     spawn:   start the desktop viewer (``rerun --bind 127.0.0.1 --port viewer_port``) if a display exists,
              else a clear message in Sinks.messages and no viewer.
-    serve:   start ``rerun --serve-web --bind 127.0.0.1`` (web viewer on web_port, gRPC on grpc_port, both
-             on 127.0.0.1 only - the SDK's in-process serve_web_viewer() binds 0.0.0.0 and has no bind
-             argument in 0.41) and stream to it over gRPC.
+    serve:   the web viewer on web_port and a gRPC server on grpc_port, both on 127.0.0.1 only (`_serve`), and
+             stream to it over gRPC.
     """
-    import subprocess
-    from urllib.parse import quote
-
     import rerun as rr
     out = Sinks()
     sinks = []
@@ -192,43 +193,70 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(save), write_footer=write_footer))
         out.save = str(save)
-    urls = []
-    if connect:
-        urls.append(connect)
-    stdout = subprocess.DEVNULL
+    urls = [connect] if connect else []
     if log_dir:
         from pathlib import Path
         Path(log_dir).mkdir(parents=True, exist_ok=True)
     if serve:
-        argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
-                "--port", str(grpc_port), "--server-memory-limit", server_memory_limit]
-        log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else stdout
-        p = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                             start_new_session=True, preexec_fn=_die_with_parent)
-        out.procs.append((p, False))
-        wait_port(grpc_port, p)
-        wait_port(web_port, p)
-        g = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-        urls.append(g)
-        out.web_url = f"http://127.0.0.1:{web_port}/?url={quote(g, safe='')}"
-        out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only)")
+        urls.append(_serve(out, env, web_port, grpc_port, server_memory_limit, log_dir))
     if spawn:
-        if has_display(env):
-            argv = [rerun_executable(), "--bind", "127.0.0.1", "--port", str(viewer_port),
-                    "--expect-data-soon", "--hide-welcome-screen"]
-            p = subprocess.Popen(argv, env={**env, "RERUN_APP_ONLY": "true"}, stdin=subprocess.DEVNULL,
-                                 stdout=stdout, stderr=stdout, start_new_session=True)
-            out.procs.append((p, True))
-            wait_port(viewer_port, p)
-            urls.append(f"rerun+http://127.0.0.1:{viewer_port}/proxy")
-            out.messages.append(f"spawned the Rerun viewer (pid {p.pid}) on 127.0.0.1:{viewer_port}")
-        else:
-            out.messages.append("no display (DISPLAY/WAYLAND_DISPLAY unset): not spawning the desktop viewer; "
-                                "use --serve for the web viewer on 127.0.0.1, --save FILE.rrd, or "
-                                "--connect URL to a viewer running elsewhere")
+        url = _spawn(out, env, viewer_port)
+        if url:
+            urls.append(url)
     for u in urls:
         sinks.append(rr.GrpcSink(u))
     out.grpc_url = urls[-1] if urls else None
     if sinks:
         rec.set_sinks(*sinks)
     return out
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _serve(out: Sinks, env: dict, web_port: int, grpc_port: int, memory_limit: str, log_dir: str | None) -> str:
+    """``rerun --serve-web --bind 127.0.0.1`` (its web server on a private port, gRPC on grpc_port - the SDK's
+    in-process serve_web_viewer() binds 0.0.0.0 and has no bind argument in 0.41), and in front of it the
+    loopback viewer server on web_port (rt/telemetry/webview.py: the page makes no request off the machine).
+    Returns the gRPC URL to stream to."""
+    import subprocess
+    from urllib.parse import quote
+
+    from rt.telemetry.webview import LoopbackViewer
+    upstream = _free_port()
+    argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(upstream),
+            "--port", str(grpc_port), "--server-memory-limit", memory_limit]
+    log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else subprocess.DEVNULL
+    p = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                         start_new_session=True, preexec_fn=_die_with_parent)
+    out.procs.append((p, False))
+    wait_port(grpc_port, p)
+    wait_port(upstream, p)
+    out.servers.append(LoopbackViewer(web_port, upstream, grpc_port).start())
+    g = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    out.web_url = f"http://127.0.0.1:{web_port}/?url={quote(g, safe='')}"
+    out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only; the page asks nothing "
+                        f"of other machines)")
+    return g
+
+
+def _spawn(out: Sinks, env: dict, viewer_port: int) -> str | None:
+    """The desktop viewer, if a display exists (its gRPC URL), else a message and None."""
+    import subprocess
+    if not has_display(env):
+        out.messages.append("no display (DISPLAY/WAYLAND_DISPLAY unset): not spawning the desktop viewer; "
+                            "use --serve for the web viewer on 127.0.0.1, --save FILE.rrd, or "
+                            "--connect URL to a viewer running elsewhere")
+        return None
+    argv = [rerun_executable(), "--bind", "127.0.0.1", "--port", str(viewer_port),
+            "--expect-data-soon", "--hide-welcome-screen"]
+    p = subprocess.Popen(argv, env={**env, "RERUN_APP_ONLY": "true"}, stdin=subprocess.DEVNULL,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    out.procs.append((p, True))
+    wait_port(viewer_port, p)
+    out.messages.append(f"spawned the Rerun viewer (pid {p.pid}) on 127.0.0.1:{viewer_port}")
+    return f"rerun+http://127.0.0.1:{viewer_port}/proxy"

@@ -10,13 +10,16 @@ What a user sees is read from the viewer itself, not from our code:
   data, which must stay blank);
 - served on 127.0.0.1 only: the viewer's HTTP and gRPC ports listen on 127.0.0.1 (from /proc/net/tcp),
   answer there and refuse on another address of this machine (127.0.0.2: a listener on 0.0.0.0 would
-  answer it), and the browser fetched the page and the data from 127.0.0.1.
+  answer it), and the browser fetched the page and the data from 127.0.0.1;
+- nothing leaves the machine: every request the page and its workers make - as the browser reports them,
+  nothing is intercepted or blocked by the test - goes to 127.0.0.1 (Rerun's own page would ask for web
+  fonts, a version check, an examples manifest and analytics: rt/telemetry/webview.py serves it so that it
+  does not).
 
 The browser is /usr/bin/chromium (`tools/ensure-chromium.sh`, run by `make test`, installs it); Playwright
 never downloads one. WebGL comes from SwiftShader (chromium's software rasteriser: the viewer shows
-"Software rasterizer" in its top bar). Every request the page makes to another host (the viewer asks for
-web fonts, a version check, an examples manifest and analytics) is aborted before it leaves the browser,
-and host names do not resolve. BEIPS_SCREENSHOT_DIR=DIR keeps the two screenshots.
+"Software rasterizer" in its top bar). Host names do not resolve in this browser (a request that did
+leave would fail, but would still be counted). BEIPS_SCREENSHOT_DIR=DIR keeps the two screenshots.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ import struct
 import subprocess
 import time
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import can
 import numpy as np
@@ -330,7 +334,7 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
     tx = can.Bus(interface="virtual", channel="web_viewer")
     node = TelemetryNode(rx, rec).start()
     before, after = tmp_path / "viewer_before_data.png", tmp_path / "viewer_with_data.png"
-    requests, blocked = [], []
+    requests, failed = [], []
     t0 = time.monotonic()
     end = t0 + WAIT_S
     try:
@@ -340,23 +344,20 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
             assert connect_errno("127.0.0.1", port) == 0
             assert connect_errno("127.0.0.2", port) == errno.ECONNREFUSED, port
 
-        def route(r):
-            url = r.request.url
-            if url.startswith((f"http://127.0.0.1:{web}/", f"http://127.0.0.1:{grpc}/")):
-                r.continue_()
-            else:
-                blocked.append(url)
-                r.abort()
-
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS,
                                          env={**os.environ, "HOME": str(quiet_env)})
             try:
-                page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT}, device_scale_factor=1)
-                page.route("**/*", route)
-                page.on("request", lambda r: requests.append(r.url))
-                page.goto(sinks.web_url)
-                page.wait_for_function("window._handle !== undefined", timeout=WAIT_S * 1000)
+                context = browser.new_context(viewport={"width": WIDTH, "height": HEIGHT}, device_scale_factor=1)
+                context.on("request", lambda r: requests.append(r.url))        # the page's and its workers'
+                context.on("requestfailed", lambda r: failed.append((r.url, r.failure)))
+                page = context.new_page()
+                response = page.goto(sinks.web_url)
+                csp = response.headers.get("content-security-policy", "")
+                # (polled from here: the page's Content-Security-Policy forbids the string evaluation of
+                # Playwright's wait_for_function, as it forbids any other eval)
+                _wait("the viewer app never started", lambda: page.evaluate("window._handle !== undefined"), end,
+                      every=0.5)
                 t_app = time.monotonic() - t0
 
                 # the blueprint: every view of both tabs, as the viewer has it
@@ -417,8 +418,13 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
             for p in (before, after):
                 if p.exists():
                     shutil.copy(p, Path(keep) / f"telemetry_web_{p.name}")
-    print(f"web viewer: app started after {t_app:.1f} s, series drawn after {t_drawn:.1f} s; "
-          f"coverage {cov_after}; aborted requests to other hosts: {sorted({u.split('?')[0] for u in blocked})}")
+    off = sorted({u.split("?")[0] for u in requests                # data: and blob: URLs are no requests
+                  if urlsplit(u).scheme not in ("data", "blob") and urlsplit(u).hostname != "127.0.0.1"})
+    print(f"web viewer: app started after {t_app:.1f} s, series drawn after {t_drawn:.1f} s; coverage "
+          f"{cov_after}; {len(requests)} requests, {len(off)} off the machine; failed: {failed[:5]}")
+    # nothing left the machine: no request of the page, its scripts or workers went anywhere but 127.0.0.1
+    assert off == [], off
+    assert "default-src 'self'" in csp and f"connect-src 'self' http://127.0.0.1:{grpc}" in csp, csp
 
     cov_before = {n: colour_coverage(before, boxes[n]) for n in (soc_view, dc_view, empty_view)}
     assert max(cov_before.values()) < 0.05, cov_before              # nothing drawn before the data
