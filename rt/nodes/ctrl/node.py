@@ -374,7 +374,7 @@ class ControllerNode:
             self.stats.syncs += 1
             d = self.codec.decode(self._syncq.popleft())
             if d is not None and d.ok:
-                self.on_sync(d.signals)
+                self._send(self.on_sync(d.signals))     # (its Hello once more, when refused)
         if not self.joined and self.ack_in_realtime and k % max(1, round(join.HELLO_PERIOD_S / self.dt)) == 0:
             self._send([self.hello()])
         q = self._rxq
