@@ -28,6 +28,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 ECU = ROOT / "examples" / "ecu_converter.py"
 
+pytestmark = pytest.mark.slow        # two processes for minutes of sim time; the whole LP1 crossing: long
+
 
 def run_with_example(tmp: Path, profile: str, soc0: float, *, timeout: float, dbc_dir: Path | None = None,
                      extra=()) -> dict:
