@@ -11,7 +11,8 @@ thrusters, vessel track, plant timing, faults) is sent with the recording.
 Sinks (any combination; at least one):
   --save FILE.rrd      write a recording file (valid after SIGINT/SIGTERM: the node flushes and closes it;
                        written without footer (constant memory) and compacted with its footer added
-                       at exit by `rerun rrd optimize` (--no-optimize skips that; --footer writes it live))
+                       at exit by `rerun rrd optimize` (--no-optimize skips that; --footer writes it live;
+                       a second SIGINT/SIGTERM stops at once, without the compaction))
   --spawn              start the desktop viewer (needs DISPLAY or WAYLAND_DISPLAY), bound to 127.0.0.1
   --connect URL        stream to a running viewer/server, e.g. rerun+http://127.0.0.1:9876/proxy
   --serve              host the web viewer (--web-port, default 9090) and a gRPC server (--grpc-port,
@@ -93,13 +94,12 @@ def _run(args) -> int:
 
     from rt.telemetry.sinks import new_recording
     stop = threading.Event()
-    signalled = []
+    signalled: list[int] = []
 
     def _on_signal(signum, _frame):
-        if signalled:        # re-entrant Event.set from a second signal would deadlock
-            return
         signalled.append(signum)
-        stop.set()
+        if len(signalled) == 1:  # (a re-entrant Event.set from a second signal would deadlock)
+            stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     held = _Held(new_recording(args.app_id, args.recording_id), old)
@@ -107,7 +107,7 @@ def _run(args) -> int:
     try:
         rc = _listen(args, held, stop)
     finally:
-        end = _finish(args, held)
+        end = _finish(args, held, hurry=lambda: len(signalled) > 1)
     return rc or end
 
 
@@ -160,10 +160,11 @@ def _listen(args, held: _Held, stop) -> int:
     return 0
 
 
-def _finish(args, held: _Held) -> int:
+def _finish(args, held: _Held, *, hurry) -> int:
     """Stop the node (frames still queued are logged), close the recording - a .rrd deleted meanwhile is put
-    back, one that could not be written (a full disk) is said in one line - and compact it. The exit status
-    (rt.base.storage.EXIT_STORAGE if the recording could not be written)."""
+    back, one that could not be written (a full disk) is said in one line - and compact it, unless the node
+    was stopped twice (`hurry()`: the launcher's Ctrl-C sends SIGTERM and SIGINT), which means at once. The
+    exit status (rt.base.storage.EXIT_STORAGE if the recording could not be written)."""
     import json
     import signal
     import sys
@@ -173,14 +174,14 @@ def _finish(args, held: _Held) -> int:
     if held.node is not None:
         # frames still queued (a reader that fell behind has up to the transport's buffers, ~10 MB, of
         # the log stream waiting) are logged too: until the bus is quiet for 0.5 s, at most 120 s
-        st = held.node.stop(drain_s=120.0, quiet_s=0.5)
+        st = held.node.stop(drain_s=0.5 if hurry() else 120.0, quiet_s=0.5)
         if args.stats:
             print(json.dumps(st), flush=True)          # one line (the launcher reads its time_use)
         print(f"beips telemetry: {st['frames']} frames, {st['decoded']} decoded, {st['errors']} "
               f"undecodable, {st['rows']} rows, {st['flushes']} flushes", file=sys.stderr)
     save = held.sinks.save if held.sinks is not None else None
     try:
-        held.rec.flush(timeout_sec=10.0)
+        held.rec.flush(timeout_sec=2.0 if hurry() else 10.0)
     except RuntimeError as exc:      # the SDK's file writer stopped: the disk is full, a file-size limit
         print(f"beips telemetry: {save or 'the recording'}: the writer stopped ({exc}: a full disk or a "
               f"file-size limit); what it wrote before stays readable", file=sys.stderr)
@@ -194,7 +195,10 @@ def _finish(args, held: _Held) -> int:
         for s, h in held.old.items():
             signal.signal(s, h)
     if not args.no_optimize and save and rc == 0:
-        _optimize(save)
+        if hurry():
+            print("beips telemetry: stopped twice: not compacting (the unoptimized file is kept)", file=sys.stderr)
+        else:
+            _optimize(save)
     return rc
 
 

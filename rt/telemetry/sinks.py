@@ -173,15 +173,20 @@ def wait_port(port: int, proc=None, timeout: float = 15.0) -> None:
 
 @dataclass
 class Sinks:
-    """What open_sinks() set up: URLs to print and child processes to stop at the end."""
+    """What open_sinks() set up: URLs to print, child processes and servers to stop at the end."""
     save: str | None = None
     grpc_url: str | None = None       # where the recording is streamed (spawned viewer / server / --connect)
     web_url: str | None = None        # served web viewer, with ?url= pointing at the gRPC server
     procs: list = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
+    servers: list = field(default_factory=list)     # the loopback web viewer (rt/telemetry/webview.py)
 
     def close(self, timeout: float = 5.0) -> None:
-        """Stop the `rerun --serve-web` child (a spawned desktop viewer is left to the user)."""
+        """Stop the web viewer's server and the `rerun --serve-web` child (a spawned desktop viewer is left to
+        the user)."""
+        for srv in self.servers:
+            srv.close()
+        self.servers.clear()
         for p, keep in self.procs:
             if keep or p.poll() is not None:
                 continue
@@ -207,13 +212,13 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
     connect: GrpcSink to a running viewer/server (``rerun+http://127.0.0.1:9876/proxy``).
     spawn:   start the desktop viewer (``rerun --bind 127.0.0.1 --port viewer_port``) if a display exists,
              else a clear message in Sinks.messages and no viewer.
-    serve:   start ``rerun --serve-web --bind 127.0.0.1`` (web viewer on web_port, gRPC on grpc_port, both
-             on 127.0.0.1 only - the SDK's in-process serve_web_viewer() binds 0.0.0.0 and has no bind
-             argument in 0.41) and stream to it over gRPC.
+    serve:   the web viewer on web_port and a gRPC server on grpc_port, both on 127.0.0.1 only (`_serve`), and
+             stream to it over gRPC.
     """
     import rerun as rr
     out = Sinks()
     sinks = []
+    env = analytics_off_env()
     if save:
         from pathlib import Path
         Path(save).parent.mkdir(parents=True, exist_ok=True)
@@ -224,9 +229,9 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
         from pathlib import Path
         Path(log_dir).mkdir(parents=True, exist_ok=True)
     if serve:
-        urls.append(_serve(out, web_port, grpc_port, server_memory_limit, log_dir))
+        urls.append(_serve(out, env, web_port, grpc_port, server_memory_limit, log_dir))
     if spawn:
-        url = _spawn_viewer(out, viewer_port)
+        url = _spawn(out, env, viewer_port)
         if url:
             urls.append(url)
     for u in urls:
@@ -237,29 +242,42 @@ def open_sinks(rec, *, save: str | None = None, spawn: bool = False, connect: st
     return out
 
 
-def _serve(out: Sinks, web_port: int, grpc_port: int, memory_limit: str, log_dir: str | None) -> str:
-    """`rerun --serve-web` on 127.0.0.1 (a child of this process, stopped by Sinks.close); its gRPC URL."""
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _serve(out: Sinks, env: dict, web_port: int, grpc_port: int, memory_limit: str, log_dir: str | None) -> str:
+    """``rerun --serve-web --bind 127.0.0.1`` (its web server on a private port, gRPC on grpc_port - the SDK's
+    in-process serve_web_viewer() binds 0.0.0.0 and has no bind argument in 0.41), and in front of it the
+    loopback viewer server on web_port (rt/telemetry/webview.py: the page makes no request off the machine).
+    Returns the gRPC URL to stream to."""
     import subprocess
     from urllib.parse import quote
-    argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
+
+    from rt.telemetry.webview import LoopbackViewer
+    upstream = _free_port()
+    argv = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(upstream),
             "--port", str(grpc_port), "--server-memory-limit", memory_limit]
-    log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else subprocess.DEVNULL  # noqa: SIM115
-    p = subprocess.Popen(argv, env=analytics_off_env(), stdin=subprocess.DEVNULL, stdout=log,
-                         stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
+    log = open(os.path.join(log_dir, "rerun-serve.log"), "ab") if log_dir else subprocess.DEVNULL
+    p = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                         start_new_session=True, preexec_fn=_die_with_parent)
     out.procs.append((p, False))
     wait_port(grpc_port, p)
-    wait_port(web_port, p)
+    wait_port(upstream, p)
+    out.servers.append(LoopbackViewer(web_port, upstream, grpc_port).start())
     g = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
     out.web_url = f"http://127.0.0.1:{web_port}/?url={quote(g, safe='')}"
-    out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only)")
+    out.messages.append(f"web viewer: {out.web_url}  (gRPC {g}; both on 127.0.0.1 only; the page asks nothing "
+                        f"of other machines)")
     return g
 
 
-def _spawn_viewer(out: Sinks, viewer_port: int) -> str | None:
-    """The desktop viewer on 127.0.0.1 if a display exists (left running at the end); its gRPC URL, or None
-    and a message saying what to use instead."""
+def _spawn(out: Sinks, env: dict, viewer_port: int) -> str | None:
+    """The desktop viewer, if a display exists (its gRPC URL), else a message and None."""
     import subprocess
-    env = analytics_off_env()
     if not has_display(env):
         out.messages.append("no display (DISPLAY/WAYLAND_DISPLAY unset): not spawning the desktop viewer; "
                             "use --serve for the web viewer on 127.0.0.1, --save FILE.rrd, or "

@@ -50,11 +50,12 @@ class Join:
         self.ids = frozenset(codec.frame_id(m) for m in join.HELLO_NODE)
         self.syncs = 0
 
-    def hello(self, msg: can.Message) -> None:
-        """A <Node>_Hello arrived: join or refuse the node, and answer with Plant_Sync."""
+    def hello(self, msg: can.Message) -> str | None:
+        """A <Node>_Hello arrived: join or refuse the node, and answer with Plant_Sync. Returns the node
+        when it joined (None: refused, or not a valid Hello)."""
         d = self.codec.decode(msg)
         if d is None or not d.ok:
-            return
+            return None
         node = join.HELLO_NODE[d.name]
         why = join.check_hello(d.signals)
         self.info[node] = {"protocol": int(d.signals["Protocol"]),
@@ -64,6 +65,7 @@ class Join:
         else:
             self.joined.setdefault(node, "hello")
         self.sync()
+        return None if why is not None else node
 
     def acked(self, nodes) -> None:
         for n in nodes:
@@ -110,7 +112,9 @@ class AckWait:
         self.resend()
 
     def wait(self) -> None:
-        """Until every controller due has acknowledged (LockstepTimeout past the tracker's timeout)."""
+        """Until every controller due has acknowledged (LockstepTimeout past the tracker's timeout). A Hello
+        refused meanwhile (a node that joined by its acknowledge, then told its other DBC) ends the run
+        (JoinRefused) as at the join."""
         tr = self.tracker
         resend = time.monotonic() + self.cfg.resend_s
         to = self.meter.to
@@ -120,6 +124,8 @@ class AckWait:
             to("decode")
             if m is not None:
                 self.handle(m)
+                if self.join.refused:
+                    raise JoinRefused(self.join.refused)
             elif self.stopped():
                 raise Stopped
             elif time.monotonic() >= resend and not tr.complete:
