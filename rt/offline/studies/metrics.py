@@ -179,8 +179,8 @@ def _installed_w(p) -> float:
 
 
 def _battery_kwh(p) -> float:
-    b = p.battery
-    return float(b.module_energy_kWh) * int(b.n_series) * int(b.n_parallel)
+    from plant.battery import pack_ratings
+    return pack_ratings(p.battery).energy_nom_Wh / 1e3
 
 
 def _peaks(series: dict, p) -> dict:
@@ -188,7 +188,8 @@ def _peaks(series: dict, p) -> dict:
     v, i, ich, pconv = series["v_batt"], series["i_batt"], series["charger_i_out"], series["p_conv_kw"]
     p_batt = [a * b / 1e3 for a, b in zip(v, i)]                  # kW, + discharge
     p_chg = [a * b / 1e3 for a, b in zip(v, ich)]
-    cap_ah = float(p.battery.module_capacity_Ah) * int(p.battery.n_parallel)
+    from plant.battery import pack_ratings
+    cap_ah = pack_ratings(p.battery).capacity_Ah
     conv = max((abs(x) for x in pconv), default=0.0)
     return {"p_batt_dis_max_kw": max(p_batt, default=0.0), "p_batt_chg_max_kw": -min(p_batt, default=0.0),
             "p_charger_max_kw": max(p_chg, default=0.0), "i_charger_max_a": max(ich, default=0.0),
