@@ -49,11 +49,12 @@ def suggest(name, known: Iterable[str], cutoff: float = 0.6) -> str:
 
 
 def unknown(what: str, name, known: Iterable[str], *, listing: bool = True, cutoff: float = 0.6) -> str:
-    """The line for an unknown `what` (key, section, signal, ...): the nearest known one and, with
-    `listing`, all of them."""
+    """The line for an unknown `what` (key, section, signal, ...): the nearest known one, or with
+    `listing` (and no near one) all of them."""
     known = list(known)
-    text = f"unknown {what} {shown(name)}{suggest(name, known, cutoff)}"
-    return text + (f"; known: {', '.join(map(str, known))}" if listing and known else "")
+    hint = suggest(name, known, cutoff)
+    text = f"unknown {what} {shown(name)}{hint}"
+    return text + (f"; known: {', '.join(map(str, known))}" if listing and known and not hint else "")
 
 
 def is_number(v) -> bool:

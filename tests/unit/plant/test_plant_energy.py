@@ -168,6 +168,7 @@ def run_scenario() -> dict:
     return dict(lp=lp, acc=acc, drv=drv, conv=(conv_resid, conv_abs), bus=bus_resid, modes=modes)
 
 
+@pytest.mark.slow
 def test_scenario_covers_traction_regen_hotel_and_charge(run):
     a = run["acc"]
     assert a["shaft"] > 5 * 3.6e6                       # > 5 kWh of traction at the shafts
@@ -178,6 +179,7 @@ def test_scenario_covers_traction_regen_hotel_and_charge(run):
     assert MODE_CC in run["modes"]
 
 
+@pytest.mark.slow
 def test_whole_plant_balance_step_by_step(run):
     """battery terminal energy + charger energy = shaft + all losses + storage changes (within 0.5 %)."""
     a = run["acc"]
@@ -199,6 +201,7 @@ def test_whole_plant_balance_step_by_step(run):
     assert e.battery_loss == pytest.approx(a["batt_loss"], rel=0.005)
 
 
+@pytest.mark.slow
 def test_each_drive_dc_equals_shaft_plus_losses_plus_stored(run):
     for j, d in enumerate(run["drv"]):
         assert d["dc"] == pytest.approx(d["shaft"] + d["loss"] + d["st"], abs=0.005 * d["dc_abs"])
@@ -208,6 +211,7 @@ def test_each_drive_dc_equals_shaft_plus_losses_plus_stored(run):
         assert 0.02 * d["dc_abs"] < d["loss"] < 0.2 * d["dc_abs"]
 
 
+@pytest.mark.slow
 def test_converters_battery_side_equals_bus_side_plus_loss(run):
     resid, through = run["conv"]
     assert abs(resid) < 1e-6 * through

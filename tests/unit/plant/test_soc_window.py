@@ -37,6 +37,7 @@ def _charge_500A(p, soc0=0.99, seconds=900.0):
     return plant, _run(plant, inp, seconds)
 
 
+@pytest.mark.slow
 def test_shore_charge_500A_from_soc_099_held_by_the_chargers_630V_limit():
     """A charge controller that never stops and asks for 700 V: 500 A from SOC 0.99 for 900 s (the audit's
     case reached SOC 1.115 at 635 V). The shore charger's own output limit (Table 29: 630 V) holds the
@@ -49,6 +50,7 @@ def test_shore_charge_500A_from_soc_099_held_by_the_chargers_630V_limit():
     assert plant.out.battery.soc > 0.999                        # it did charge to (nearly) full
 
 
+@pytest.mark.slow
 def test_shore_charge_500A_from_soc_099_trips_at_full():
     """The same with a shore charger whose own limit is set for another pack (700 V): the pack is full after
     (1 - 0.99) Q / 500 A = 72 s; the contactor opens with SOC_HIGH within the debounce (the voltage,
@@ -72,6 +74,7 @@ def test_shore_charge_500A_from_soc_099_trips_at_full():
     assert any(not r[3] for r in rows)
 
 
+@pytest.mark.slow
 def test_hotel_load_60kW_from_soc_001_trips_at_empty():
     """A supervisor that never sheds load: a 60 kW hotel load from SOC 0.01 (the audit's case reached
     SOC -0.024 at 477 V, above the 470 V voltage trip). The contactor opens with SOC_LOW as the pack

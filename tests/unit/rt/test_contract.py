@@ -97,6 +97,7 @@ def moments(short_profile):
 
 
 @pytest.mark.parametrize("node", sorted(wiring.CONTRACTS))
+@pytest.mark.slow
 def test_the_plant_side_of_each_input_is_what_the_plant_node_sends(node, moments):
     """In.plant (the offline runner's input) equals In.bus of the signal the plant node sends, within the
     signal's resolution: the two paths see the same plant."""

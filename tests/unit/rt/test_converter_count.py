@@ -26,6 +26,7 @@ def two():
     return _run(P)
 
 
+@pytest.mark.slow
 def test_a_third_converter_that_never_cuts_in_changes_nothing(two):
     # LP1's converter load stays under 300 kW, below the third's cut-in at 2 x 270 kW: the run is the
     # two-converter run to the last bit
@@ -34,6 +35,7 @@ def test_a_third_converter_that_never_cuts_in_changes_nothing(two):
     assert three.series == two.series
 
 
+@pytest.mark.slow
 def test_four_half_size_converters_in_a_study_follow_the_90_percent_rule(two):
     p = params_of({"profile": "LP1"}, {"converter.n_converters": 4, "converter.p_rated": 150e3})
     assert p.ctrl_converter.p_cut_in == pytest.approx(135e3) and p.ctrl_converter.p_hysteresis == pytest.approx(10e3)
@@ -76,6 +78,7 @@ def test_a_bench_on_can_refuses_another_count(tmp_path, command):
     assert not (tmp_path / "rec").exists()
 
 
+@pytest.mark.slow
 def test_a_study_point_with_too_little_converter_power_is_infeasible():
     """One 200 kW converter for LP1's ~300 kW transit: the bus sits at its floor and the load it cannot
     carry is counted, so the point fails the converter constraint (its peak power alone would pass)."""

@@ -396,6 +396,7 @@ def test_make_fault_validation():
     assert FaultInjector().submit({"op": "warp"})["ok"] is False
 
 
+@pytest.mark.slow
 def test_daq_rest_bus_percentages_use_the_drive_ratings():
     """The thesis DAQ messages on the rest bus (engines = the two motors, thrusters = azimuth units): load in %
     of the 250 kW rating (Table 25/27), throttle/thrust in % of the 0-2250 rpm range (Table 25), propeller
@@ -415,6 +416,7 @@ def test_daq_rest_bus_percentages_use_the_drive_ratings():
         r.close()
 
 
+@pytest.mark.slow
 def test_summary_counts_converter_switches():
     """The run summary's converter_switches counts the cut-ins and cut-outs of the second converter (the
     offline runner's definition), here seen independently in the grid outputs step by step."""
@@ -432,6 +434,7 @@ def test_summary_counts_converter_switches():
         r.close()
 
 
+@pytest.mark.slow
 def test_converter_trip_under_load_recovers_when_commands_return():
     """Conv_Cmd lost for 3 s at full transit load (both converters on): the converters hold the bus, trip
     after the 1 s converter timeout (the bus collapses), and when the same controller's commands come

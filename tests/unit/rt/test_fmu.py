@@ -72,6 +72,7 @@ def charge_fmu(tmp_path_factory) -> Path:
     return out / "ChargeCCCV.fmu"
 
 
+@pytest.mark.slow
 def test_the_fmu_charge_controller_gives_the_built_in_charge(charge_fmu, tmp_path):
     """Mapped by name (no map file), stepped at Chg_Cmd's 100 ms: through the start of a berth rapid charge
     the plant receives the built-in controller's Chg_Cmd frames, value for value."""

@@ -263,6 +263,7 @@ def test_day_energy_conservation(day):
     assert abs(day["residual"]) < 0.005
 
 
+@pytest.mark.slow
 def test_day_step_50ms_matches_10ms(cli_lp1):
     """The day runs at DAY_DT: per-phase LP1 energies at that step within 1 % of the 10 ms run."""
     e50 = _run("LP1", dt=DAY_DT).summary["energy_kwh"]
@@ -272,6 +273,7 @@ def test_day_step_50ms_matches_10ms(cli_lp1):
 
 
 # ----------------------------------------------------------------------------------------- step size
+@pytest.mark.slow
 def test_step_size_independence_short_profile(short_profile):
     """10 ms vs 1 ms on the short stitched LP1 excerpt (ramp-up into transit, end of manoeuvring, berth
     with a rapid charge): per-phase energies within 1 %, energy balance within 0.5 % at both."""
@@ -303,6 +305,7 @@ def test_step_size_independence_lp1(cli_lp1):
 
 # ----------------------------------------------------------------------------------------- CLI
 @pytest.mark.subprocess
+@pytest.mark.slow
 def test_cli_summary_and_series(cli_lp1):
     out, s, stdout = cli_lp1
     assert set(s["energy_kwh"]) >= set(PHASES)

@@ -10,6 +10,9 @@ from plant.profiles import Profile, load_profile
 from rt.offline.runner import OfflineSim
 
 T0, T1 = 1330.0, 1800.0          # s of LP1: transit end, manoeuvring 1359-1607, berth, charge from 1637
+pytestmark = pytest.mark.slow             # a whole-profile run shared by every test
+
+
 TOL = 1e-3                       # the fast day's accuracy criterion: 0.1 % of the 10 ms reference
 
 

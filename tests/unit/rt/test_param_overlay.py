@@ -44,6 +44,7 @@ def test_the_overlay_changes_only_what_it_names_with_its_source(tmp_path):
     assert q.changes == {"battery.n_parallel": {"value": 30, "base": 20, "source": "design: 30 strings"}}
 
 
+@pytest.mark.slow
 def test_more_parallel_strings_less_soc_drop(tmp_path):
     """Coulomb counting (the SOC state of the thesis ch. 2.2.1 battery model): the same load on 30 strings instead of 20 (Table 19) draws the same
     charge from a 1.5x larger capacity, so the SOC drops by 20/30 as much (the lower pack resistance lowers

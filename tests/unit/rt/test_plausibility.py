@@ -235,6 +235,7 @@ def detections(r):
     return {n: cn.plausibility.detections for n, (cn, _) in r.ctrls.items()}
 
 
+@pytest.mark.slow
 def test_clean_lp1_ramp_up_and_converter_cut_in(rig):
     """LP1 from push-back through the ramp-up and the second converter's cut-in (~71 s): no detection."""
     act = set()

@@ -11,6 +11,9 @@ from rt.offline import plots  # noqa: E402
 from rt.offline.runner import OfflineSim  # noqa: E402
 
 
+pytestmark = pytest.mark.slow             # a whole-profile run shared by every test
+
+
 @pytest.fixture(scope="module")
 def run(short_profile):
     # the short profile's second segment holds manoeuvring and the berth rapid charge
