@@ -35,7 +35,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port for --serve (9090)")
     parser.add_argument("--grpc-port", type=int, default=9876, help="gRPC port for --serve (9876)")
     parser.add_argument("--viewer-port", type=int, default=9876, help="gRPC port of the --spawn viewer (9876)")
-    parser.add_argument("--flush-hz", type=float, default=4.0, help="send_columns batches per second (4)")
+    parser.add_argument("--flush-hz", type=float, default=4.0,
+                        help="send_columns batches per second (4); one per second while frames come faster than "
+                             "twice the bench's real-time rate (a fast lockstep run)")
     parser.add_argument("--track-hz", type=float, default=1.0, help="vessel track segments per sim second (1)")
     parser.add_argument("--server-memory-limit", default="1GiB", help="--serve gRPC buffer for late viewers")
     parser.add_argument("--footer", action="store_true",

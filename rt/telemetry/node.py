@@ -12,7 +12,8 @@ the bench's own buses (`zenoh:`, `virtual:`) and on a real CAN segment with exte
 
 Data path (one thread, no locks): ``bus.recv()`` -> the TelemetryLogger (a can.Listener,
 rt/telemetry/logger.py: decode, per-entity column buffers) -> ``rec.send_columns`` every ``1/flush_hz``
-seconds (default 4 Hz). What the recording holds (timelines, entities, fault and event logs):
+seconds (default 4 Hz) - every FAST_FLUSH_S while frames come faster than FAST_FRAMES_PER_S (a lockstep run
+faster than real time: fewer, larger batches cost less per frame). What the recording holds (timelines, entities, fault and event logs):
 docs/telemetry.md.
 """
 from __future__ import annotations
@@ -27,6 +28,8 @@ from rt.telemetry.logger import UNDECODABLE, TelemetryLogger
 from rt.telemetry.timing import TimingFeed
 
 LOG = logging.getLogger(__name__)
+FAST_FRAMES_PER_S = 2500.0     # about twice the bench's real-time frame rate
+FAST_FLUSH_S = 1.0
 
 
 class TelemetryNode:
@@ -87,6 +90,7 @@ class TelemetryNode:
         next_flush = time.monotonic() + period
         stop = self._stop
         self.timing.meter.restart()               # this thread's time from here on
+        self._last_flush = (time.monotonic(), self.logger.stats.frames)
         to, step = self.timing.meter.to, self.timing.meter.step
         try:
             while not stop.is_set():
@@ -113,11 +117,20 @@ class TelemetryNode:
                         self.events.feed(lg)
                     self.timing.emit(lg)
                     lg.flush()
-                    next_flush = max(next_flush + period, now + 0.2 * period)
+                    wait = self._flush_wait(now, period)
+                    next_flush = max(next_flush + wait, now + 0.2 * wait)
         except BaseException as exc:  # pragma: no cover - reported by stop()
             self.error = exc
             LOG.exception("telemetry loop died")
             raise
+
+    def _flush_wait(self, now: float, period: float) -> float:
+        """Seconds to the next flush: `period`, or FAST_FLUSH_S while frames came faster than
+        FAST_FRAMES_PER_S since the previous flush."""
+        t0, n0 = self._last_flush
+        frames = self.logger.stats.frames
+        self._last_flush = (now, frames)
+        return max(period, FAST_FLUSH_S) if (frames - n0) / max(now - t0, 1e-3) > FAST_FRAMES_PER_S else period
 
     def drain(self, max_s: float = 0.2, quiet_s: float = 0.05) -> int:
         """Ingest what is still queued on the bus: until it is quiet for `quiet_s` or `max_s` passed."""
