@@ -112,13 +112,32 @@ def _with_config_file(parser: argparse.ArgumentParser, argv: list[str], args) ->
     return again
 
 
+NEVER_MDF4 = frozenset({"ctrl", "telemetry", "gateway", "router", "fault", "helm", "param", "dbc", "fmu"})
+MDF4_IF_ASKED = frozenset({"plant", "run"})      # only with `mf4` in --formats (on the line or in --config)
+
+
+def _without_mdf4(argv: list[str]) -> None:
+    """A process that never writes MDF4 does not load asammdf (python-can imports it with `can`, about half
+    a second of every process' start): the bench's controller, telemetry and control-plane processes, `beips
+    --help`, and a plant or run whose --formats do not name mf4. Lets `import asammdf` fail inside this
+    process only; MF4 logs are then refused by name (rt/bus/recorder.py check_formats)."""
+    command = next((a for a in argv if not a.startswith("-")), None)
+    lean = command in NEVER_MDF4 or command is None or (
+        command in MDF4_IF_ASKED and "--config" not in argv and not any("mf4" in a for a in argv))
+    if lean and "asammdf" not in sys.modules:
+        sys.modules["asammdf"] = None            # type: ignore[assignment] - the documented import block
+
+
 def main(argv: list[str] | None = None) -> int:
     from rt.timing.realtime import SINGLE_THREAD_MATH
     for k, v in SINGLE_THREAD_MATH.items():       # before numpy is first imported
         os.environ.setdefault(k, v)
+    if argv is None:                              # a process of its own (not a call from a test or a tool)
+        argv = sys.argv[1:]
+        _without_mdf4(argv)
+    argv = list(argv)
     _logging()
     parser = build_parser()
-    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()

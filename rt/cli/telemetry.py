@@ -109,7 +109,9 @@ def _run(args) -> int:
     try:
         rc = _listen(args, held, stop)
     finally:
-        end = _finish(args, held, hurry=lambda: len(signalled) > 1)
+        # "at once": a second signal, one of them SIGINT (the launcher's Ctrl-C, a user's second Ctrl-C).
+        # SIGTERM twice is no hurry: PR_SET_PDEATHSIG repeats it as the dying launcher's threads exit
+        end = _finish(args, held, hurry=lambda: len(signalled) > 1 and signal.SIGINT in signalled)
     return rc or end
 
 
@@ -165,7 +167,8 @@ def _listen(args, held: _Held, stop) -> int:
 def _finish(args, held: _Held, *, hurry) -> int:
     """Stop the node (frames still queued are logged), close the recording - a .rrd deleted meanwhile is put
     back, one that could not be written (a full disk) is said in one line - and compact it, unless the node
-    was stopped twice (`hurry()`: the launcher's Ctrl-C sends SIGTERM and SIGINT), which means at once. The
+    was stopped twice with a SIGINT among them (`hurry()`: the launcher's Ctrl-C sends SIGTERM and SIGINT),
+    which means at once. The
     exit status (rt.base.storage.EXIT_STORAGE if the recording could not be written)."""
     import json
     import signal

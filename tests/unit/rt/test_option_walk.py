@@ -101,3 +101,20 @@ def test_bad_values_are_refused_before_anything_starts(capsys, argv, opt):
 
 def test_the_walk_covers_every_command():
     assert {p[0] for p, _, _ in OPTIONS} >= {"run", "sim", "plant", "ctrl", "telemetry", "gateway", "fault", "dbc"}
+
+
+@pytest.mark.parametrize("argv, loads", [
+    (["ctrl", "--help"], False), (["--help"], False), (["plant", "--help"], False),
+    (["plant", "--formats", "blf,mf4", "--help"], True), (["run", "--config", "x.toml", "--help"], True),
+    (["export", "--help"], True)])
+@pytest.mark.subprocess
+def test_asammdf_is_loaded_only_where_mdf4_can_be_written(argv, loads):
+    """A process of its own (`python -m rt.cli`) that cannot write MDF4 does not import asammdf, which
+    python-can loads with `can` (most of a node's start-up); one that may write it does."""
+    import subprocess
+    import sys
+    code = ("import sys; sys.argv = ['beips', *sys.argv[1:]]\nfrom rt.cli import main\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print('LOADED' if sys.modules.get('asammdf') is not None else 'LEAN')")
+    r = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip().splitlines()[-1] == ("LOADED" if loads else "LEAN"), r.stderr[-500:]
