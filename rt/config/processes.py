@@ -26,6 +26,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plant.drivetrain import DAMPING_MODELS
 from plant.hull import DEFAULT_DYNAMICS
 from rt.base.check import ConfigError, check_number, check_record_dir
 from rt.base.files import check_profile, load_toml
@@ -98,7 +99,8 @@ class PlantNodeConfig:
         p.add_argument("--until", type=float, default=None, help="stop at this sim time [s] (default profile end)")
         p.add_argument("--vessel-dynamics", action="store_true",
                        help="integrate the hull instead of prescribing speed")
-        p.add_argument("--damping", choices=("revised", "linear"), default="revised")
+        p.add_argument("--damping", choices=DAMPING_MODELS, default="revised",
+                       help="gearbox/PTO damping: revised (default), linear or coulomb (docs/calibration.md)")
         p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge, 0..1 (default 1.0)")
         p.add_argument("--ack-timeout", type=float, default=30.0,
                        help="lockstep: seconds to wait for a controller's acknowledge once every controller has "

@@ -25,7 +25,7 @@ def parse(argv):
 SCENARIO = str(Path(__file__).resolve().parents[3] / "examples" / "drive1_trip.toml")   # a real one: it is read
 PLANTS = [
     dict(profile="LP2", until=12.5, soc0=0.8, damping="linear", record_dir="/tmp/rec", print_summary=False),
-    dict(mode="realtime", dt=0.002, speed=3.0, gc="freeze", cpus=(0, 1), lock_memory=True, overrun_policy="skip",
+    dict(mode="realtime", dt=0.002, speed=3.0, damping="coulomb", gc="freeze", cpus=(0, 1), lock_memory=True, overrun_policy="skip",
          rt_priority=7, progress=False),
     dict(bus="zenoh:bench?listen=tcp/127.0.0.1:7447&tag=PLANT", external=("DRV1_CTRL", "HELM"), dynamics="1dof",
          ack_timeout_s=9.0, join_timeout_s=30.0, wait_log_s=120.0, faults=SCENARIO, log_epoch=1766102400.0, dt=0.005),
