@@ -18,6 +18,7 @@ step in `every`: its figures are those steps' scaled to all steps. The CPU of th
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 KINDS = ("compute", "encode", "decode", "send", "receive", "wait", "record", "other")
@@ -27,7 +28,7 @@ _cpu = time.thread_time
 
 class Meter:
     __slots__ = ("wall", "cpu", "kind", "steps", "every", "_t", "_c", "_on", "_t0", "_p0", "_cpu_steps",
-                 "_wait_wall")
+                 "_wait_wall", "_tid")
 
     def __init__(self, every: int = 4):
         self.wall = dict.fromkeys(KINDS, 0.0)
@@ -41,12 +42,14 @@ class Meter:
         self._t0 = self._t = _perf()
         self._c = _cpu()
         self._p0 = time.process_time()
+        self._tid = threading.get_ident()      # the thread measured (thread_time is per thread)
 
     def restart(self) -> None:
         """Measure from now on, in the calling thread (a node created in one thread and run in another):
         the time before is not counted."""
         self._t = _perf()
         self._c = _cpu()
+        self._tid = threading.get_ident()
 
     def to(self, kind: str) -> str:
         """End the current span (into its kind) and start one of `kind`; returns the kind left."""
@@ -74,8 +77,10 @@ class Meter:
     def report(self, sim_s: float) -> dict:
         """The table of this node: per kind wall and CPU seconds, share of wall time, CPU seconds per
         simulated minute; the process's CPU and its other threads'. A blocking receive counts as `receive`
-        for its CPU and as `wait` for the rest of its wall time."""
-        self.to(self.kind)
+        for its CPU and as `wait` for the rest of its wall time. Asked from another thread (the telemetry
+        node's final report), the open span is left out: that thread's CPU clock is not the measured one's."""
+        if threading.get_ident() == self._tid:
+            self.to(self.kind)
         scale = self.steps / self._cpu_steps if self._cpu_steps else 1.0
         cpu = {k: v * scale for k, v in self.cpu.items()}
         wall = dict(self.wall)
