@@ -26,16 +26,23 @@ MAX_DEPTH = 32
 MAX_STRING = 65536
 
 
-def read_text(path, where: str, *, max_bytes: int = MAX_BYTES, error: type[ValueError] = ConfigError) -> str:
-    """The UTF-8 text of the regular file `path`, at most `max_bytes` long; `error` naming `where` if not."""
-    p = Path(path)
+def regular_file(path, where: str, error: type[ValueError] = ConfigError) -> os.stat_result:
+    """The stat of `path` if it is a regular file; `error` naming `where` and what it is if not (missing, a
+    directory, a FIFO, device or socket - which an input would block on or read without end)."""
     try:
-        st = os.stat(p)
+        st = os.stat(path)
     except OSError as exc:
         raise error(f"{where}: cannot read it ({exc.strerror or exc})") from None
     if not stat.S_ISREG(st.st_mode):
         kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file (a FIFO, device or socket)"
         raise error(f"{where}: {kind}; give a file")
+    return st
+
+
+def read_text(path, where: str, *, max_bytes: int = MAX_BYTES, error: type[ValueError] = ConfigError) -> str:
+    """The UTF-8 text of the regular file `path`, at most `max_bytes` long; `error` naming `where` if not."""
+    p = Path(path)
+    st = regular_file(p, where, error)
     if st.st_size > max_bytes:
         raise error(f"{where}: {st.st_size:,} bytes, more than the {max_bytes:,} an input file may have")
     try:

@@ -64,6 +64,7 @@ def run(args) -> int:
     from plant.params import ParameterError
     from plant.profiles import ProfileError
     from rt.base.check import ConfigError, check_number, check_record_dir
+    from rt.base.files import regular_file
     from rt.base.params import check_params
     from rt.offline.replay import DaqLogError, GpsError, run_replay
     try:
@@ -73,10 +74,11 @@ def run(args) -> int:
         check_number(args.min_power, "--min-power", 0.0, lo_open=True, unit="kW")
         check_record_dir(args.record, "--record/--out")
         check_params(args.params)
-        if not Path(args.log).is_file():
-            raise ConfigError(f"LOG {args.log}: no such file")
-        if args.gps and not Path(args.gps).is_file():
-            raise ConfigError(f"--gps {args.gps}: no such file")
+        for where, path in ((f"LOG {args.log}", args.log), (f"--gps {args.gps}", args.gps)):
+            if path and not Path(path).exists():
+                raise ConfigError(f"{where}: no such file")
+            if path:
+                regular_file(path, where)              # not a FIFO or device a reader would block on
         if args.gps_offset is not None:
             if not args.gps:
                 raise ConfigError("--gps-offset needs --gps")

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import stat
 import threading
 import time
 from pathlib import Path
@@ -179,7 +181,11 @@ class TelemetryNode:
 class EventTail:
     """New lines of a JSON-lines side file (rt/nodes/plant/live_params.py EVENTS_FILE) into /log/events at their
     sim time (but the `clock` lines of a real-time run). A file that does not exist yet is looked for again at
-    the next flush; an unparsable line is counted in `bad`."""
+    the next flush; an unparsable line is counted in `bad`. Bounded: only a regular file is opened (never a
+    FIFO or device), at most READ_BYTES are read per flush and a line longer than MAX_LINE is dropped (`bad`)."""
+
+    READ_BYTES = 1 << 20
+    MAX_LINE = 1 << 16
 
     def __init__(self, path):
         self.path = Path(path)
@@ -188,20 +194,27 @@ class EventTail:
         self.bad = 0
         self._part = b""
 
-    def feed(self, lg) -> int:
+    def _read(self) -> bytes:
         try:
+            if not stat.S_ISREG(os.stat(self.path).st_mode):
+                return b""
             with open(self.path, "rb") as f:
                 f.seek(self.pos)
-                data = f.read()
+                return f.read(self.READ_BYTES)
         except OSError:
-            return 0
+            return b""
+
+    def feed(self, lg) -> int:
+        data = self._read()
         self.pos += len(data)
         *done, self._part = (self._part + data).split(b"\n")
+        if len(self._part) > self.MAX_LINE:          # no end of line in sight: not a line of the side file
+            self._part, self.bad = b"", self.bad + 1
         for raw in done:
             try:
                 ev = json.loads(raw)
                 t = float(ev["t"])
-            except (ValueError, KeyError, TypeError):
+            except (ValueError, KeyError, TypeError, RecursionError):
                 self.bad += 1
                 continue
             if ev.get("kind") == "clock":     # a real-time run's sim time <-> wall time pair: not an event

@@ -5,6 +5,7 @@ tests/integration/test_bench_sil.py."""
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -223,8 +224,12 @@ def _beips(*args):
 @pytest.mark.subprocess
 def test_cli_bad_input_is_one_line_exit_2(tmp_path):
     log = write_log(tmp_path / "s.log", frames(3.0, skip=("Eng2_Signals",)))
+    fifo = tmp_path / "fifo.log"          # a reader would block on it: refused before it is opened
+    os.mkfifo(fifo)
     for args, text in ((["nope.log"], "no such file"), ([str(log), "--dt", "0"], "--dt"),
                        ([str(log), "--gps", "none.csv"], "--gps"),
+                       ([str(fifo), "--gps", "none.csv"], "not a regular file"),
+                       ([str(log), "--gps", str(fifo)], "not a regular file"),
                        ([str(log), "--out", str(tmp_path / "o")], "Eng2_Signals")):
         r = _beips(*args)
         assert r.returncode == 2, (args, r.stderr)

@@ -1,0 +1,41 @@
+"""rt/telemetry/node.py EventTail: the side file's new lines into the recording, bounded against files that
+are not a side file."""
+from __future__ import annotations
+
+import json
+import os
+
+from rt.telemetry.node import EventTail
+
+
+class _Log:
+    def __init__(self):
+        self.events = []
+
+    def log_event_at(self, key, level, text, t, wall):
+        self.events.append((t, text))
+
+
+def test_new_lines_land_once_a_partial_line_waits_for_its_end(tmp_path):
+    p, lg = tmp_path / "can.events.jsonl", _Log()
+    tail = EventTail(p)
+    assert tail.feed(lg) == 0                            # not there yet: looked for again later
+    p.write_text(json.dumps({"t": 1.5, "kind": "helm", "set": {"Drv1SpeedRef": 900}}) + "\n" + '{"t": 2')
+    tail.feed(lg)
+    with open(p, "a") as f:
+        f.write(', "kind": "param", "key": "hotel.p", "value": 3, "old": 2}\nnot json\n')
+    tail.feed(lg)
+    assert [t for t, _ in lg.events] == [1.5, 2.0] and "helm set Drv1SpeedRef=900" in lg.events[0][1]
+    assert tail.bad == 1
+
+
+def test_a_fifo_is_never_opened_and_an_endless_line_is_dropped(tmp_path):
+    fifo, lg = tmp_path / "fifo.jsonl", _Log()
+    os.mkfifo(fifo)
+    assert EventTail(fifo).feed(lg) == 0                 # returns: opening a FIFO would block the node
+    big = tmp_path / "big.jsonl"
+    big.write_bytes(b"x" * (3 * EventTail.READ_BYTES))  # no newline in 3 MiB
+    tail = EventTail(big)
+    for _ in range(3):
+        tail.feed(lg)
+    assert tail.pos == 3 * EventTail.READ_BYTES and len(tail._part) <= EventTail.MAX_LINE and tail.bad >= 1
