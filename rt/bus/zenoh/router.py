@@ -74,19 +74,10 @@ def key_at(text: str, line: int, column: int) -> str:
     i, n, last_key = 0, len(text), None
     while i < n and i < offset:
         c = text[i]
-        if text.startswith("//", i):
-            i = text.find("\n", i)
-            i = n if i < 0 else i
-            continue
-        if text.startswith("/*", i):
-            j = text.find("*/", i + 2)
-            i = n if j < 0 else j + 2
-            continue
-        if c in "\"'":
-            j = i + 1
-            while j < n and text[j] != c:
-                j += 2 if text[j] == "\\" else 1
-            last_key, i = text[i + 1:j], j + 1
+        skipped = _skip(text, i)
+        if skipped is not None:
+            i, string = skipped
+            last_key = string if string is not None else last_key
             continue
         if c.isalnum() or c in "_$":
             j = i
@@ -136,25 +127,33 @@ def _check_endpoint(endpoint: str) -> str | None:
             f"(encrypted, authenticated); plain {proto}/ only on 127.0.0.1")
 
 
+def _skip(text: str, i: int) -> tuple[int, str | None] | None:
+    """A JSON5 comment or string starting at `i`: the index after it and the string (None for a comment);
+    None when neither starts there."""
+    n = len(text)
+    if text.startswith("//", i):
+        j = text.find("\n", i)
+        return (n if j < 0 else j), None
+    if text.startswith("/*", i):
+        j = text.find("*/", i + 2)
+        return (n if j < 0 else j + 2), None
+    if text[i] in "\"'":
+        j = i + 1
+        while j < n and text[j] != text[i]:
+            j += 2 if text[j] == "\\" else 1
+        return j + 1, text[i + 1:j]
+    return None
+
+
 def json5_depth(text: str, limit: int) -> int | None:
     """The line at which the JSON5 `text` nests deeper than `limit` objects or arrays, or None: counted
     before zenoh parses it (its parser recurses - a 50,000-deep file overflows the stack)."""
     depth, i, n = 0, 0, len(text)
     while i < n:
         c = text[i]
-        if text.startswith("//", i):
-            j = text.find("\n", i)
-            i = n if j < 0 else j
-            continue
-        if text.startswith("/*", i):
-            j = text.find("*/", i + 2)
-            i = n if j < 0 else j + 2
-            continue
-        if c in "\"'":
-            j = i + 1
-            while j < n and text[j] != c:
-                j += 2 if text[j] == "\\" else 1
-            i = j + 1
+        skipped = _skip(text, i)
+        if skipped is not None:
+            i = skipped[0]
             continue
         if c in "{[":
             depth += 1
