@@ -1,11 +1,13 @@
-"""rt/telemetry/node.py EventTail: the side file's new lines into the recording, bounded against files that
-are not a side file."""
+"""rt/telemetry/node.py without a bus: EventTail (the side file's new lines into the recording, bounded
+against files that are not a side file) and the flush rate."""
 from __future__ import annotations
 
 import json
 import os
 
-from rt.telemetry.node import EventTail
+from types import SimpleNamespace
+
+from rt.telemetry.node import FAST_FLUSH_S, FAST_FRAMES_PER_S, EventTail, TelemetryNode
 
 
 class _Log:
@@ -39,3 +41,16 @@ def test_a_fifo_is_never_opened_and_an_endless_line_is_dropped(tmp_path):
     for _ in range(3):
         tail.feed(lg)
     assert tail.pos == 3 * EventTail.READ_BYTES and len(tail._part) <= EventTail.MAX_LINE and tail.bad >= 1
+
+
+def test_batches_grow_to_one_a_second_only_while_frames_come_fast():
+    """Frames at the real-time rate of the bench (~1200/s): the --flush-hz period; at 10x: FAST_FLUSH_S."""
+    stats = SimpleNamespace(frames=0)
+    node = SimpleNamespace(logger=SimpleNamespace(stats=stats), _last_flush=(0.0, 0))
+    wait = TelemetryNode._flush_wait
+    stats.frames = 300                                    # 0.25 s at 1200 frames/s
+    assert wait(node, 0.25, 0.25) == 0.25
+    stats.frames += 3000                                  # 0.25 s at 12000 frames/s
+    assert wait(node, 0.5, 0.25) == FAST_FLUSH_S
+    stats.frames += int(FAST_FRAMES_PER_S * 0.5)          # back below the threshold
+    assert wait(node, 1.5, 0.25) == 0.25
