@@ -91,6 +91,11 @@ class Contract:
                                                 for r in self.outputs))
         object.__setattr__(self, "_apply", {m: tuple((r.signal.partition(".")[2], r.plant) for r in self.outputs
                                                      if _msg(r.signal) == m and r.plant is not None) for m in cmds})
+        # the offline runner's direct path (below): `from_plant(out, sample, into=None)` - the controller
+        # input read off the plant outputs and the profile sample (`into`: an input object to fill again);
+        # `to_plant(inp, ctrl_out)` - a controller output into the plant inputs, `command` then `apply` in one
+        object.__setattr__(self, "from_plant", _compile_from_plant(self))
+        object.__setattr__(self, "to_plant", _compile_to_plant(self))
 
     # -- the controller's side ----------------------------------------------------------------------------
     def from_bus(self, latest: dict[str, dict[str, float]]):
@@ -98,14 +103,6 @@ class Contract:
         inp = self.make_input(**self.fixed)
         for name, refs, fn in self._bus:
             setattr(inp, name, fn(*(latest[m][s] for m, s in refs)))
-        return inp
-
-    def from_plant(self, out, sample, into=None):
-        """The controller input read off the plant outputs `out` and the profile sample `sample` (the
-        offline runner); `into`: an input object to fill again instead of a new one."""
-        inp = self.make_input(**self.fixed) if into is None else into
-        for name, fn in self._plant:
-            setattr(inp, name, fn(out, sample))
         return inp
 
     def command(self, ctrl_out) -> dict[str, dict[str, Any]]:
@@ -126,6 +123,34 @@ class Contract:
         return {m: dict(s) for m, s in self.safe_signals(params).items()}
 
 
+# ------------------------------------------------------------------------ the offline runner's direct path
+# `from_plant` and `to_plant` run every step of the offline runner: each is one function made from the
+# table's rows (straight-line code calling the rows' own functions), not a loop over them.
+def _compile_from_plant(c: Contract):
+    ns = {"make": c.make_input, "fixed": c.fixed, **{f"f{k}": fn for k, (_, fn) in enumerate(c._plant)}}
+    body = "".join(f"    inp.{name} = f{k}(out, sample)\n" for k, (name, _) in enumerate(c._plant))
+    src = f"def from_plant(out, sample, into=None):\n    inp = make(**fixed) if into is None else into\n{body}    return inp\n"
+    exec(compile(src, f"<contract {c.node} from_plant>", "exec"), ns)   # noqa: S102 - code made from field names
+    return ns["from_plant"]
+
+
+def _compile_to_plant(c: Contract):
+    ns, lines = {}, []
+    for m_i, m in enumerate(c.commands):
+        rows = [(s, fn) for mm, s, fn in c._cmd if mm == m]
+        for k, (s, fn) in enumerate(rows):
+            ns[f"c{m_i}_{k}"] = fn
+            lines.append(f"    v{m_i}_{k} = c{m_i}_{k}(o)")
+        lines.append(f"    sig{m_i} = {{" + ", ".join(f"{s!r}: v{m_i}_{k}" for k, (s, _) in enumerate(rows)) + "}")
+        index = {s: k for k, (s, _) in enumerate(rows)}
+        for k, (s, fn) in enumerate(c._apply[m]):
+            ns[f"p{m_i}_{k}"] = fn
+            lines.append(f"    p{m_i}_{k}(inp, v{m_i}_{index[s]}, sig{m_i})")
+    src = "def to_plant(inp, o):\n" + "\n".join(lines or ["    pass"]) + "\n"
+    exec(compile(src, f"<contract {c.node} to_plant>", "exec"), ns)    # noqa: S102 - code made from field names
+    return ns["to_plant"]
+
+
 # -------------------------------------------------------------------------------------------- row helpers
 def _flag(v) -> bool:
     return bool(int(v))
@@ -141,9 +166,13 @@ def _item(name: str, j: int, conv=float, pad=False):
     """Set item j of the tuple field `name` of the plant inputs (padded with `pad` to reach j)."""
     def set_(inp, v, _signals) -> None:
         t = getattr(inp, name)
-        if len(t) <= j:
-            t = tuple(t) + (pad,) * (j + 1 - len(t))
-        setattr(inp, name, t[:j] + (conv(v),) + t[j + 1:])
+        v = conv(v)
+        if len(t) > j:
+            if t[j] != v:                              # most commands hold their value from step to step
+                setattr(inp, name, t[:j] + (v,) + t[j + 1:])
+            return
+        t = tuple(t) + (pad,) * (j + 1 - len(t))
+        setattr(inp, name, t[:j] + (v,) + t[j + 1:])
     return set_
 
 
@@ -218,9 +247,11 @@ def drive(j: int) -> Contract:
     i = j - 1
     cmd = f"Drv{j}_Cmd"
 
+    set_enable = _item("drive_enable", i, bool)
+
     def enable_set(inp, v, signals) -> None:
         """`PlantIn.drive_enable` with Mode: the inverter runs on Enable and Mode CURRENT"""
-        _item("drive_enable", i, bool)(inp, bool(int(v)) and int(signals["Mode"]) == _pmsm.CMD_CURRENT, signals)
+        set_enable(inp, bool(int(v)) and int(signals["Mode"]) == _pmsm.CMD_CURRENT, signals)
 
     def mode(o) -> int:
         on = o.enable and o.mode in (_drv.MODE_SPEED, _drv.MODE_TORQUE)

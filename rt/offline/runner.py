@@ -217,7 +217,7 @@ class OfflineSim:
         cdt = self._due_dt("drive", k)
         if cdt:
             for ctrl, w, ci in zip(self.drv_ctrl, self._w_drv, self._dci):
-                _apply(w, inp, ctrl.step(cdt, w.from_plant(out, s, ci)))
+                w.to_plant(inp, ctrl.step(cdt, w.from_plant(out, s, ci)))
         cdt = self._due_dt("charger", k)
         if cdt:
             w = self._w_chg
@@ -225,7 +225,7 @@ class OfflineSim:
             if self.charge_override:                   # `charge=`: as a helm override of ChargeModeReq
                 ci.charge_mode = self.charge_override
             co = self.chg_ctrl.step(cdt, ci)
-            _apply(w, inp, co)
+            w.to_plant(inp, co)
             self._chg_out = co
             if co.mode != self._last_mode:
                 self.acc.charge_modes.append((round(out.t, 2), MODE_NAMES.get(co.mode, str(co.mode))))
@@ -237,7 +237,7 @@ class OfflineSim:
         if cdt:
             lo = self.conv_ctrl.step(cdt, self._w_conv.from_plant(out, s))
             self.acc.switches = lo.switch_count
-            _apply(self._w_conv, inp, lo)
+            self._w_conv.to_plant(inp, lo)
 
     def _charge_end(self, out, co, req) -> None:
         """Record how a charge left CC/CV: thesis ch. 5.2.4 end criteria or the end of the berth."""
@@ -330,12 +330,6 @@ class OfflineSim:
                                  "tally": self.tally.as_dict(),
                                  "protection": {"trips": dict(pr.trips), "causes": list(pr.causes[-10:]),
                                                 "battery_soc_clamps": o.battery.soc_clamps}})
-
-
-def _apply(w, inp: PlantIn, ctrl_out) -> None:
-    """A controller's output into the plant inputs through its command signals (w: its contract)."""
-    for m, sig in w.command(ctrl_out).items():
-        w.apply(inp, m, sig)
 
 
 def apply_scenario(inp: PlantIn, s) -> None:
