@@ -22,7 +22,10 @@ EXPECTED = {
     "rt_loop": ["naive", "fixed_step_loop", "work_us", "rate_hz"],
     "plant_rt": ["alone", "with_controllers", "with_controllers_telemetry", "plant_sched"],
     "lockstep_zenoh": ["wall_s", "sim_s", "real_time_factor", "where_time_goes", "startup_s", "plant_sched"],
-    "lockstep_zenoh_normal_prio": ["wall_s", "sim_s", "real_time_factor", "plant_sched"],
+    "lockstep_zenoh_fifo": ["wall_s", "sim_s", "real_time_factor", "where_time_goes", "plant_sched"],
+    "lockstep_zenoh_telemetry": ["wall_s", "sim_s", "real_time_factor", "where_time_goes", "plant_sched"],
+    "lockstep_zenoh_nofast": ["wall_s", "sim_s", "real_time_factor", "plant_sched"],
+    "make_run": [],
     "lockstep_virtual": ["wall_s", "sim_s", "real_time_factor", "where_time_goes"],
     "lockstep_zenoh_multihost": [],
     "rtt": ["ours_zenoh_interface", "raw_zenoh"],
@@ -36,7 +39,9 @@ PLANT_RT_KEYS = ["exec_median_us", "exec_p99_us", "exec_max_us", "late_p50_us", 
 SUBSYSTEMS = ["battery", "charger", "grid", "islanding", "drive1", "drive2", "ship", "plant_total",
               "electrical_plus_drives"]
 ROW_PREFIXES = ["step cost 1 ms", "step cost 10 ms", "offline LP1", "offline day", "day_fast: ", "1 kHz loop",
-                "plant realtime 1 kHz", "lockstep LP1", "lockstep RTF: Zenoh, plant + controllers at", "frame round trip", "frame round trip vcan",
+                "plant realtime 1 kHz", "lockstep LP1", "lockstep RTF: normal priority vs SCHED_FIFO",
+                "lockstep + telemetry: plant wall per step", "make run on a fresh clone", "frame round trip",
+                "frame round trip vcan",
                 "telemetry", "bus load"]
 
 
@@ -71,6 +76,9 @@ def test_phase_keys(smoke, phase):
     if phase == "telemetry":
         assert "na" in res or {"frames_per_s", "expected_frames_per_s", "dropped"} <= set(res)
         return
+    if phase == "make_run":                                 # a fresh clone's `make run`: full runs only
+        assert "na" in res or {"install", "run", "total_wall_s"} <= set(res), res
+        return
     if phase == "lockstep_zenoh_multihost":                 # 'na' without openssl
         assert "na" in res or {"one_host", "two_routers", "extra_us_per_step"} <= set(res), res
         for side in () if "na" in res else ("one_host", "two_routers"):
@@ -103,10 +111,10 @@ def test_phase_keys(smoke, phase):
     if phase == "rtt":
         for side in ("ours_zenoh_interface", "raw_zenoh"):
             assert {"p50_us", "p99_us"} <= set(res[side])
-    if phase in ("lockstep_zenoh", "plant_rt"):          # the plant at `beips run`'s SCHED_FIFO default
+    if phase in ("lockstep_zenoh", "lockstep_zenoh_telemetry", "lockstep_zenoh_nofast"):   # lockstep's default
+        assert res["plant_sched"] == "normal", res["plant_sched"]
+    if phase in ("lockstep_zenoh_fifo", "plant_rt"):       # SCHED_FIFO 10 where permitted, else said so
         assert res["plant_sched"].startswith("SCHED_FIFO priority 10") or res["plant_sched"].startswith("normal (")
-    if phase == "lockstep_zenoh_normal_prio":
-        assert res["plant_sched"] == "normal"
     if phase.startswith("lockstep"):
         assert res["sim_s"] > 0 and res["steps"] > 0
         assert res["faults"]["command_timeouts"] == 0

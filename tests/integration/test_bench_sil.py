@@ -226,9 +226,10 @@ def test_sigterm_leaves_no_process(tmp_path):
     while time.monotonic() < deadline and not ((rec / "can.log").exists() and (rec / "can.log").stat().st_size > 10000):
         time.sleep(0.5)
     time.sleep(2)
-    # the plant and the controllers run every thread at SCHED_FIFO (`beips run --rt-priority`, default 10)
+    # lockstep runs every thread of the plant and the controllers at normal priority (`--rt-priority` 0 is
+    # its default: it needs no real-time priority, and the machine stays usable)
     pids = json.loads((rec / "pids.json").read_text())
-    want = os.SCHED_FIFO if fifo_permitted() else os.SCHED_OTHER
+    want = os.SCHED_OTHER
     for node in ("PLANT", "CONV_CTRL", "CHG_CTRL", "DRV1_CTRL", "DRV2_CTRL"):
         assert _thread_policies(pids[node]) == {want}, node
     p.send_signal(signal.SIGTERM)
@@ -249,7 +250,9 @@ def test_replay_of_the_bench_log_reproduces_its_energies(sil_run, tmp_path):
     from rt.offline.replay.gps import bench_track
     s, _, rec, _ = sil_run
     track = bench_track(rec / "can.log", tmp_path / "track.nmea")
-    res = run_replay(rec / "can.blf", track, out_dir=tmp_path / "replay", soc0=SOC0, dt=0.05)
+    # the test bench's log has bare sim time, so the track's NMEA times are 1970-01-01 + sim time:
+    # an offset of 0 says they are the log's own (a UTC track beside a relative log is refused without one)
+    res = run_replay(rec / "can.blf", track, out_dir=tmp_path / "replay", soc0=SOC0, dt=0.05, gps_offset_s=0.0)
     r = res.summary
     assert r["log"]["other_layout_frames"] > 0 and r["log"]["messages"]["Eng1_Signals"]["frames"] > 3000
     assert all(h["gaps"] == 0 and h["wrong_dlc"] == 0 for h in r["log"]["messages"].values())

@@ -42,7 +42,7 @@ def write_berth_profile(path: Path) -> None:
     rows = [PROFILE_COLUMNS]
     for t in range(T_END + 1):
         shore = int(SHORE_ON <= t < SHORE_OFF)
-        rows.append(f"{t},berth,0,0,0,0,0,0,0,11.6,0,0,1,{shore},{2 * shore},0")
+        rows.append(f"{t},berth,0,0,0,0,0,0,0,11.6,0,0,1,{shore},{2 * shore},1")
     path.write_text("\n".join(rows) + "\n")
 
 
