@@ -1,10 +1,11 @@
-"""Default Rerun blueprint for the telemetry node: one screen for a powertrain engineer, plus raw CAN.
+"""Default Rerun blueprint for the telemetry node: one screen for a powertrain engineer, raw CAN, timing.
 
 Tab "Powertrain" (3 x 4 grid of views, left to right, top to bottom):
     power flow [kW]   | battery V / I    | SOC & temperature | DC bus V, ref, converters active
     drive speed & ref | drive torque     | d/q currents+refs | thruster azimuth ref vs act
     vessel track (2D) | vessel speed     | plant timing      | faults & events (text log)
 Tab "Raw CAN": one time series view per message of the DBC files (`/can/<Message>`).
+Tab "Where the time goes": per node the share of its wall time per kind, and CPU s per simulated minute.
 
 The time panel starts on the `sim_time` timeline.
 """

@@ -360,7 +360,7 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
                       every=0.5)
                 t_app = time.monotonic() - t0
 
-                # the blueprint: every view of both tabs, as the viewer has it
+                # the blueprint: every view of every tab, as the viewer has it
                 names = {n for tab in expected.values() for _c, n, _x in tab}
                 views = _wait("the blueprint's views never all appeared",
                               lambda: (lambda v: v if names <= {x["name"] for x in v} else None)(viewer_views(page)),
@@ -375,13 +375,14 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
                     p.get("label") for r, p in t[1] if r == "pane"} else None)(accessibility_nodes(page)), end)
                 assert ppp == 1.0
                 boxes = plot_regions(nodes, power)
-                # the tab bar between the viewport's top and the first row of view titles: two tabs (the
-                # tree gives tab buttons no label), the first (Powertrain) selected
+                # the tab bar between the viewport's top and the first row of view titles: three tabs
+                # (the tree gives tab buttons no label), the first (Powertrain) selected
                 viewport = next(p["bounds"] for r, p in nodes if r == "pane" and p.get("label") == "Viewport")
                 top = min(b[1] for b in boxes.values()) - 24
                 tabs = sorted((p["bounds"][0], p.get("toggled")) for r, p in nodes if r == "button" and "label" not in p
                               and "bounds" in p and viewport[1] <= p["bounds"][1] and p["bounds"][3] <= top)
-                assert [t for _x, t in tabs] == ["true", "false"], tabs
+                assert list(expected) == ["Powertrain", "Raw CAN", "Where the time goes"]
+                assert [t for _x, t in tabs] == ["true", "false", "false"], tabs
                 assert len({b[0] for b in boxes.values()}) == 4 and len({b[1] for b in boxes.values()}) == 3, boxes
                 for name, (x0, y0, x1, y1) in boxes.items():
                     assert 0 <= x0 < x1 <= WIDTH and 0 <= y0 < y1 <= HEIGHT and (x1 - x0) > 200 and (y1 - y0) > 80, \
