@@ -250,6 +250,8 @@ def _expression(fn) -> str:
     import inspect
     if fn is None:
         return "-"
+    if hasattr(fn, "src"):                                   # a row written as an expression (rt.contract.wiring)
+        return f"`{fn.src}`"
     code = fn.__code__
     if fn.__name__ != "<lambda>":
         return f"`{fn.__name__}(...)`"
@@ -291,6 +293,9 @@ def _setter(fn) -> str:
     """What a plant-input setter of the contract sets (the field it names, or its docstring)."""
     if fn.__doc__:
         return fn.__doc__.strip()
+    if hasattr(fn, "sets"):                                  # (field, tuple index or None, conversion)
+        name, j, _conv = fn.sets
+        return f"`PlantIn.{name}`" + ("" if j is None else f"[{j}]")
     cells = [getattr(c, "cell_contents", None) for c in (fn.__closure__ or ())]
     names = [c for c in cells if isinstance(c, str)]
     idx = [c for c in cells if isinstance(c, int) and not isinstance(c, bool)]

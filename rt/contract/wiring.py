@@ -4,11 +4,12 @@ controller input and which command signal drives which plant input - one table p
 Each row joins three names: a controller field, the DBC `Message.Signal` that carries it, and the plant.
 
   `In`   an input of the controller: its field; the signal(s) it is read from on the bus and how (`bus`:
-         the signal values -> the field value); the same quantity read off the plant (`plant`: (PlantOut,
-         profile sample) -> the field value; the helm's set-points come from the load profile, as the
-         built-in HELM sends them).
-  `Out`  a command signal: the value the controller's output gives it (`ctrl`), and the plant input it sets
-         (`plant`: (PlantIn, value, the message's signals) -> None; None: the plant takes it as a report only).
+         the signal values -> the field value); the same quantity read off the plant (`plant`: an expression
+         in the PlantOut `o` and the profile sample `s`, or such a function; the helm's set-points come from
+         the load profile, as the built-in HELM sends them).
+  `Out`  a command signal: the value the controller's output `o` gives it (`ctrl`, an expression or a
+         function), and the plant input it sets (`plant`: (PlantIn, value, the message's signals) -> None,
+         made by `_set` / `_item` / `_item_of`; None: the plant takes it as a report only).
 
 Every path reads the same table (docs/architecture.md shows one frame's path):
   * a controller node (rt/nodes/ctrl): bus signals -> In.bus -> controller.step -> Out.ctrl -> its frames;
@@ -32,6 +33,8 @@ docs/ecu.md shows these tables (tools/gen_docs.py writes them from here).
 """
 from __future__ import annotations
 
+import re
+import string
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,21 +48,37 @@ from plant import dcdc as _dcdc
 from plant import pmsm as _pmsm
 
 
+def _expr(src: str, args: str):
+    """A function of `args` returning the Python expression `src`; `src` stays on it (`fn.src`) so the
+    offline path can inline it (below) and docs/ecu.md can print it."""
+    fn = eval(compile(f"lambda {args}: {src}", f"<contract: {src}>", "eval"), {})   # noqa: S307 - the tables' own text
+    fn.src = src
+    return fn
+
+
 @dataclass(frozen=True, slots=True)
 class In:
     field: str                                  # the controller input field
     signals: tuple[str, ...]                    # "Message.Signal" on the bus, in the order `bus` takes them
     bus: Callable[..., Any]                     # signal value(s) -> field value
-    plant: Callable[[Any, Any], Any]            # (PlantOut, profile sample) -> field value
+    plant: Callable[[Any, Any], Any] | str      # (PlantOut o, profile sample s) -> field value, or that expression
     note: str = ""                              # conversion and meaning (docs/ecu.md)
+
+    def __post_init__(self):
+        if isinstance(self.plant, str):
+            object.__setattr__(self, "plant", _expr(self.plant, "o, s"))
 
 
 @dataclass(frozen=True, slots=True)
 class Out:
     signal: str                                 # "Message.Signal" of the command
-    ctrl: Callable[[Any], Any]                  # controller output -> signal value
+    ctrl: Callable[[Any], Any] | str            # controller output o -> signal value, or that expression
     plant: Callable[[Any, Any, dict], None] | None    # (PlantIn, value, the message's signals) -> None
     note: str = ""
+
+    def __post_init__(self):
+        if isinstance(self.ctrl, str):
+            object.__setattr__(self, "ctrl", _expr(self.ctrl, "o"))
 
 
 def _msg(ref: str) -> str:
@@ -125,30 +144,94 @@ class Contract:
 
 # ------------------------------------------------------------------------ the offline runner's direct path
 # `from_plant` and `to_plant` run every step of the offline runner: each is one function made from the
-# table's rows (straight-line code calling the rows' own functions), not a loop over them.
+# table's rows - straight-line code with the rows' expressions (`fn.src`) and setters (`fn.sets`) written
+# in place, and calls of the rows' own functions where a row has neither.
 def _compile_from_plant(c: Contract):
-    ns = {"make": c.make_input, "fixed": c.fixed, **{f"f{k}": fn for k, (_, fn) in enumerate(c._plant)}}
-    body = "".join(f"    inp.{name} = f{k}(out, sample)\n" for k, (name, _) in enumerate(c._plant))
-    src = f"def from_plant(out, sample, into=None):\n    inp = make(**fixed) if into is None else into\n{body}    return inp\n"
-    exec(compile(src, f"<contract {c.node} from_plant>", "exec"), ns)   # noqa: S102 - code made from field names
-    return ns["from_plant"]
+    ns = {"make": c.make_input, "fixed": c.fixed}
+    vals = []
+    for k, (name, fn) in enumerate(c._plant):
+        ns[f"f{k}"] = fn
+        vals.append((name, f"({fn.src})" if hasattr(fn, "src") else f"f{k}(o, s)"))
+    fill = "".join(f"    into.{name} = {v}\n" for name, v in vals)
+    args = ", ".join([*(f"{n}={v!r}" for n, v in c.fixed.items()), *(f"{n}={v}" for n, v in vals)])
+    src = (f"def from_plant(o, s, into=None):\n    if into is None:\n        return make({args})\n"
+           f"{fill}    return into\n")
+    return _exec(src, f"<contract {c.node} from_plant>", ns, "from_plant")
 
 
 def _compile_to_plant(c: Contract):
-    ns, lines = {}, []
-    for m_i, m in enumerate(c.commands):
-        rows = [(s, fn) for mm, s, fn in c._cmd if mm == m]
-        for k, (s, fn) in enumerate(rows):
-            ns[f"c{m_i}_{k}"] = fn
-            lines.append(f"    v{m_i}_{k} = c{m_i}_{k}(o)")
-        lines.append(f"    sig{m_i} = {{" + ", ".join(f"{s!r}: v{m_i}_{k}" for k, (s, _) in enumerate(rows)) + "}")
-        index = {s: k for k, (s, _) in enumerate(rows)}
-        for k, (s, fn) in enumerate(c._apply[m]):
-            ns[f"p{m_i}_{k}"] = fn
-            lines.append(f"    p{m_i}_{k}(inp, v{m_i}_{index[s]}, sig{m_i})")
-    src = "def to_plant(inp, o):\n" + "\n".join(lines or ["    pass"]) + "\n"
-    exec(compile(src, f"<contract {c.node} to_plant>", "exec"), ns)    # noqa: S102 - code made from field names
-    return ns["to_plant"]
+    return to_plant_of((c,), f"<contract {c.node} to_plant>")
+
+
+def to_plant_of(contracts, where: str = "<contracts to_plant>"):
+    """One function `to_plant(inp, out_0, ..., out_n-1)`: the outputs of the controllers of `contracts` into
+    the plant inputs, as each contract's `to_plant` in turn. Items of one tuple field that the group sets
+    (both drives' `id_ref`) are put together into one new tuple when they are all of it."""
+    ns, lines, items = {}, [], {}
+    for c_i, c in enumerate(contracts):
+        for m_i, m in enumerate(c.commands):
+            lines += _message_lines(c, m, f"{c_i}_{m_i}", f"o{c_i}", ns, items)
+    for field_, by_j in items.items():
+        lines += _tuple_lines(field_, by_j)
+    args = "".join(f", o{k}" for k in range(len(contracts)))
+    src = f"def to_plant(inp{args}):\n" + "\n".join(lines or ["    pass"]) + "\n"
+    return _exec(src, where, ns, "to_plant")
+
+
+def _message_lines(c: Contract, m: str, p: str, o: str, ns: dict, items: dict) -> list[str]:
+    """Code for command message `m` of contract `c` (names suffixed `p`, the controller output named `o`):
+    the signal values its setters need, then the setters - written out where they say what they set
+    (`fn.sets`), tuple items collected into `items` (field -> index -> (setter, value, conversion))."""
+    rows = [(s, fn) for mm, s, fn in c._cmd if mm == m]
+    setters = c._apply[m]
+    custom = any(not hasattr(fn, "sets") for _s, fn in setters)        # needs the message's signals
+    needed = {s for s, _fn in setters} | {n for _s, fn in setters for n in getattr(fn, "reads", ())}
+    var = {s: f"v{p}_{k}" for k, (s, _) in enumerate(rows)}
+    lines = []
+    for k, (s, fn) in enumerate(rows):
+        if s in needed or custom:
+            ns[f"c{p}_{k}"] = fn
+            expr = re.sub(r"\bo\b", o, fn.src) if hasattr(fn, "src") else None
+            lines.append(f"    {var[s]} = ({expr})" if expr else f"    {var[s]} = c{p}_{k}({o})")
+    if custom:
+        lines.append(f"    sig{p} = {{" + ", ".join(f"{s!r}: {v}" for s, v in var.items()) + "}")
+    for k, (s, fn) in enumerate(setters):
+        name = f"p{p}_{k}"
+        ns[name] = fn
+        sets = getattr(fn, "sets", None)
+        if sets is None:
+            lines.append(f"    {name}(inp, {var[s]}, sig{p})")
+            continue
+        field_, j, conv = sets
+        ns[f"{name}_conv"] = conv
+        value = f"({fn.value.format_map(var)})" if hasattr(fn, "value") else var[s]
+        if j is None:
+            lines.append(f"    inp.{field_} = {_converted(conv, name, value)}")
+        else:
+            items.setdefault(field_, {})[j] = (name, value, conv)
+    return lines
+
+
+def _converted(conv, name: str, v: str) -> str:
+    """conv(v) as code (`_flag` written out: it runs for every flag of every command)."""
+    return f"bool(int({v}))" if conv is _flag else f"{name}_conv({v})"
+
+
+def _tuple_lines(field_: str, by_j: dict) -> list[str]:
+    """Set the items `by_j` (index -> (setter, value, conversion)) of the tuple field `field_`: one new tuple when they
+    are all of it, else item by item (`put`, which pads a short tuple)."""
+    n = len(by_j)
+    each = [f"    {name}.put(inp, {v})" for _j, (name, v, _c) in sorted(by_j.items())]
+    if set(by_j) != set(range(n)):
+        return each
+    whole = "".join(f"{_converted(conv, name, v)}, " for name, v, conv in (by_j[j] for j in range(n)))
+    return [f"    if len(inp.{field_}) == {n}:", f"        inp.{field_} = ({whole})", "    else:",
+            *("    " + e for e in each)]
+
+
+def _exec(src: str, where: str, ns: dict, name: str):
+    exec(compile(src, where, "exec"), ns)       # noqa: S102 - code made from the tables' field names and text
+    return ns[name]
 
 
 # -------------------------------------------------------------------------------------------- row helpers
@@ -157,14 +240,16 @@ def _flag(v) -> bool:
 
 
 def _set(name: str, conv=float):
+    """Set the plant input field `name` to conv(value)."""
     def set_(inp, v, _signals) -> None:
         setattr(inp, name, conv(v))
+    set_.sets = (name, None, conv)
     return set_
 
 
 def _item(name: str, j: int, conv=float, pad=False):
     """Set item j of the tuple field `name` of the plant inputs (padded with `pad` to reach j)."""
-    def set_(inp, v, _signals) -> None:
+    def put(inp, v) -> None:
         t = getattr(inp, name)
         v = conv(v)
         if len(t) > j:
@@ -173,6 +258,25 @@ def _item(name: str, j: int, conv=float, pad=False):
             return
         t = tuple(t) + (pad,) * (j + 1 - len(t))
         setattr(inp, name, t[:j] + (v,) + t[j + 1:])
+
+    def set_(inp, v, _signals) -> None:
+        put(inp, v)
+    set_.sets, set_.put = (name, j, conv), put
+    return set_
+
+
+def _item_of(name: str, j: int, value: str, conv, doc: str):
+    """Set item j of the tuple field `name` to conv(`value`), an expression over the signals of the command
+    message ("{Enable} and {Mode} == 1")."""
+    reads = tuple(f for _t, f, _s, _c in string.Formatter().parse(value) if f)
+    of = eval(compile("lambda sig: " + value.format_map({f: f"sig[{f!r}]" for f in reads}), f"<contract: {value}>",
+                      "eval"), {})                                      # noqa: S307 - the tables' own text
+    item = _item(name, j, conv)
+
+    def set_(inp, _v, signals) -> None:
+        item.put(inp, of(signals))
+    set_.__doc__ = doc
+    set_.sets, set_.put, set_.value, set_.reads = item.sets, item.put, value, reads
     return set_
 
 
@@ -180,30 +284,29 @@ def _item(name: str, j: int, conv=float, pad=False):
 def converter(n: int = 2) -> Contract:
     """CONV_CTRL: controllers.load_sharing.LoadSharingController -> Conv_Cmd, for `n` converters (the CAN
     database carries two; other counts run offline only, `fits_can`)."""
-    def faults(o, s):
-        return tuple(c.mode == _dcdc.FAULT for c in o.grid.convs)
+    faults = f"tuple(c.mode == {_dcdc.FAULT} for c in o.grid.convs)"
 
     def enable(j):
-        return lambda o: int(bool(o.enables[j])) if j < len(o.enables) else 0
+        return f"int(bool(o.enables[{j}])) if {j} < len(o.enables) else 0"
     return Contract(
         node="CONV_CTRL", make_input=LoadSharingIn, fixed={"run": True},
         inputs=(
-            In("p_meas", ("DcBus_Status.LoadPower",), lambda v: v * 1e3, lambda o, s: o.grid.p_load,
+            In("p_meas", ("DcBus_Status.LoadPower",), lambda v: v * 1e3, "o.grid.p_load",
                "kW on the bus, W to the controller; the drives' and the islanding converter's DC load, which "
                "leads the converter power by a step"),
-            In("v_batt", ("Batt_Status.Vbatt",), float, lambda o, s: o.battery.v_term),
-            In("i_batt_max_discharge", ("Batt_Limits.IDisMax",), float, lambda o, s: o.battery.i_max_discharge),
-            In("i_batt_max_charge", ("Batt_Limits.IChgMax",), float, lambda o, s: o.battery.i_max_charge),
-            In("i_charger", ("Chg_Status.IOut",), float, lambda o, s: o.charger.i_out,
+            In("v_batt", ("Batt_Status.Vbatt",), float, "o.battery.v_term"),
+            In("i_batt_max_discharge", ("Batt_Limits.IDisMax",), float, "o.battery.i_max_discharge"),
+            In("i_batt_max_charge", ("Batt_Limits.IChgMax",), float, "o.battery.i_max_charge"),
+            In("i_charger", ("Chg_Status.IOut",), float, "o.charger.i_out",
                "the charger feeds the battery node too: the limits are shifted by it"),
             In("faults", tuple(f"Conv{j + 1}_Status.Mode" for j in range(n)),
                lambda *modes: tuple(int(m) == _dcdc.FAULT for m in modes), faults,
                f"Mode = FAULT ({_dcdc.FAULT}) of each converter"),
         ),
         outputs=(
-            Out("Conv_Cmd.VdcRef", lambda o: o.v_set, _set("v_set")),
-            Out("Conv_Cmd.IBattChgLim", lambda o: o.i_lim_charge, _set("i_lim_charge")),
-            Out("Conv_Cmd.IBattDisLim", lambda o: o.i_lim_discharge, _set("i_lim_discharge")),
+            Out("Conv_Cmd.VdcRef", "o.v_set", _set("v_set")),
+            Out("Conv_Cmd.IBattChgLim", "o.i_lim_charge", _set("i_lim_charge")),
+            Out("Conv_Cmd.IBattDisLim", "o.i_lim_discharge", _set("i_lim_discharge")),
             *(Out(f"Conv_Cmd.Conv{j + 1}Enable", enable(j), _item("conv_enable", j, _flag)) for j in range(n)),
         ),
         safe_signals=lambda p: {"Conv_Cmd": {"VdcRef": float(p.ctrl_converter.v_set), "IBattChgLim": 0.0,
@@ -216,25 +319,25 @@ def charger() -> Contract:
     return Contract(
         node="CHG_CTRL", make_input=ChargeIn,
         inputs=(
-            In("shore_connected", ("Chg_Status.ShoreConnected",), _flag, lambda o, s: bool(o.charger.connected)),
+            In("shore_connected", ("Chg_Status.ShoreConnected",), _flag, "bool(o.charger.connected)"),
             In("request", ("Helm_ShoreCmd.ShoreConnReq", "Helm_ShoreCmd.ChargeModeReq"),
                lambda conn, mode: bool(int(conn)) and int(mode) != _chg.CHARGE_NONE,
-               lambda o, s: bool(s.shore_connected) and int(s.charge_request) != _chg.CHARGE_NONE,
+               f"bool(s.shore_connected) and int(s.charge_request) != {_chg.CHARGE_NONE}",
                f"CONNECT (1) with a charge mode other than NONE ({_chg.CHARGE_NONE}) asks for a charge"),
-            In("charge_mode", ("Helm_ShoreCmd.ChargeModeReq",), int, lambda o, s: int(s.charge_request),
+            In("charge_mode", ("Helm_ShoreCmd.ChargeModeReq",), int, "int(s.charge_request)",
                f"RAPID {_chg.CHARGE_RAPID}: CC to the cut-off; FULL {_chg.CHARGE_FULL}: CC, then CV"),
-            In("v_batt", ("Batt_Status.Vbatt",), float, lambda o, s: o.battery.v_term),
-            In("i_batt", ("Batt_Status.Ibatt",), float, lambda o, s: o.battery.current, "+ = discharge"),
+            In("v_batt", ("Batt_Status.Vbatt",), float, "o.battery.v_term"),
+            In("i_batt", ("Batt_Status.Ibatt",), float, "o.battery.current", "+ = discharge"),
             In("contactor_closed", ("Chg_Status.ContactorClosed",), _flag,
-               lambda o, s: bool(o.charger.contactor_closed)),
+               "bool(o.charger.contactor_closed)"),
         ),
         outputs=(
-            Out("Chg_Cmd.IRef", lambda o: o.i_ref, _set("charger_i_ref")),
-            Out("Chg_Cmd.VLim", lambda o: o.v_limit, _set("charger_v_limit")),
-            Out("Chg_Cmd.ContactorReq", lambda o: int(bool(o.contactor_req)), _set("charger_contactor_req", _flag)),
-            Out("Chg_Cmd.ChargeComplete", lambda o: int(bool(o.done or o.charge_complete)), None,
+            Out("Chg_Cmd.IRef", "o.i_ref", _set("charger_i_ref")),
+            Out("Chg_Cmd.VLim", "o.v_limit", _set("charger_v_limit")),
+            Out("Chg_Cmd.ContactorReq", "int(bool(o.contactor_req))", _set("charger_contactor_req", _flag)),
+            Out("Chg_Cmd.ChargeComplete", "int(bool(o.done or o.charge_complete))", None,
                 "set at a rapid cut-off too"),
-            Out("Chg_Cmd.Mode", lambda o: int(o.mode), None, "echoed in Chg_Status.Mode"),
+            Out("Chg_Cmd.Mode", "int(o.mode)", None, "echoed in Chg_Status.Mode"),
         ),
         safe_signals=lambda p: {"Chg_Cmd": {"IRef": 0.0, "VLim": float(p.ctrl_charge.v_limit), "ContactorReq": 0,
                                             "ChargeComplete": 0, "Mode": _chg.MODE_OFF}})
@@ -247,28 +350,23 @@ def drive(j: int) -> Contract:
     i = j - 1
     cmd = f"Drv{j}_Cmd"
 
-    set_enable = _item("drive_enable", i, bool)
-
-    def enable_set(inp, v, signals) -> None:
-        """`PlantIn.drive_enable` with Mode: the inverter runs on Enable and Mode CURRENT"""
-        set_enable(inp, bool(int(v)) and int(signals["Mode"]) == _pmsm.CMD_CURRENT, signals)
-
-    def mode(o) -> int:
-        on = o.enable and o.mode in (_drv.MODE_SPEED, _drv.MODE_TORQUE)
-        return _pmsm.CMD_CURRENT if on else _pmsm.CMD_STANDBY
+    enable_set = _item_of("drive_enable", i, f"int({{Enable}}) != 0 and int({{Mode}}) == {_pmsm.CMD_CURRENT}", bool,
+                          "`PlantIn.drive_enable` with Mode: the inverter runs on Enable and Mode CURRENT")
+    mode = (f"{_pmsm.CMD_CURRENT} if o.enable and o.mode in ({_drv.MODE_SPEED}, {_drv.MODE_TORQUE}) "
+            f"else {_pmsm.CMD_STANDBY}")
     return Contract(
         node=f"DRV{j}_CTRL", make_input=DriveCtrlIn, fixed={"enable": True, "mode": _drv.MODE_SPEED},
         inputs=(
-            In("speed_ref_rpm", (f"Helm_Cmd.Drv{j}SpeedRef",), float, lambda o, s: s.speed_ref_rpm[i]),
-            In("speed_rpm", (f"Drv{j}_Status.Speed",), float, lambda o, s: o.ship.motor_speed_rpm[i]),
-            In("v_dc", ("DcBus_Status.Vdc",), float, lambda o, s: o.grid.v_bus),
-            In("torque_nm", (f"Drv{j}_Status.Torque",), float, lambda o, s: o.drives[i].torque,
+            In("speed_ref_rpm", (f"Helm_Cmd.Drv{j}SpeedRef",), float, f"s.speed_ref_rpm[{i}]"),
+            In("speed_rpm", (f"Drv{j}_Status.Speed",), float, f"o.ship.motor_speed_rpm[{i}]"),
+            In("v_dc", ("DcBus_Status.Vdc",), float, "o.grid.v_bus"),
+            In("torque_nm", (f"Drv{j}_Status.Torque",), float, f"o.drives[{i}].torque",
                "the flying start's torque"),
         ),
         outputs=(
-            Out(f"{cmd}.IdRef", lambda o: o.id_ref if o.enable else 0.0, _item("id_ref", i)),
-            Out(f"{cmd}.IqRef", lambda o: o.iq_ref if o.enable else 0.0, _item("iq_ref", i)),
-            Out(f"{cmd}.Enable", lambda o: int(bool(o.enable)), enable_set),
+            Out(f"{cmd}.IdRef", "o.id_ref if o.enable else 0.0", _item("id_ref", i)),
+            Out(f"{cmd}.IqRef", "o.iq_ref if o.enable else 0.0", _item("iq_ref", i)),
+            Out(f"{cmd}.Enable", "int(bool(o.enable))", enable_set),
             Out(f"{cmd}.Mode", mode, None,
                 f"CURRENT ({_pmsm.CMD_CURRENT}) while enabled, else STANDBY ({_pmsm.CMD_STANDBY})"),
         ),

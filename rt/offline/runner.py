@@ -130,6 +130,7 @@ class OfflineSim:
         self.inp = PlantIn()
         # the contract of each controller (rt/contract/wiring.py): plant outputs -> controller -> plant inputs
         self._w_drv = (wiring.drive(1), wiring.drive(2))
+        self._drv_to_plant = wiring.to_plant_of(self._w_drv)                # both drives' commands at once
         self._w_conv = wiring.converter(self.plant.grid.n)
         self._w_chg = wiring.charger()
         self._dci = tuple(w.make_input(**w.fixed) for w in self._w_drv)     # refilled every step
@@ -216,8 +217,8 @@ class OfflineSim:
         inp = self.inp
         cdt = self._due_dt("drive", k)
         if cdt:
-            for ctrl, w, ci in zip(self.drv_ctrl, self._w_drv, self._dci):
-                w.to_plant(inp, ctrl.step(cdt, w.from_plant(out, s, ci)))
+            (c1, c2), (w1, w2), (i1, i2) = self.drv_ctrl, self._w_drv, self._dci
+            self._drv_to_plant(inp, c1.step(cdt, w1.from_plant(out, s, i1)), c2.step(cdt, w2.from_plant(out, s, i2)))
         cdt = self._due_dt("charger", k)
         if cdt:
             w = self._w_chg
