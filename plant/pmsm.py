@@ -215,12 +215,17 @@ class PMSMDrive:
 
     @staticmethod
     def _table(E) -> list:
-        """Flat Phi|Gamma rows (6 x 9) per grid point, with slopes for linear interpolation in omega_m."""
+        """Flat Phi|Gamma rows (6 x 9) per grid point, with slopes for linear interpolation in omega_m, and
+        the same per row (each row's 9 values, then its 9 slopes) for `_advance`."""
         import numpy as np
         n = E.shape[0]
         flat = E[:, :6, :].reshape(n, 54)
         slope = np.vstack([np.diff(flat, axis=0), np.zeros((1, 54))])
-        return [(tuple(flat[k].tolist()), tuple(slope[k].tolist())) for k in range(n)]
+        out = []
+        for k in range(n):
+            r, d = tuple(flat[k].tolist()), tuple(slope[k].tolist())
+            out.append((r, d, tuple(r[j:j + 9] + d[j:j + 9] for j in range(0, 54, 9))))
+        return out
 
     def _build(self, h: float) -> list:
         """Transition table for step h (shared between drives with the same parameters)."""
@@ -239,7 +244,7 @@ class PMSMDrive:
         if k >= self.n_grid - 1:
             return list(tab[-1][0])
         f = s - k
-        r, dr = tab[k]
+        r, dr, _rows = tab[k]
         return [ri + f * di for ri, di in zip(r, dr)]
 
     def _advance(self, tab: list, wm: float, x: list, idr: float, iqr: float) -> list:
@@ -250,12 +255,11 @@ class PMSMDrive:
         if s <= 0.0 or k >= self.n_grid - 1:
             return self._apply(self._phi(tab, wm), x, idr, iqr)
         f = s - k
-        r, d = tab[k]
         x0, x1, x2, x3, x4, x5 = x
-        return [(r[j] + f * d[j]) * x0 + (r[j + 1] + f * d[j + 1]) * x1 + (r[j + 2] + f * d[j + 2]) * x2
-                + (r[j + 3] + f * d[j + 3]) * x3 + (r[j + 4] + f * d[j + 4]) * x4
-                + (r[j + 5] + f * d[j + 5]) * x5 + (r[j + 6] + f * d[j + 6]) * idr
-                + (r[j + 7] + f * d[j + 7]) * iqr + (r[j + 8] + f * d[j + 8]) for j in (0, 9, 18, 27, 36, 45)]
+        rows = tab[k][2]                   # row by row: its Phi|Gamma values a0..a8 and their slopes b0..b8
+        return [(a0 + f * b0) * x0 + (a1 + f * b1) * x1 + (a2 + f * b2) * x2 + (a3 + f * b3) * x3
+                + (a4 + f * b4) * x4 + (a5 + f * b5) * x5 + (a6 + f * b6) * idr + (a7 + f * b7) * iqr
+                + (a8 + f * b8) for a0, a1, a2, a3, a4, a5, a6, a7, a8, b0, b1, b2, b3, b4, b5, b6, b7, b8 in rows]
 
     @staticmethod
     def _apply(m: list, x: list, idr: float, iqr: float) -> list:
