@@ -249,7 +249,7 @@ def _set(name: str, conv=float):
 
 def _item(name: str, j: int, conv=float, pad=False):
     """Set item j of the tuple field `name` of the plant inputs (padded with `pad` to reach j)."""
-    def put(inp, v) -> None:
+    def set_(inp, v, _signals=None) -> None:
         t = getattr(inp, name)
         v = conv(v)
         if len(t) > j:
@@ -258,10 +258,7 @@ def _item(name: str, j: int, conv=float, pad=False):
             return
         t = tuple(t) + (pad,) * (j + 1 - len(t))
         setattr(inp, name, t[:j] + (v,) + t[j + 1:])
-
-    def set_(inp, v, _signals) -> None:
-        put(inp, v)
-    set_.sets, set_.put = (name, j, conv), put
+    set_.sets, set_.put = (name, j, conv), set_          # put(inp, value): the item without the signals
     return set_
 
 

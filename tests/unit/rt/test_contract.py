@@ -163,3 +163,54 @@ def test_one_row_added_in_a_table_reaches_the_controller_on_the_bus_and_offline(
             rig.out.ship.motor_speed_rpm[0]
     finally:
         rig.close()
+
+
+def _outputs():
+    """Controller outputs that exercise every branch of the command rows: drives on, off, in torque mode and
+    stopped in speed mode; converters none / one / both; a charger charging and done."""
+    from controllers.charge import ChargeOut
+    from controllers.drive import MODE_OFF, MODE_SPEED, MODE_TORQUE, DriveCtrlOut
+    from controllers.load_sharing import LoadSharingOut
+    drives = [DriveCtrlOut(12.5, -340.25, 800.0, True, MODE_SPEED), DriveCtrlOut(),
+              DriveCtrlOut(-3.0, 77.0, 10.0, True, MODE_TORQUE), DriveCtrlOut(5.0, 6.0, 0.0, False, MODE_OFF)]
+    convs = [LoadSharingOut((False, False), 750.0, 0.0, 0.0), LoadSharingOut((True, False), 748.5, 2900.0, 6100.0),
+             LoadSharingOut((True, True), 751.0, 3000.0, 7000.0)]
+    chargers = [ChargeOut(True, 1800.0, 630.0, 2, 3, False, False, False),
+                ChargeOut(False, 0.0, 625.5, 0, 0, True, True, False)]
+    return drives, convs, chargers
+
+
+@pytest.mark.parametrize("tuples", [None, 1, 3])
+def test_the_compiled_offline_path_sets_what_the_bus_path_sets(tuples):
+    """`to_plant` (straight-line code made from the table, and the two drives' grouped one) leaves the plant
+    inputs exactly as `command` then `apply` - the plant node's path for a received frame - on the same
+    start (`tuples`: the plant's tuple fields pre-set to that length, None: as PlantIn has them)."""
+    from plant.klitsa import PlantIn
+
+    def fresh():
+        inp = PlantIn()
+        if tuples is not None:
+            for f in ("id_ref", "iq_ref", "drive_enable", "conv_enable"):
+                setattr(inp, f, tuple(getattr(inp, f)[:1]) * tuples)
+        return inp
+
+    def by_bus(contract, inp, out):
+        for m, sig in contract.command(out).items():
+            contract.apply(inp, m, sig)
+
+    drives, convs, chargers = _outputs()
+    cases = [(wiring.drive(1), d) for d in drives] + [(wiring.drive(2), d) for d in drives]
+    cases += [(wiring.converter(2), c) for c in convs] + [(wiring.charger(), c) for c in chargers]
+    for contract, out in cases:
+        a, b = fresh(), fresh()
+        contract.to_plant(a, out)
+        by_bus(contract, b, out)
+        assert a == b, (contract.node, out)
+    both = wiring.to_plant_of((wiring.drive(1), wiring.drive(2)))
+    for d1 in drives:
+        for d2 in drives:
+            a, b = fresh(), fresh()
+            both(a, d1, d2)
+            by_bus(wiring.drive(1), b, d1)
+            by_bus(wiring.drive(2), b, d2)
+            assert a == b, (d1, d2)
