@@ -13,6 +13,7 @@ import cantools
 import pytest
 
 import dbc
+from helpers_frames import crc8_j1850
 from rt.timing import lockstep
 
 DB = cantools.database.load_file(str(dbc.HIL))
@@ -20,19 +21,10 @@ ACK = DB.get_message_by_name("ConvCtrl_Ack")
 NODE = "CONV_CTRL"
 
 
-def crc8(data: bytes) -> int:
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 def ack_frame(step: int, counter: int, fault: int = 0) -> can.Message:
     data = bytearray(ACK.encode({"StepIndex": step, "Fault": fault, "Overrun": 0, "Counter": counter, "CRC": 0}))
     b = ACK.get_signal_by_name("CRC").start // 8
-    data[b] = crc8(bytes(data[:b] + data[b + 1:]))
+    data[b] = crc8_j1850(bytes(data[:b] + data[b + 1:]))
     return can.Message(arbitration_id=ACK.frame_id, is_extended_id=False, data=bytes(data))
 
 
