@@ -177,10 +177,8 @@ class Launcher:
         cfg = self.cfg
         if self.summary_file is None:
             self.prepare_record()
-        # the local fast path's socket (removed by `cleanup`): only when every lockstep node is the bench's own;
-        # an external ECU on Zenoh would see the plant's frames late (they reach Zenoh behind the hub's burst)
-        if cfg.bus is None and cfg.fast_path and not any(n != "HELM" for n in cfg.external):
-            self.local = local_dir()
+        if cfg.bus is None and cfg.fast_path:
+            self.local = local_dir()           # the local fast path's socket (removed by `cleanup`)
         plant_url, node_url = bus_urls(cfg.bus, str(self.local / "bus.sock") if self.local else None)
         self.plant_url, self.node_url = plant_url, node_url
         logs = self.record

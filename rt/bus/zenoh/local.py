@@ -83,12 +83,15 @@ class _Link:
                 pass
 
     def _drain_wake(self) -> None:
-        self._woken = False
+        """Empty the wake-up pair, then allow the next wake-up. In this order: a wake() between the two sends
+        nothing, and its frame is already queued for the caller, which looks at the queue after this; the
+        other order lost every wake-up after such a race (each Zenoh frame then waited out a poll timeout)."""
         try:
             while self.wake_r.recv(64):
                 pass
         except OSError:
             pass
+        self._woken = False
 
     def _send(self, peer: _Peer, payload: bytes) -> None:
         if peer.backlog:
