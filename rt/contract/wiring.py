@@ -218,8 +218,8 @@ def _converted(conv, name: str, v: str) -> str:
 
 
 def _tuple_lines(field_: str, by_j: dict) -> list[str]:
-    """Set the items `by_j` (index -> (setter, value, conversion)) of the tuple field `field_`: one new tuple when they
-    are all of it, else item by item (`put`, which pads a short tuple)."""
+    """Set the items `by_j` (index -> (setter, value, conversion)) of the tuple field `field_`: one new tuple
+    when they are all of it, else item by item (`put`, which pads a short tuple)."""
     n = len(by_j)
     each = [f"    {name}.put(inp, {v})" for _j, (name, v, _c) in sorted(by_j.items())]
     if set(by_j) != set(range(n)):
