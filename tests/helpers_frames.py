@@ -36,3 +36,15 @@ def e2e_frame(name: str, signals: dict, counter: int | None = None) -> can.Messa
         b = m.get_signal_by_name("CRC").start // 8
         data[b] = crc8_j1850(bytes(data[:b]) + bytes(data[b + 1:]))
     return can.Message(arbitration_id=m.frame_id, data=bytes(data), is_extended_id=False)
+
+
+def log_difference(a: bytes, b: bytes) -> str | None:
+    """None if two CAN logs are the same bytes, else their first differing line and their lengths - a
+    message that reads at once (pytest's own diff of two megabyte-long logs takes many minutes)."""
+    if a == b:
+        return None
+    la, lb = a.splitlines(), b.splitlines()
+    i = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
+    first = la[i] if i < len(la) else b"<end>"
+    second = lb[i] if i < len(lb) else b"<end>"
+    return f"line {i + 1} of {len(la)} vs {len(lb)}: {first!r} != {second!r}"

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers_frames import log_difference
 
 pytest.importorskip("fmpy", reason="the fmi extra (pip install -e '.[fmi]')")
 pytest.importorskip("pythonfmu", reason="the fmi extra (pip install -e '.[fmi]')")
@@ -75,4 +76,5 @@ def test_fmu_drive_takes_drive1_through_lp1(fmu, tmp_path):
     s = _run(tmp_path / "fmu", "LP1", "--log-epoch", EPOCH, *fmu_args, timeout=1800)
     _run(tmp_path / "builtin", "LP1", "--log-epoch", EPOCH, timeout=1800)
     assert s["exit"] == "completed" and s["phase_complete"]["berth"], s["exit"]
-    assert (tmp_path / "fmu" / "can.log").read_bytes() == (tmp_path / "builtin" / "can.log").read_bytes()
+    diff = log_difference((tmp_path / "builtin" / "can.log").read_bytes(), (tmp_path / "fmu" / "can.log").read_bytes())
+    assert diff is None, f"built-in vs FMU: {diff}"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import can
 import pytest
+from helpers_frames import log_difference
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -40,7 +41,9 @@ def test_the_fast_path_gives_the_zenoh_paths_log_and_a_rerun_the_same(tmp_path):
         runs[name] = tmp_path / name
     logs = {n: (d / "can.log").read_bytes() for n, d in runs.items()}
     assert len(logs["fast"].splitlines()) > 2000                # 5 s: every frame of 500 steps
-    assert logs["fast"] == logs["again"] == logs["zenoh"]
+    for other in ("again", "zenoh"):
+        diff = log_difference(logs["fast"], logs[other])
+        assert diff is None, f"fast path vs {other}: {diff}"
     blf = {n: _blf_frames(d / "can.blf") for n, d in runs.items()}
     assert blf["fast"] == blf["again"] == blf["zenoh"]
     s = json.loads((runs["fast"] / "summary.json").read_text())
@@ -137,7 +140,9 @@ def test_a_controller_stopped_and_continued_leaves_the_log_of_the_undisturbed_ru
             proc.wait()
     assert still_running and waited, "the plant did not wait for the stopped controller"
     assert proc.returncode == 0, err[-2000:]
-    assert (rec / "can.log").read_bytes() == (tmp_path / "ref" / "can.log").read_bytes()
+    diff = log_difference((tmp_path / "ref" / "can.log").read_bytes(), (rec / "can.log").read_bytes())
+    events = json.loads((rec / "summary.json").read_text())["faults"].get("log")
+    assert diff is None, f"undisturbed vs stopped: {diff}; the plant's events: {events}"
     s = json.loads((rec / "summary.json").read_text())
     assert s["exit"] == "completed"
     assert s["faults"]["command_timeouts"] == 0

@@ -93,6 +93,9 @@ def _apply_security(cfg: "zenoh.Config", sec: tuple[tuple[str, Any], ...]) -> No
             cfg.insert_json5(key, json.dumps(v))
 
 
+LEASE_MS = 30_000      # ms, the transport lease of every bus session (config)
+
+
 def config(mode: str, connect: list[str], listen: list[str], listen_strict: bool,
            sec: tuple[tuple[str, Any], ...] = ()) -> "zenoh.Config":
     """The Zenoh configuration of a bus session: these endpoints exactly, security options applied."""
@@ -105,6 +108,10 @@ def config(mode: str, connect: list[str], listen: list[str], listen_strict: bool
     cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("listen/endpoints", json.dumps(listen))
     cfg.insert_json5("listen/exit_on_failure", "true" if listen_strict else "false")
+    # a peer that stops answering (a stopped or descheduled process) keeps its link this long: Zenoh's
+    # default, 10 s, closed the link of a controller stopped for 10 s, and the frames it had queued were
+    # lost; lockstep gives a node as long as its acknowledge timeout (30 s) before it names it
+    cfg.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     return cfg
 
 
