@@ -388,7 +388,12 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
                     assert 0 <= x0 < x1 <= WIDTH and 0 <= y0 < y1 <= HEIGHT and (x1 - x0) > 200 and (y1 - y0) > 80, \
                         (name, boxes[name])
                 assert viewer_timelines(page).get("sim_time") is None      # no data yet
-                page.screenshot(path=str(before))
+
+                def blank():        # nothing drawn before the data (a notification toast, which can cover a
+                    page.screenshot(path=str(before))                   # view's corner for a few seconds, gone)
+                    cov = {n: colour_coverage(before, boxes[n]) for n in (soc_view, dc_view, empty_view)}
+                    return cov if max(cov.values()) < 0.05 else None
+                _wait("a view was coloured before any data arrived", blank, end, every=1.0)
 
                 # data arrives: SOC and DC bus drawn across their plots, the drive-torque view stays blank
                 for f in soc_and_dc_bus_frames():
@@ -427,8 +432,6 @@ def test_web_viewer_in_chromium_shows_the_blueprint_and_the_series_on_127_0_0_1(
     assert off == [], off
     assert "default-src 'self'" in csp and f"connect-src 'self' http://127.0.0.1:{grpc}" in csp, csp
 
-    cov_before = {n: colour_coverage(before, boxes[n]) for n in (soc_view, dc_view, empty_view)}
-    assert max(cov_before.values()) < 0.05, cov_before              # nothing drawn before the data
     assert colour_coverage(after, boxes[empty_view]) < 0.05          # a view without data stays blank
     # the page and the data came from 127.0.0.1: the viewer's HTTP port and its gRPC proxy
     assert any(u.startswith(f"http://127.0.0.1:{web}/") for u in requests)
